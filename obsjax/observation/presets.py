@@ -1,0 +1,78 @@
+"""The paper's settings for each environment: noise scales Q and cost weights kappa.
+
+Q is set, as the paper does (A.2), as a fraction of "the full range of the associated
+observation": Q_i = fraction_i * (high_i - low_i). kappa_A and kappa_B are Table 2's.
+
+Where the paper is exact we copy it; where it is silent we choose, say so here and in the README,
+and keep the choice a parameter (``CostlyObservation(..., Q=...)`` or ``make(..., Q=...)``):
+
+- MountainCarContinuous-v0: ranges position [-1.2, 0.6], velocity [-0.07, 0.07], fraction 0.1,
+  so Q = (0.18, 0.014), as Section 4.1 states. kappa_A = 5e-6, kappa_B = 0.5.
+- MountainCarContinuousVertical-v0 (A.4): height [0.1, 1], velocity as above, fraction 0.1,
+  Q = (0.09, 0.014). kappa_A = 5e-6. *Choice*: the paper runs only Scenario A here; kappa_B is
+  taken from MountainCarContinuous (0.5).
+- Pendulum-v0 / v1: *choice*: two sensors, angle theta and angular velocity, with the angle's
+  noise applied before cos/sin (``sensors.pendulum_angle``), matching the paper's two Q values
+  and its plots over angle and angular velocity. Ranges theta [-pi, pi], theta_dot [-8, 8],
+  fractions (0.1, 0.2), so Q = (0.2 pi, 3.2). kappa_A = 1, kappa_B = 0.2.
+- CartPole-v1: fraction 0.2 for all four components. *Choice*: the velocities have no finite
+  range, and the position and angle bounds of gym's observation space are twice the termination
+  thresholds. We use the range an episode can actually visit: x in [-2.4, 2.4] and theta in
+  [-12 deg, 12 deg] (the termination thresholds), x_dot in [-2, 2] and theta_dot in [-3, 3] (the
+  largest speeds a uniformly random policy reached in 300 gymnasium episodes were 1.98 and 3.07).
+  So Q = (0.96, 0.8, 0.0838, 1.2). kappa_A = 0.2, kappa_B = 0.04.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from obsjax.observation.sensors import Sensors, pendulum_angle
+
+
+@dataclass(frozen=True)
+class Preset:
+    env_id: str
+    sensor_ranges: tuple[tuple[float, float], ...]
+    q_fraction: tuple[float, ...]
+    kappa_A: float
+    kappa_B: float
+    sensors: Callable[[], Sensors] | None = None  # None: one sensor per observation component
+
+    @property
+    def Q(self) -> np.ndarray:
+        lo, hi = np.asarray(self.sensor_ranges, np.float64).T
+        return (np.asarray(self.q_fraction) * (hi - lo)).astype(np.float32)
+
+    def kappa(self, scenario: str) -> float:
+        """The paper's cost weight for ``scenario``: kappa_A for A, kappa_B for the skip-type scenarios."""
+        if scenario == "none":
+            return 0.0
+        return self.kappa_A if scenario == "A" else self.kappa_B
+
+
+_TWELVE_DEG = 12 * 2 * math.pi / 360
+_MC = ((-1.2, 0.6), (-0.07, 0.07))
+_PENDULUM = dict(
+    sensor_ranges=((-math.pi, math.pi), (-8.0, 8.0)), q_fraction=(0.1, 0.2), kappa_A=1.0, kappa_B=0.2, sensors=pendulum_angle
+)
+
+PRESETS: dict[str, Preset] = {
+    "MountainCarContinuous-v0": Preset("MountainCarContinuous-v0", _MC, (0.1, 0.1), 5e-6, 0.5),
+    "MountainCarContinuousVertical-v0": Preset(
+        "MountainCarContinuousVertical-v0", ((0.1, 1.0), _MC[1]), (0.1, 0.1), 5e-6, 0.5
+    ),
+    "Pendulum-v0": Preset("Pendulum-v0", **_PENDULUM),
+    "Pendulum-v1": Preset("Pendulum-v1", **_PENDULUM),
+    "CartPole-v1": Preset(
+        "CartPole-v1",
+        ((-2.4, 2.4), (-2.0, 2.0), (-_TWELVE_DEG, _TWELVE_DEG), (-3.0, 3.0)),
+        (0.2, 0.2, 0.2, 0.2),
+        0.2,
+        0.04,
+    ),
+}

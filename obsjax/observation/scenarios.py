@@ -1,0 +1,227 @@
+"""Observation scenarios: what the agent decides about its next observation, and what it gets.
+
+A scenario is a small pure object made by a factory. Given the decision, the true observation
+and the last acquired one, its ``acquire`` returns an ``Acquisition``:
+
+- ``seen``: the observation the agent receives;
+- ``beta``: the accuracy actually applied, one per sensor. A skipped sensor reports 1, as in the
+  paper's implementation ("we have mapped infinity to 1", Section 4.1); ``sampled`` tells the
+  two apart;
+- ``sampled``: whether each sensor took a fresh reading;
+- ``cost``: the observation cost c, so that the shaped reward is r~ = r - c.
+
+Scenarios:
+
+=================  ==============================  =============================================
+name               decision                        cost c
+=================  ==============================  =============================================
+``none``           nothing (shape (0,))            0
+``A``              beta in [lo, hi]^n (float)      cost model, default -kappa * mean(beta) (eq. 10)
+``B``              skip bit (int, 1 = skip)        kappa if a sample is taken (A.2: r + kappa g)
+``levels``         level index k (int)             kappa * weight_k
+``component-skip`` skip bit per sensor (int, (n,)) kappa * mean_i(taken_i)
+=================  ==============================  =============================================
+
+The skip convention follows the paper's decision variable beta in {0, 1}, where 1 means no
+sample. Scenario B is the two-level case ``levels(betas=(beta_F, inf), weights=(1, 0))``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from gymnax.environments import spaces as gspaces
+
+from obsjax.observation.costs import CostModel, get_cost_model
+from obsjax.observation.noise import NoiseModel, get_noise_model
+from obsjax.observation.sensors import Sensors
+from obsjax.observation.spaces import MultiBinary
+
+
+class Acquisition(NamedTuple):
+    seen: jax.Array
+    beta: jax.Array
+    sampled: jax.Array
+    cost: jax.Array
+
+
+class Scenario(NamedTuple):
+    name: str
+    decision_space: Callable[[int], gspaces.Space]
+    decision_shape: Callable[[int], tuple[int, ...]]
+    decision_dtype: Any
+    # (key, decision, obs, held_obs, params, sensors) -> Acquisition
+    acquire: Callable[..., Acquisition]
+    # extra params this scenario reads, as NumPy arrays: {"level_beta": ..., "level_weight": ...}
+    param_defaults: dict[str, np.ndarray]
+
+
+SCENARIOS = ("none", "A", "B", "levels", "component-skip")
+
+
+def _check_beta(name: str, value: float) -> float:
+    value = float(value)
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"{name} must lie in [0, 1], got {value}")
+    return value
+
+
+def _fresh(key, obs, beta, params, sensors: Sensors, noise: NoiseModel) -> jax.Array:
+    return sensors.perturb(obs, noise.sample(key, beta, params.Q))
+
+
+def none() -> Scenario:
+    """The original task: the exact observation every step, at no cost, and no decision."""
+
+    def acquire(key, decision, obs, held, params, sensors):
+        n = sensors.n
+        return Acquisition(obs, jnp.zeros(n), jnp.ones(n, bool), jnp.zeros((), jnp.float32))
+
+    return Scenario("none", lambda n: gspaces.Box(0.0, 1.0, (0,), jnp.float32), lambda n: (0,), jnp.float32, acquire, {})
+
+
+def continuous(
+    noise: str | NoiseModel = "uniform",
+    cost: str | CostModel = "inaccuracy-bonus",
+    beta_bounds: Sequence[float] = (0.0, 1.0),
+) -> Scenario:
+    """Scenario A: a noise level beta_i per sensor, clipped to ``beta_bounds`` when applied.
+
+    o~ = perturb(o, noise(beta, Q)); with the default uniform noise, o~_i = o_i + Q_i D_i,
+    D_i ~ U(-beta_i, beta_i) (eqs. 9, 14). Every sensor is read every step.
+    """
+    noise, cost = get_noise_model(noise), get_cost_model(cost)
+    lo, hi = (_check_beta("beta_bounds[0]", beta_bounds[0]), _check_beta("beta_bounds[1]", beta_bounds[1]))
+    if lo > hi:
+        raise ValueError(f"beta_bounds must have low <= high, got {tuple(beta_bounds)}")
+
+    def acquire(key, decision, obs, held, params, sensors):
+        beta = jnp.clip(decision.astype(jnp.float32), lo, hi)
+        seen = _fresh(key, obs, beta, params, sensors, noise)
+        return Acquisition(seen, beta, jnp.ones(sensors.n, bool), cost.cost(beta, params))
+
+    return Scenario(
+        "A",
+        lambda n: gspaces.Box(lo, hi, (n,), jnp.float32),
+        lambda n: (n,),
+        jnp.float32,
+        acquire,
+        {},
+    )
+
+
+def skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> Scenario:
+    """Scenario B: take the whole observation (at accuracy ``beta_f``, default exact) or skip it.
+
+    On a skip the agent sees the last acquired observation (hold-last, Section 4.1). Cost:
+    kappa when a sample is taken, 0 otherwise (r~ = r + kappa_B g, g = -1 for a sample, A.2).
+    """
+    beta_f = _check_beta("beta_f", beta_f)
+    noise = get_noise_model(noise)
+
+    def acquire(key, decision, obs, held, params, sensors):
+        take = decision == 0
+        fresh = _fresh(key, obs, jnp.full(sensors.n, beta_f), params, sensors, noise)
+        seen = jnp.where(take, fresh, held)
+        beta = jnp.where(take, beta_f, 1.0) * jnp.ones(sensors.n)
+        cost = params.kappa * take.astype(jnp.float32)
+        return Acquisition(seen, beta, jnp.full(sensors.n, take), cost)
+
+    return Scenario("B", lambda n: gspaces.Discrete(2), lambda n: (), jnp.int32, acquire, {})
+
+
+DEFAULT_LEVELS = ((0.0, 0.5, math.inf), (1.0, 0.5, 0.0))
+
+
+def levels(
+    betas: Sequence[float] = DEFAULT_LEVELS[0],
+    weights: Sequence[float] = DEFAULT_LEVELS[1],
+    noise: str | NoiseModel = "uniform",
+) -> Scenario:
+    """Preset accuracy levels: choose one of K levels beta_k for the whole observation.
+
+    A level with beta_k = inf takes no sample (hold-last). Cost: kappa * weight_k. The betas and
+    weights become the traced params ``level_beta`` and ``level_weight``. The default levels are
+    exact (weight 1), half noise (weight 0.5) and skip (weight 0), a beyond-the-paper choice.
+    """
+    betas_np, weights_np = np.asarray(betas, np.float32), np.asarray(weights, np.float32)
+    if betas_np.ndim != 1 or betas_np.size < 2 or betas_np.shape != weights_np.shape:
+        raise ValueError(
+            f"levels need matching 1-D betas and weights with at least 2 levels, got {list(betas)} and {list(weights)}"
+        )
+    finite = betas_np[np.isfinite(betas_np)]
+    if np.any(np.isnan(betas_np)) or np.any(finite < 0) or np.any(finite > 1) or np.any(betas_np < 0):
+        raise ValueError(f"level betas must lie in [0, 1] or be inf (no sample), got {list(betas)}")
+    if np.any(~np.isfinite(weights_np)) or np.any(weights_np < 0):
+        raise ValueError(f"level weights must be finite and >= 0, got {list(weights)}")
+    noise = get_noise_model(noise)
+    num_levels = betas_np.size
+
+    def acquire(key, decision, obs, held, params, sensors):
+        b = params.level_beta[decision]
+        no_sample = jnp.isinf(b)
+        level_beta = jnp.where(no_sample, 0.0, b)
+        fresh = _fresh(key, obs, jnp.full(sensors.n, level_beta), params, sensors, noise)
+        seen = jnp.where(no_sample, held, fresh)
+        beta = jnp.where(no_sample, 1.0, b) * jnp.ones(sensors.n)
+        cost = params.kappa * params.level_weight[decision]
+        return Acquisition(seen, beta, jnp.full(sensors.n, ~no_sample), cost)
+
+    return Scenario(
+        "levels",
+        lambda n: gspaces.Discrete(num_levels),
+        lambda n: (),
+        jnp.int32,
+        acquire,
+        {"level_beta": betas_np, "level_weight": weights_np},
+    )
+
+
+def component_skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> Scenario:
+    """Beyond the paper: a take/skip bit per sensor, each sensor held on its own.
+
+    Cost: kappa * mean_i(taken_i), so taking every sensor costs what one Scenario B sample does
+    and the paper's kappa_B carries over.
+    """
+    beta_f = _check_beta("beta_f", beta_f)
+    noise = get_noise_model(noise)
+
+    def acquire(key, decision, obs, held, params, sensors):
+        take = decision == 0
+        fresh = _fresh(key, obs, jnp.full(sensors.n, beta_f), params, sensors, noise)
+        take_obs = take[jnp.asarray(sensors.obs_index)]
+        seen = jnp.where(take_obs, fresh, held)
+        beta = jnp.where(take, beta_f, 1.0)
+        cost = params.kappa * jnp.mean(take.astype(jnp.float32))
+        return Acquisition(seen, beta, take, cost)
+
+    return Scenario("component-skip", MultiBinary, lambda n: (n,), jnp.int32, acquire, {})
+
+
+_BY_NAME: dict[str, Callable[[], Scenario]] = {
+    "none": none,
+    "A": continuous,
+    "B": skip,
+    "levels": levels,
+    "component-skip": component_skip,
+}
+
+
+def check_scenario_name(name: str) -> str:
+    if name not in _BY_NAME:
+        raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIOS)}")
+    return name
+
+
+def get_scenario(scenario: str | Scenario) -> Scenario:
+    """A scenario by name (one of ``SCENARIOS``, with its defaults), or the scenario itself."""
+    if isinstance(scenario, Scenario):
+        return scenario
+    if not isinstance(scenario, str):
+        raise ValueError(f"scenario must be a name or a Scenario, got {scenario!r}; valid names: {', '.join(SCENARIOS)}")
+    return _BY_NAME[check_scenario_name(scenario)]()

@@ -1,0 +1,224 @@
+"""The costly-observation wrapper: any gymnax-API environment, with observations the agent pays for.
+
+Each action is a pair ``(control, decision)``. The control goes to the wrapped environment; the
+decision goes to the scenario (see ``scenarios``), which says what the agent observes and what
+that costs. The reward is shaped, r~_t = r_t - c_t, and ``info`` carries what evaluation and
+plotting need:
+
+- ``task_reward``: r_t, the wrapped environment's own reward;
+- ``obs_cost``: c_t (negative in Scenario A, where the paper's shaping is a bonus);
+- ``true_obs``: the noise-free observation of this step's outcome;
+- ``beta``: the accuracy applied per sensor, after clipping (1 for a skipped sensor);
+- ``sampled``: per sensor, whether a fresh reading was taken.
+
+Like gymnax's ``final_observation``, these describe the step's own outcome, before any
+auto-reset.
+
+Episode starts: the first observation of every episode is the exact one, given free (a reset
+pays no reward, so there is nothing to charge it to). Hold-last memory restarts from it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from gymnax.environments import environment, spaces
+
+from obsjax.observation.scenarios import Scenario, get_scenario
+from obsjax.observation.sensors import Sensors, identity
+
+
+@struct.dataclass
+class ObsParams:
+    """Params of the wrapped environment. Every leaf is traced, so grids of them can be vmapped.
+
+    ``Q``: noise scale per sensor (n,). ``kappa``: the cost weight of Scenarios A (kappa_A), B
+    (kappa_B), levels and component-skip. ``lambda_``: the weight of additive costs (eq. 8).
+    ``level_beta``, ``level_weight``: the levels scenario's presets (empty otherwise).
+    """
+
+    env_params: Any
+    Q: jax.Array
+    kappa: jax.Array
+    lambda_: jax.Array
+    level_beta: jax.Array
+    level_weight: jax.Array
+
+
+@struct.dataclass
+class ObsState:
+    env_state: Any
+    held_obs: jax.Array  # the last acquired observation, shown on a skip
+
+
+def _nonneg_scalar(name: str, value: Any) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float32)
+    if arr.shape != ():
+        raise ValueError(f"{name} must be a scalar, got shape {arr.shape}")
+    if not np.isfinite(arr) or arr < 0:
+        raise ValueError(f"{name} must be finite and >= 0, got {value}")
+    return arr
+
+
+class CostlyObservation(environment.Environment):
+    """Wrap ``env`` so that every observation is chosen, and paid for, by the agent.
+
+    Args:
+        env: any gymnax-API environment (ours or gymnax's).
+        scenario: a name in ``SCENARIOS`` or a ``Scenario`` from the factories in ``scenarios``.
+        Q: noise scale per sensor, length ``sensors.n``. Defaults to ones.
+        kappa: cost weight (kappa_A, kappa_B, ...), >= 0.
+        lambda_: weight of an additive cost (eq. 8), >= 0.
+        sensors: the sensor model; defaults to one sensor per observation component.
+        env_params: the wrapped environment's params; defaults to its ``default_params``.
+
+    Raises ``ValueError`` at construction on an unknown scenario, a negative or non-finite kappa,
+    lambda or Q, or a Q whose length is not the number of sensors.
+    """
+
+    def __init__(
+        self,
+        env: environment.Environment,
+        scenario: str | Scenario = "A",
+        *,
+        Q: Any = None,
+        kappa: float = 0.0,
+        lambda_: float = 0.0,
+        sensors: Sensors | None = None,
+        env_params: Any = None,
+    ):
+        super().__init__()
+        self._env = env
+        self.scenario = get_scenario(scenario)
+        self._env_params = env.default_params if env_params is None else env_params
+        obs_shape = env.observation_space(self._env_params).shape
+        if len(obs_shape) != 1:
+            raise ValueError(f"CostlyObservation needs a flat observation vector, got shape {obs_shape}")
+        self.obs_dim = int(obs_shape[0])
+        if sensors is None:
+            names = getattr(env, "obs_names", tuple(f"o{i}" for i in range(self.obs_dim)))
+            sensors = identity(names)
+        if len(sensors.obs_index) != self.obs_dim:
+            raise ValueError(
+                f"sensors map {len(sensors.obs_index)} observation components, the environment has {self.obs_dim}"
+            )
+        self.sensors = sensors
+        self._defaults = self._check_coefficients(Q=Q, kappa=kappa, lambda_=lambda_)
+
+    # ------------------------------------------------------------------ params
+    @property
+    def n(self) -> int:
+        """Number of sensors: the length of beta, Q and a per-sensor decision."""
+        return self.sensors.n
+
+    def _check_coefficients(self, *, Q: Any, kappa: Any, lambda_: Any) -> dict[str, np.ndarray]:
+        Q = np.ones(self.n, np.float32) if Q is None else np.asarray(Q, dtype=np.float32)
+        if Q.shape != (self.n,):
+            raise ValueError(
+                f"Q must have one entry per sensor {list(self.sensors.names)} (length {self.n}), got shape {Q.shape}"
+            )
+        if not np.all(np.isfinite(Q)) or np.any(Q < 0):
+            raise ValueError(f"Q must be finite and >= 0, got {Q.tolist()}")
+        return {"Q": Q, "kappa": _nonneg_scalar("kappa", kappa), "lambda_": _nonneg_scalar("lambda_", lambda_)}
+
+    def make_params(self, env_params: Any = None, **coefficients: Any) -> ObsParams:
+        """Params with some coefficients changed (``Q``, ``kappa``, ``lambda_``), checked as at construction."""
+        unknown = set(coefficients) - {"Q", "kappa", "lambda_"}
+        if unknown:
+            raise ValueError(f"unknown coefficients {sorted(unknown)}; valid: ['Q', 'kappa', 'lambda_']")
+        merged = {**self._defaults, **coefficients}
+        checked = self._check_coefficients(**merged)
+        extra = self.scenario.param_defaults
+        return ObsParams(
+            env_params=self._env_params if env_params is None else env_params,
+            Q=jnp.asarray(checked["Q"]),
+            kappa=jnp.asarray(checked["kappa"]),
+            lambda_=jnp.asarray(checked["lambda_"]),
+            level_beta=jnp.asarray(extra.get("level_beta", np.zeros(0, np.float32))),
+            level_weight=jnp.asarray(extra.get("level_weight", np.zeros(0, np.float32))),
+        )
+
+    @property
+    def default_params(self) -> ObsParams:
+        return self.make_params()
+
+    # ------------------------------------------------------------------ dynamics
+    def _decision(self, action: Any) -> tuple[Any, jax.Array]:
+        try:
+            control, decision = action
+        except (TypeError, ValueError) as error:
+            raise ValueError(
+                "CostlyObservation expects an action pair (control, decision); "
+                f"see action_space(). Got {type(action).__name__}"
+            ) from error
+        decision = jnp.asarray(decision)
+        expected = self.scenario.decision_shape(self.n)
+        if decision.shape != expected:
+            raise ValueError(
+                f"scenario {self.scenario.name!r} expects a decision of shape {expected} "
+                f"for sensors {list(self.sensors.names)}, got shape {decision.shape}"
+            )
+        return control, decision.astype(self.scenario.decision_dtype)
+
+    def step_env(self, key, state: ObsState, action, params: ObsParams):
+        control, decision = self._decision(action)
+        key_env, key_obs = jax.random.split(key)
+        obs, env_state, reward, terminated, info = self._env.step_env(key_env, state.env_state, control, params.env_params)
+        got = self.scenario.acquire(key_obs, decision, obs, state.held_obs, params, self.sensors)
+        reward = jnp.asarray(reward, jnp.float32)
+        info = {
+            **info,
+            "task_reward": reward,
+            "obs_cost": got.cost.astype(jnp.float32),
+            "true_obs": obs,
+            "beta": got.beta.astype(jnp.float32),
+            "sampled": got.sampled,
+        }
+        shaped = reward - got.cost.astype(jnp.float32)
+        return got.seen, ObsState(env_state=env_state, held_obs=got.seen), shaped, terminated, info
+
+    def reset_env(self, key, params: ObsParams):
+        obs, env_state = self._env.reset_env(key, params.env_params)
+        return obs, ObsState(env_state=env_state, held_obs=obs)
+
+    def is_truncated(self, state: ObsState, params: ObsParams) -> jax.Array:
+        return self._env.is_truncated(state.env_state, params.env_params)
+
+    def is_terminated(self, state: ObsState, params: ObsParams) -> jax.Array:
+        return self._env.is_terminated(state.env_state, params.env_params)
+
+    # ------------------------------------------------------------------ spaces
+    @property
+    def unwrapped(self) -> environment.Environment:
+        return self._env
+
+    @property
+    def name(self) -> str:
+        return f"{self._env.name}/{self.scenario.name}"
+
+    @property
+    def num_actions(self) -> int:
+        return self._env.num_actions
+
+    def control_space(self, params: ObsParams | None = None) -> spaces.Space:
+        env_params = self._env_params if params is None else params.env_params
+        return self._env.action_space(env_params)
+
+    def decision_space(self, params: ObsParams | None = None) -> spaces.Space:
+        return self.scenario.decision_space(self.n)
+
+    def action_space(self, params: ObsParams | None = None) -> spaces.Tuple:
+        """``Tuple([control_space, decision_space])``: what a policy must output."""
+        return spaces.Tuple([self.control_space(params), self.decision_space(params)])
+
+    def observation_space(self, params: ObsParams | None = None) -> spaces.Space:
+        env_params = self._env_params if params is None else params.env_params
+        return self._env.observation_space(env_params)
+
+    def state_space(self, params: ObsParams | None = None) -> spaces.Space:
+        env_params = self._env_params if params is None else params.env_params
+        return self._env.state_space(env_params)
