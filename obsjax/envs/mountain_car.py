@@ -74,7 +74,7 @@ class MountainCarContinuous(environment.Environment[EnvState, EnvParams]):
 
     def reset_env(self, key, params: EnvParams):
         position = jax.random.uniform(key, minval=-0.6, maxval=-0.4)
-        state = EnvState(position=position, velocity=jnp.asarray(0.0), time=0)
+        state = EnvState(position=position, velocity=jnp.zeros((), jnp.float32), time=0)
         return self.get_obs(state), state
 
     def get_obs(self, state: EnvState, params=None, key=None) -> jax.Array:

@@ -81,7 +81,7 @@ class Pendulum(environment.Environment[EnvState, EnvParams]):
     def reset_env(self, key, params: EnvParams):
         high = jnp.array([jnp.pi, 1.0])
         init = jax.random.uniform(key, shape=(2,), minval=-high, maxval=high)
-        state = EnvState(theta=init[0], theta_dot=init[1], last_u=jnp.asarray(0.0), time=0)
+        state = EnvState(theta=init[0], theta_dot=init[1], last_u=jnp.zeros((), jnp.float32), time=0)
         return self.get_obs(state), state
 
     def get_obs(self, state: EnvState, params=None, key=None) -> jax.Array:

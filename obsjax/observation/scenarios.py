@@ -59,6 +59,8 @@ class Scenario(NamedTuple):
     acquire: Callable[..., Acquisition]
     # extra params this scenario reads, as NumPy arrays: {"level_beta": ..., "level_weight": ...}
     param_defaults: dict[str, np.ndarray]
+    # whether ``acquire`` draws random numbers; if not, the wrapper spends no key split on it
+    uses_key: bool = True
 
 
 SCENARIOS = ("none", "A", "B", "levels", "component-skip")
@@ -75,6 +77,13 @@ def _fresh(key, obs, beta, params, sensors: Sensors, noise: NoiseModel) -> jax.A
     return sensors.perturb(obs, noise.sample(key, beta, params.Q))
 
 
+def _fixed_accuracy(beta_f: float, noise: NoiseModel):
+    """The fresh reading at a fixed accuracy ``beta_f``: the exact observation, with no draw, when it is 0."""
+    if beta_f == 0.0:
+        return lambda key, obs, params, sensors: obs
+    return lambda key, obs, params, sensors: _fresh(key, obs, jnp.full(sensors.n, beta_f), params, sensors, noise)
+
+
 def none() -> Scenario:
     """The original task: the exact observation every step, at no cost, and no decision."""
 
@@ -82,7 +91,9 @@ def none() -> Scenario:
         n = sensors.n
         return Acquisition(obs, jnp.zeros(n), jnp.ones(n, bool), jnp.zeros((), jnp.float32))
 
-    return Scenario("none", lambda n: gspaces.Box(0.0, 1.0, (0,), jnp.float32), lambda n: (0,), jnp.float32, acquire, {})
+    return Scenario(
+        "none", lambda n: gspaces.Box(0.0, 1.0, (0,), jnp.float32), lambda n: (0,), jnp.float32, acquire, {}, False
+    )
 
 
 def continuous(
@@ -122,17 +133,16 @@ def skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> Scenario:
     kappa when a sample is taken, 0 otherwise (r~ = r + kappa_B g, g = -1 for a sample, A.2).
     """
     beta_f = _check_beta("beta_f", beta_f)
-    noise = get_noise_model(noise)
+    reading = _fixed_accuracy(beta_f, get_noise_model(noise))
 
     def acquire(key, decision, obs, held, params, sensors):
         take = decision == 0
-        fresh = _fresh(key, obs, jnp.full(sensors.n, beta_f), params, sensors, noise)
-        seen = jnp.where(take, fresh, held)
+        seen = jnp.where(take, reading(key, obs, params, sensors), held)
         beta = jnp.where(take, beta_f, 1.0) * jnp.ones(sensors.n)
         cost = params.kappa * take.astype(jnp.float32)
         return Acquisition(seen, beta, jnp.full(sensors.n, take), cost)
 
-    return Scenario("B", lambda n: gspaces.Discrete(2), lambda n: (), jnp.int32, acquire, {})
+    return Scenario("B", lambda n: gspaces.Discrete(2), lambda n: (), jnp.int32, acquire, {}, beta_f > 0)
 
 
 DEFAULT_LEVELS = ((0.0, 0.5, math.inf), (1.0, 0.5, 0.0))
@@ -189,18 +199,17 @@ def component_skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> 
     and the paper's kappa_B carries over.
     """
     beta_f = _check_beta("beta_f", beta_f)
-    noise = get_noise_model(noise)
+    reading = _fixed_accuracy(beta_f, get_noise_model(noise))
 
     def acquire(key, decision, obs, held, params, sensors):
         take = decision == 0
-        fresh = _fresh(key, obs, jnp.full(sensors.n, beta_f), params, sensors, noise)
         take_obs = take[jnp.asarray(sensors.obs_index)]
-        seen = jnp.where(take_obs, fresh, held)
+        seen = jnp.where(take_obs, reading(key, obs, params, sensors), held)
         beta = jnp.where(take, beta_f, 1.0)
         cost = params.kappa * jnp.mean(take.astype(jnp.float32))
         return Acquisition(seen, beta, take, cost)
 
-    return Scenario("component-skip", MultiBinary, lambda n: (n,), jnp.int32, acquire, {})
+    return Scenario("component-skip", MultiBinary, lambda n: (n,), jnp.int32, acquire, {}, beta_f > 0)
 
 
 _BY_NAME: dict[str, Callable[[], Scenario]] = {

@@ -166,7 +166,7 @@ class CostlyObservation(environment.Environment):
 
     def step_env(self, key, state: ObsState, action, params: ObsParams):
         control, decision = self._decision(action)
-        key_env, key_obs = jax.random.split(key)
+        key_env, key_obs = jax.random.split(key) if self.scenario.uses_key else (key, None)
         obs, env_state, reward, terminated, info = self._env.step_env(key_env, state.env_state, control, params.env_params)
         got = self.scenario.acquire(key_obs, decision, obs, state.held_obs, params, self.sensors)
         reward = jnp.asarray(reward, jnp.float32)

@@ -1,0 +1,127 @@
+"""Random-policy rollouts: a jit-compiled, vmapped demo of any environment, wrapped or not.
+
+``python -m obsjax.rollout`` steps thousands of environments with uniformly random actions and
+reports throughput (compile time apart), episode returns and how often observations were taken.
+It is the main job until training lands, and what ``benchmarks/env_throughput.py`` times.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+
+class RolloutStats(NamedTuple):
+    steps: jax.Array  # env-steps taken, all envs together
+    episodes: jax.Array  # episodes finished
+    task_return_sum: jax.Array  # sum over finished episodes of the task return
+    sampled_fraction: jax.Array  # share of (step, sensor) readings that were fresh; 1 unwrapped
+
+
+def batch_sample(space, key: jax.Array, n: int) -> Any:
+    """``n`` uniform samples of a gymnax space in one draw per sub-space (not one key split per env).
+
+    Handles ``Discrete``, ``Box``, ``Tuple`` and ``MultiBinary``; other spaces fall back to a
+    vmapped ``space.sample``.
+    """
+    from gymnax.environments import spaces
+
+    from obsjax.observation.spaces import MultiBinary
+
+    if isinstance(space, spaces.Tuple):
+        keys = jax.random.split(key, len(space.spaces))
+        return tuple(batch_sample(s, k, n) for s, k in zip(space.spaces, keys))
+    if isinstance(space, spaces.Discrete):
+        return jax.random.randint(key, (n,), 0, space.n, dtype=space.dtype)
+    if isinstance(space, MultiBinary):
+        return jax.random.bernoulli(key, 0.5, (n, *space.shape)).astype(space.dtype)
+    if isinstance(space, spaces.Box):
+        shape = (n, *space.shape)
+        return jax.random.uniform(key, shape, minval=space.low, maxval=space.high).astype(space.dtype)
+    return jax.vmap(space.sample)(jax.random.split(key, n))
+
+
+def make_random_rollout(env, params, num_envs: int, num_steps: int) -> Callable[[jax.Array], RolloutStats]:
+    """A jitted ``rollout(key) -> RolloutStats``: ``num_envs`` envs, ``num_steps`` random steps each."""
+    if num_envs < 1 or num_steps < 1:
+        raise ValueError(f"num_envs and num_steps must be >= 1, got {num_envs} and {num_steps}")
+    space = env.action_space(params)
+    reset = jax.vmap(env.reset, in_axes=(0, None))
+    step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+
+    def rollout(key: jax.Array) -> RolloutStats:
+        key, sub = jax.random.split(key)
+        _, state = reset(jax.random.split(sub, num_envs), params)
+
+        def body(carry, key):
+            state, ep_ret, done_eps, ret_sum, sampled = carry
+            k_act, k_step = jax.random.split(key)
+            actions = batch_sample(space, k_act, num_envs)
+            _, state, reward, term, trunc, info = step(jax.random.split(k_step, num_envs), state, actions, params)
+            r = info.get("task_reward", reward)
+            fresh = info["sampled"].mean(axis=-1) if "sampled" in info else jnp.ones(num_envs)
+            ep_ret = ep_ret + r
+            done = jnp.logical_or(term, trunc)
+            ret_sum = ret_sum + jnp.sum(jnp.where(done, ep_ret, 0.0))
+            carry = (state, jnp.where(done, 0.0, ep_ret), done_eps + done.sum(), ret_sum, sampled + fresh.sum())
+            return carry, None
+
+        zeros = jnp.zeros(num_envs)
+        init = (state, zeros, jnp.zeros((), jnp.int32), jnp.zeros(()), jnp.zeros(()))
+        (_, _, episodes, ret_sum, sampled), _ = jax.lax.scan(body, init, jax.random.split(key, num_steps))
+        total = num_envs * num_steps
+        return RolloutStats(jnp.asarray(total), episodes, ret_sum, sampled / total)
+
+    return jax.jit(rollout)
+
+
+def timed(fn: Callable[[jax.Array], Any], key: jax.Array, repeats: int = 1) -> tuple[Any, float, float]:
+    """Run ``fn`` once to compile, then ``repeats`` times; return (output, compile_s, best run_s)."""
+    t0 = time.perf_counter()
+    compiled = fn.lower(key).compile() if hasattr(fn, "lower") else fn
+    compile_s = time.perf_counter() - t0
+    best = float("inf")
+    out = None
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(compiled(jax.random.fold_in(key, i)))
+        best = min(best, time.perf_counter() - t0)
+    return out, compile_s, best
+
+
+def main(argv: list[str] | None = None) -> None:
+    import obsjax
+
+    parser = argparse.ArgumentParser(prog="python -m obsjax.rollout", description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="MountainCarContinuous-v0", help=f"one of: {', '.join(obsjax.ENV_IDS)}")
+    parser.add_argument(
+        "--scenario", default="A", help=f"observation scenario, one of: {', '.join(obsjax.SCENARIOS)} (default A)"
+    )
+    parser.add_argument("--num-envs", type=int, default=4096, help="parallel environments (default 4096)")
+    parser.add_argument("--steps", type=int, default=1000, help="steps per environment (default 1000)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    if args.env not in obsjax.ENV_IDS:
+        parser.error(f"unknown --env {args.env!r}; valid: {', '.join(obsjax.ENV_IDS)}")
+    if args.scenario not in obsjax.SCENARIOS:
+        parser.error(f"unknown --scenario {args.scenario!r}; valid: {', '.join(obsjax.SCENARIOS)}")
+    if args.num_envs < 1 or args.steps < 1:
+        parser.error("--num-envs and --steps must be >= 1")
+
+    env, params = obsjax.make(args.env, args.scenario)
+    print(f"{env.name}: {args.num_envs} envs x {args.steps} steps, uniformly random actions")
+    print(f"  sensors {list(env.sensors.names)}, Q {[round(float(q), 4) for q in params.Q]}, kappa {float(params.kappa):g}")
+    stats, compile_s, run_s = timed(make_random_rollout(env, params, args.num_envs, args.steps), jax.random.PRNGKey(args.seed))
+    episodes = int(stats.episodes)
+    mean_ret = float(stats.task_return_sum) / max(episodes, 1)
+    print(f"  compile {compile_s:.2f} s, run {run_s:.3f} s: {int(stats.steps) / run_s:,.0f} env-steps/s")
+    print(f"  {episodes} episodes finished, mean task return {mean_ret:.2f}, fresh readings {float(stats.sampled_fraction):.1%}")
+
+
+if __name__ == "__main__":
+    main()
