@@ -1,0 +1,68 @@
+"""Clipped PPO (Schulman et al. 2017) with stable-baselines3's defaults.
+
+Per minibatch, with r_t = pi_theta(a_t|o_t) / pi_old(a_t|o_t) and advantages standardised within
+the minibatch:
+
+    L = -mean min(r_t A_t, clip(r_t, 1 - eps, 1 + eps) A_t) + vf_coef mean (V(o_t) - R_t)^2 - ent_coef mean H
+
+Defaults (as stable-baselines3's PPO): lr 3e-4, 10 epochs, minibatches of 64, eps 0.2, ent_coef 0,
+vf_coef 0.5, gradient norm clipped at 0.5, Adam eps 1e-5. Actor and critic are separate networks
+updated by one optimiser over both.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+
+class PPOStats(NamedTuple):
+    kl: jax.Array
+    entropy: jax.Array
+    value_loss: jax.Array
+    clip_fraction: jax.Array
+
+
+def optimizer(max_grad_norm: float):
+    return optax.chain(optax.clip_by_global_norm(max_grad_norm), optax.scale_by_adam(eps=1e-5))
+
+
+def ppo_step(policy, params, opt_state, batch, key, hp, *, epochs: int, minibatch: int, max_grad_norm: float):
+    dist = policy.dist
+    tx = optimizer(max_grad_norm)
+    size = batch.targets.shape[0]
+    num_mb = size // minibatch
+
+    def loss_fn(params, mb):
+        p = policy.actor(params["actor"], (), mb.obs)[1]
+        logp = dist.log_prob(p, mb.actions)
+        ratio = jnp.exp(logp - mb.log_prob)
+        adv = (mb.advantages - mb.advantages.mean()) / (mb.advantages.std() + 1e-8)
+        pg = -jnp.mean(jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - hp.clip_eps, 1 + hp.clip_eps) * adv))
+        v_loss = jnp.mean((policy.critic(params["critic"], mb.obs) - mb.targets) ** 2)
+        entropy = jnp.mean(dist.entropy(p))
+        loss = pg + hp.ppo_vf_coef * v_loss - hp.ppo_ent_coef * entropy
+        approx_kl = jnp.mean((ratio - 1) - (logp - mb.log_prob))
+        clipped = jnp.mean((jnp.abs(ratio - 1) > hp.clip_eps).astype(jnp.float32))
+        return loss, PPOStats(approx_kl, entropy, v_loss, clipped)
+
+    def epoch(carry, key):
+        params, opt_state = carry
+        idx = jax.random.permutation(key, size)[: num_mb * minibatch].reshape(num_mb, minibatch)
+
+        def mb_step(carry, i):
+            params, opt_state = carry
+            mb = jax.tree.map(lambda x: x[i], batch)
+            (_, stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, mb)
+            updates, opt_state = tx.update(grads, opt_state)
+            params = jax.tree.map(lambda p, u: p - hp.ppo_lr * u, params, updates)
+            return (params, opt_state), stats
+
+        (params, opt_state), stats = jax.lax.scan(mb_step, (params, opt_state), idx)
+        return (params, opt_state), jax.tree.map(jnp.mean, stats)
+
+    (params, opt_state), stats = jax.lax.scan(epoch, (params, opt_state), jax.random.split(key, epochs))
+    return params, opt_state, jax.tree.map(lambda x: x[-1], stats)

@@ -1,0 +1,236 @@
+"""``make_train(config) -> train(key)``: a whole training run as one pure, jittable function.
+
+``make_trainer`` does the Python work (the env, the policy, sizes) and returns pure functions:
+
+- ``init(key, hyper) -> TrainState``;
+- ``update(state, hyper) -> (state, Metrics)``: collect a batch, GAE, one TRPO or PPO update;
+- ``run(state, hyper, n) -> (state, Metrics[n])``: ``n`` updates as a ``lax.scan`` (one jit);
+- ``train(key, hyper=None) -> (state, Metrics[num_updates])``: all of it.
+
+Every function is written for one seed; ``jax.vmap`` over keys (and over ``Hyper`` leaves such as
+``hyper.env_params.kappa``) trains many in one compiled call. The CLI runs ``run`` in chunks so it
+can show progress and write checkpoints between them.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from obsjax.agents import ppo, trpo
+from obsjax.agents.config import Hyper, TrainConfig, hyper_from_config
+from obsjax.agents.gae import gae
+from obsjax.agents.policy import Policy, make_policy
+from obsjax.agents.rollout import RunnerState, collect, init_runner
+
+EPISODE_WINDOW = 100  # episode statistics are means over the last 100 episodes, as stable-baselines logs
+
+
+@struct.dataclass
+class TrainState:
+    params: dict  # {"actor": ..., "critic": ...}
+    opt_state: Any  # TRPO: the value function's Adam; PPO: Adam over both networks
+    runner: RunnerState
+    key: jax.Array
+    recent_task_return: jax.Array  # (EPISODE_WINDOW,) ring buffers of finished episodes
+    recent_shaped_return: jax.Array
+    recent_length: jax.Array
+    episodes: jax.Array  # episodes finished so far
+    update: jax.Array  # updates done so far
+
+
+class Metrics(NamedTuple):
+    """One row per update (per seed)."""
+
+    update: jax.Array
+    env_steps: jax.Array
+    task_return: jax.Array  # mean over the last 100 finished episodes (NaN before the first)
+    shaped_return: jax.Array
+    episode_length: jax.Array
+    episodes: jax.Array  # finished in this update
+    obs_fraction: jax.Array  # fresh readings / (steps x sensors) in this batch
+    mean_beta: jax.Array  # (n,) mean applied beta per sensor in this batch
+    kl: jax.Array
+    entropy: jax.Array
+    value_loss: jax.Array
+    accepted: jax.Array  # TRPO: the line search took a step; PPO: 1
+    params_finite: jax.Array  # all parameters finite after the update
+
+
+class Batch(NamedTuple):
+    obs: jax.Array
+    actions: Any
+    log_prob: jax.Array
+    advantages: jax.Array
+    targets: jax.Array
+
+
+class Trainer(NamedTuple):
+    config: TrainConfig
+    env: Any
+    policy: Policy
+    hyper: Hyper  # the config's defaults
+    init: Any
+    update: Any
+    run: Any
+    train: Any
+
+
+def make_env(config: TrainConfig):
+    """The wrapped environment of a config, with the paper's presets unless kappa or Q are given."""
+    import obsjax
+    from obsjax.observation import scenarios as sc
+
+    scenario: Any = config.scenario
+    if config.scenario == "A":
+        scenario = sc.continuous(noise=config.noise)
+    overrides = {}
+    if config.kappa is not None:
+        overrides["kappa"] = config.kappa
+    if config.Q is not None:
+        overrides["Q"] = config.Q
+    return obsjax.make(config.env, scenario, **overrides)
+
+
+def _ring_insert(buffer, count, values, done):
+    """Append ``values[done]`` (time-major order) to a ring buffer holding ``count`` items so far."""
+    values, done = values.reshape(-1), done.reshape(-1)
+    size = buffer.shape[0]
+    total = jnp.sum(done)
+    later = total - jnp.cumsum(done)  # episodes finished after this one in the batch
+    pos = (count + jnp.cumsum(done) - 1) % size
+    keep = done & (later < size)  # only the newest `size` of this batch: no duplicate indices
+    idx = jnp.where(keep, pos, size)
+    return buffer.at[idx].set(values, mode="drop")
+
+
+def _window_mean(buffer, count):
+    n = jnp.minimum(count, buffer.shape[0])
+    mask = jnp.arange(buffer.shape[0]) < n
+    return jnp.where(n > 0, jnp.sum(jnp.where(mask, buffer, 0.0)) / jnp.maximum(n, 1), jnp.nan)
+
+
+def make_trainer(config: TrainConfig, env=None, env_params=None) -> Trainer:
+    """Build the pure training functions for ``config`` (validated first; nothing is compiled yet).
+
+    ``env``/``env_params`` may be given to train on any ``CostlyObservation``-wrapped env; by default
+    they come from ``config.env`` and ``config.scenario`` with the paper's presets.
+    """
+    config.validate()
+    if env is None:
+        env, env_params = make_env(config)
+    policy = make_policy(env, env_params, config.hidden)
+    default_hyper = hyper_from_config(config, env_params)
+    num_envs, num_steps = config.num_envs, config.num_steps
+
+    def init(key, hyper: Hyper | None = None) -> TrainState:
+        hyper = default_hyper if hyper is None else hyper
+        k_params, k_env, key = jax.random.split(key, 3)
+        params = policy.init(k_params)
+        if config.algo == "trpo":
+            opt_state = trpo.init_value_optimizer(params["critic"])
+        else:
+            opt_state = ppo.optimizer(config.max_grad_norm).init(params)
+        zeros = jnp.zeros(EPISODE_WINDOW, jnp.float32)
+        return TrainState(
+            params=params,
+            opt_state=opt_state,
+            runner=init_runner(policy, env, hyper.env_params, k_env, num_envs),
+            key=key,
+            recent_task_return=zeros,
+            recent_shaped_return=zeros,
+            recent_length=zeros,
+            episodes=jnp.zeros((), jnp.int32),
+            update=jnp.zeros((), jnp.int32),
+        )
+
+    def make_batch(params, traj, hyper) -> Batch:
+        values = policy.critic(params["critic"], traj.obs)  # (T, N)
+        next_values = policy.critic(params["critic"], traj.final_obs)
+        done = traj.terminated | traj.truncated
+        terminated = done if config.truncation_as_termination else traj.terminated
+        adv, targets = jax.vmap(gae, in_axes=(1, 1, 1, 1, 1, None, None), out_axes=1)(
+            traj.reward, values, next_values, terminated, done, hyper.gamma, hyper.lam
+        )
+        size = num_steps * num_envs
+        flat = lambda x: x.reshape((size,) + x.shape[2:])  # noqa: E731 (time-major: index t * N + n)
+        return Batch(
+            obs=flat(traj.obs),
+            actions=jax.tree.map(flat, traj.actions),
+            log_prob=flat(traj.log_prob),
+            advantages=flat(adv),
+            targets=flat(targets),
+        )
+
+    def update(state: TrainState, hyper: Hyper | None = None):
+        hyper = default_hyper if hyper is None else hyper
+        key, k_collect, k_update = jax.random.split(state.key, 3)
+        runner, traj = collect(policy, env, state.params["actor"], state.runner, k_collect, hyper.env_params, num_steps)
+        batch = make_batch(state.params, traj, hyper)
+        if config.algo == "trpo":
+            actor, ls, entropy = trpo.policy_step(
+                policy, state.params["actor"], batch, hyper,
+                cg_iters=config.cg_iters, fvp_subsample=config.fvp_subsample, tries=config.linesearch_tries,
+            )
+            critic, opt_state, v_loss = trpo.value_step(
+                policy, state.params["critic"], state.opt_state, batch, k_update, hyper.vf_stepsize,
+                epochs=config.vf_iters, minibatch=config.vf_minibatch,
+            )
+            params = {"actor": actor, "critic": critic}
+            kl, accepted = ls.kl, ls.accepted
+        else:
+            params, opt_state, stats = ppo.ppo_step(
+                policy, state.params, state.opt_state, batch, k_update, hyper,
+                epochs=config.ppo_epochs, minibatch=config.ppo_minibatch, max_grad_norm=config.max_grad_norm,
+            )
+            kl, entropy, v_loss, accepted = stats.kl, stats.entropy, stats.value_loss, jnp.asarray(True)
+        done = traj.terminated | traj.truncated
+        count = state.episodes
+        recent_task = _ring_insert(state.recent_task_return, count, traj.ep_task_return, done)
+        recent_shaped = _ring_insert(state.recent_shaped_return, count, traj.ep_shaped_return, done)
+        recent_len = _ring_insert(state.recent_length, count, traj.ep_length.astype(jnp.float32), done)
+        episodes = count + jnp.sum(done)
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(params)]))
+        new_state = TrainState(
+            params=params,
+            opt_state=opt_state,
+            runner=runner,
+            key=key,
+            recent_task_return=recent_task,
+            recent_shaped_return=recent_shaped,
+            recent_length=recent_len,
+            episodes=episodes,
+            update=state.update + 1,
+        )
+        metrics = Metrics(
+            update=new_state.update,
+            env_steps=new_state.update * (num_envs * num_steps),
+            task_return=_window_mean(recent_task, episodes),
+            shaped_return=_window_mean(recent_shaped, episodes),
+            episode_length=_window_mean(recent_len, episodes),
+            episodes=jnp.sum(done),
+            obs_fraction=jnp.mean(traj.sampled.astype(jnp.float32)),
+            mean_beta=jnp.mean(traj.beta, axis=(0, 1)),
+            kl=kl,
+            entropy=entropy,
+            value_loss=v_loss,
+            accepted=accepted,
+            params_finite=finite,
+        )
+        return new_state, metrics
+
+    def run(state: TrainState, hyper: Hyper | None = None, num_updates: int = 1):
+        return jax.lax.scan(lambda s, _: update(s, hyper), state, None, length=num_updates)
+
+    def train(key, hyper: Hyper | None = None):
+        return run(init(key, hyper), hyper, config.num_updates)
+
+    return Trainer(config, env, policy, default_hyper, init, update, run, train)
+
+
+def make_train(config: TrainConfig):
+    """``train(key, hyper=None) -> (TrainState, Metrics)``, pure and jittable (see module docs)."""
+    return make_trainer(config).train

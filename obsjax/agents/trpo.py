@@ -1,0 +1,166 @@
+"""TRPO with hill-a stable-baselines semantics (the paper's Table 3 settings).
+
+One update, on a batch whose advantages A are standardised:
+
+    L(theta)  = mean_t[ exp(log pi_theta(a_t|o_t) - log pi_old(a_t|o_t)) A_t ] + entcoeff * mean_t H[pi_theta(.|o_t)]
+    g         = grad L(theta_old)
+    F v       = grad^2 mean_{t in every 5th sample} KL(pi_old || pi_theta) . v  +  cg_damping * v
+    s         = CG(F, g), 10 iterations from x0 = 0 (stopping once r.r < 1e-10)
+    full step = s / sqrt(0.5 s'Fs / max_kl)
+    line search: theta_old + 0.5^i full step, i = 0..9; the first try that is finite, has
+                 mean KL <= 1.5 max_kl over the whole batch and does not decrease L is taken;
+                 if none is, theta stays theta_old.
+
+The line search is a fixed-length evaluation of all tries followed by choosing the first
+acceptable one (no divergent ``while_loop``), so it vmaps over seeds. The value function is then
+fitted by Adam over shuffled minibatches of ``vf_minibatch`` (partial minibatch dropped) for
+``vf_iters`` epochs, to targets computed from the values before the update.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+from jax.flatten_util import ravel_pytree
+
+
+def conjugate_gradient(f_Ax, b: jax.Array, iters: int = 10, residual_tol: float = 1e-10) -> jax.Array:
+    """Solve F x = b by ``iters`` conjugate-gradient iterations from x0 = 0 (stable-baselines' ``cg``).
+
+    Iterations after r.r falls below ``residual_tol`` leave x unchanged, as the reference breaks.
+    """
+
+    def body(carry, _):
+        x, r, p, rdotr, done = carry
+        z = f_Ax(p)
+        v = rdotr / jnp.dot(p, z)
+        x_new, r_new = x + v * p, r - v * z
+        new_rdotr = jnp.dot(r_new, r_new)
+        p_new = r_new + (new_rdotr / rdotr) * p
+        keep = lambda old, new: jnp.where(done, old, new)  # noqa: E731
+        x, r, p, rdotr_next = keep(x, x_new), keep(r, r_new), keep(p, p_new), keep(rdotr, new_rdotr)
+        return (x, r, p, rdotr_next, done | (new_rdotr < residual_tol)), None
+
+    init = (jnp.zeros_like(b), b, b, jnp.dot(b, b), jnp.asarray(False))
+    (x, *_), _ = jax.lax.scan(body, init, None, length=iters)
+    return x
+
+
+def fisher_vector_product(mean_kl, theta: jax.Array, v: jax.Array, damping) -> jax.Array:
+    """F v + damping v, with F the Hessian at ``theta`` of ``mean_kl(theta) = mean KL(pi_old || pi_theta)``."""
+    return jax.jvp(jax.grad(mean_kl), (theta,), (v,))[1] + damping * v
+
+
+class LineSearchResult(NamedTuple):
+    theta: jax.Array
+    accepted: jax.Array  # a try was taken
+    tries: jax.Array  # index of the try taken (tries when none was)
+    kl: jax.Array  # mean KL of the step taken (0 when reverted)
+    improvement: jax.Array  # L(new) - L(old) (0 when reverted)
+
+
+def line_search(objective_and_kl, theta: jax.Array, fullstep: jax.Array, f0, max_kl, tries: int = 10, kl_tolerance: float = 1.5) -> LineSearchResult:
+    """Backtracking line search evaluating all ``tries`` steps 0.5^i * fullstep, taking the first acceptable."""
+    fracs = 0.5 ** jnp.arange(tries, dtype=theta.dtype)
+    candidates = theta[None, :] + fracs[:, None] * fullstep[None, :]
+    f, kl = jax.lax.map(objective_and_kl, candidates)
+    improvement = f - f0
+    ok = jnp.isfinite(f) & jnp.isfinite(kl) & (kl <= kl_tolerance * max_kl) & (improvement >= 0)
+    first = jnp.argmax(ok)
+    accepted = jnp.any(ok)
+    return LineSearchResult(
+        theta=jnp.where(accepted, candidates[first], theta),
+        accepted=accepted,
+        tries=jnp.where(accepted, first, tries),
+        kl=jnp.where(accepted, kl[first], 0.0),
+        improvement=jnp.where(accepted, improvement[first], 0.0),
+    )
+
+
+class TRPOStats(NamedTuple):
+    kl: jax.Array
+    entropy: jax.Array
+    value_loss: jax.Array
+    accepted: jax.Array
+    improvement: jax.Array
+
+
+def standardize(x: jax.Array) -> jax.Array:
+    """(x - mean) / std, as stable-baselines does (with 1e-8 added to std, so a constant batch gives 0, not NaN)."""
+    return (x - x.mean()) / (x.std() + 1e-8)
+
+
+def policy_step(policy, actor_params, batch, hp, *, cg_iters: int, fvp_subsample: int, tries: int):
+    """The TRPO policy update. Returns ``(new actor params, LineSearchResult, entropy)``."""
+    dist = policy.dist
+    theta0, unravel = ravel_pytree(actor_params)
+    adv = standardize(batch.advantages)
+
+    def dist_params(theta, obs):
+        return policy.actor(unravel(theta), (), obs)[1]
+
+    old = jax.lax.stop_gradient(dist_params(theta0, batch.obs))
+
+    def objective(theta):
+        p = dist_params(theta, batch.obs)
+        ratio = jnp.exp(dist.log_prob(p, batch.actions) - batch.log_prob)
+        return jnp.mean(ratio * adv) + hp.entcoeff * jnp.mean(dist.entropy(p)), p
+
+    def objective_and_kl(theta):
+        f, p = objective(theta)
+        return f, jnp.mean(dist.kl(old, p))
+
+    sub_obs = batch.obs[::fvp_subsample]
+    sub_old = jax.tree.map(lambda x: x[::fvp_subsample], old)
+
+    def mean_kl_sub(theta):
+        return jnp.mean(dist.kl(sub_old, dist_params(theta, sub_obs)))
+
+    (f0, p0), g = jax.value_and_grad(objective, has_aux=True)(theta0)
+
+    def fvp(v):
+        return fisher_vector_product(mean_kl_sub, theta0, v, hp.cg_damping)
+
+    stepdir = conjugate_gradient(fvp, g, cg_iters)
+    shs = 0.5 * jnp.dot(stepdir, fvp(stepdir))
+    fullstep = stepdir / jnp.sqrt(shs / hp.max_kl)
+    # stable-baselines skips the update on an all-zero gradient; a non-finite step is rejected too
+    usable = jnp.any(g != 0) & jnp.all(jnp.isfinite(fullstep))
+    fullstep = jnp.where(usable, fullstep, 0.0)
+    result = line_search(objective_and_kl, theta0, fullstep, f0, hp.max_kl, tries)
+    result = result._replace(accepted=result.accepted & usable, theta=jnp.where(usable, result.theta, theta0))
+    return unravel(result.theta), result, jnp.mean(dist.entropy(p0))
+
+
+def value_step(policy, critic_params, opt_state, batch, key, lr, *, epochs: int, minibatch: int):
+    """Fit V to ``batch.targets``: Adam (stable-baselines' MpiAdam settings) over shuffled minibatches."""
+    tx = optax.scale_by_adam(b1=0.9, b2=0.999, eps=1e-8)
+    size = batch.targets.shape[0]
+    num_mb = size // minibatch
+
+    def loss_fn(params, obs, target):
+        return jnp.mean((policy.critic(params, obs) - target) ** 2)
+
+    def epoch(carry, key):
+        params, opt_state = carry
+        idx = jax.random.permutation(key, size)[: num_mb * minibatch].reshape(num_mb, minibatch)
+
+        def mb(carry, i):
+            params, opt_state = carry
+            loss, grads = jax.value_and_grad(loss_fn)(params, batch.obs[i], batch.targets[i])
+            updates, opt_state = tx.update(grads, opt_state)
+            params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
+            return (params, opt_state), loss
+
+        (params, opt_state), losses = jax.lax.scan(mb, (params, opt_state), idx)
+        return (params, opt_state), losses.mean()
+
+    (critic_params, opt_state), losses = jax.lax.scan(epoch, (critic_params, opt_state), jax.random.split(key, epochs))
+    return critic_params, opt_state, losses[-1]
+
+
+def init_value_optimizer(critic_params):
+    return optax.scale_by_adam(b1=0.9, b2=0.999, eps=1e-8).init(critic_params)
