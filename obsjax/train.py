@@ -1,0 +1,299 @@
+"""``python -m obsjax.train``: train agents that choose, and pay for, their observations.
+
+Runs the pure ``train`` function of ``obsjax.agents`` in jitted chunks of updates, vmapped over
+seeds (and sharded over devices when there are several), and writes a run folder:
+
+    config.json      the fully resolved config (with the kappa and Q actually used)
+    metrics.csv      one row per update per seed
+    checkpoint.msgpack  the whole training state after the last finished chunk (atomic writes)
+    eval.json        the post-training evaluation (``--eval-episodes`` episodes per seed)
+
+``--resume RUN_DIR`` continues from the checkpoint and ends exactly where an uninterrupted run
+ends. Defaults are the paper's (TRPO, Table 3). Every config field is a flag; ``--config FILE``
+reads a JSON of fields first, and flags override it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import pathlib
+import sys
+import time
+import typing
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from obsjax import checkpoint
+from obsjax.agents.config import ALGOS, PRESETS, TrainConfig
+from obsjax.agents.trainer import Metrics, make_trainer
+from obsjax.envs import ENV_IDS
+from obsjax.evaluation import POLICY_MODES, make_evaluate, summarize
+from obsjax.observation import SCENARIOS
+
+CHOICES = {"env": ENV_IDS, "scenario": SCENARIOS, "algo": ALGOS}
+
+
+class TrainingDiverged(RuntimeError):
+    pass
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m obsjax.train",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("--out", help="run folder (default: runs/<time>_<env>_<scenario>_<algo>)")
+    parser.add_argument("--config", help="JSON file of config fields, applied before the flags")
+    parser.add_argument("--preset", choices=sorted(PRESETS), help="batch layout: " + "; ".join(f"{k}: {v}" for k, v in PRESETS.items()))
+    parser.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its checkpoint")
+    parser.add_argument("--eval-mode", choices=POLICY_MODES, default="stochastic", help="policy mode of the final evaluation")
+    hints = typing.get_type_hints(TrainConfig)
+    for f in dataclasses.fields(TrainConfig):
+        kw: dict[str, Any] = {"default": None, "help": f"{f.metadata['help']} (default: {f.default})"}
+        hint = hints[f.name]
+        if f.name in CHOICES:
+            kw["choices"] = CHOICES[f.name]
+        if hint is bool:
+            kw["type"] = lambda s: s.lower() in ("1", "true", "yes")
+            kw["metavar"] = "{true,false}"
+        elif f.name in ("Q", "hidden"):
+            kw["type"] = float if f.name == "Q" else int
+            kw["nargs"] = "+"
+        elif f.name == "kappa":
+            kw["type"] = float
+        else:
+            kw["type"] = type(f.default)
+        parser.add_argument(_flag(f.name), dest=f.name, **kw)
+    return parser
+
+
+def resolve_config(args: argparse.Namespace) -> TrainConfig:
+    config = TrainConfig.from_json(args.config) if args.config else TrainConfig()
+    if args.preset:
+        config = config.replace(**PRESETS[args.preset])
+    changes = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if getattr(args, f.name) is not None}
+    for key in ("Q", "hidden"):
+        if key in changes:
+            changes[key] = tuple(changes[key])
+    return config.replace(**changes).validate()
+
+
+def metrics_rows(metrics: Metrics, sensor_names, steps_per_s: float, wall_s: float) -> list[dict]:
+    m = jax.tree.map(np.asarray, metrics)  # leaves (seeds, updates, ...)
+    rows = []
+    seeds, updates = m.update.shape
+    for u in range(updates):
+        for s in range(seeds):
+            row = {
+                "seed": s,
+                "update": int(m.update[s, u]),
+                "env_steps": int(m.env_steps[s, u]),
+                "task_return": float(m.task_return[s, u]),
+                "shaped_return": float(m.shaped_return[s, u]),
+                "episode_length": float(m.episode_length[s, u]),
+                "episodes": int(m.episodes[s, u]),
+                "obs_fraction": float(m.obs_fraction[s, u]),
+                **{f"mean_beta_{n}": float(m.mean_beta[s, u, i]) for i, n in enumerate(sensor_names)},
+                "kl": float(m.kl[s, u]),
+                "entropy": float(m.entropy[s, u]),
+                "value_loss": float(m.value_loss[s, u]),
+                "accepted": int(m.accepted[s, u]),
+                "env_steps_per_s": steps_per_s,
+                "wall_s": wall_s,
+            }
+            rows.append(row)
+    return rows
+
+
+class MetricsWriter:
+    """Appends rows to metrics.csv; on resume drops rows past the checkpoint's update."""
+
+    def __init__(self, path: pathlib.Path, keep_until_update: int | None = None):
+        self.path = path
+        if keep_until_update is not None and path.exists():
+            with open(path, newline="") as f:
+                rows = [r for r in csv.DictReader(f) if int(r["update"]) <= keep_until_update]
+            self._rewrite(rows)
+
+    def _rewrite(self, rows):
+        tmp = self.path.with_suffix(".tmp")
+        with open(tmp, "w", newline="") as f:
+            if rows:
+                w = csv.DictWriter(f, fieldnames=list(rows[0]))
+                w.writeheader()
+                w.writerows(rows)
+        tmp.replace(self.path)
+
+    def append(self, rows):
+        new = not self.path.exists() or self.path.stat().st_size == 0
+        with open(self.path, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            if new:
+                w.writeheader()
+            w.writerows(rows)
+
+
+def _seed_keys(config: TrainConfig) -> jax.Array:
+    base = jax.random.PRNGKey(config.seed)
+    return jnp.stack([jax.random.fold_in(base, i) for i in range(config.seeds)])
+
+
+def _sharding(seeds: int):
+    """Shard the seed axis over local devices when there are several and they divide the seeds."""
+    devices = jax.local_devices()
+    if len(devices) < 2 or seeds % len(devices):
+        return None
+    mesh = jax.sharding.Mesh(np.array(devices), ("seeds",))
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
+
+
+def train_run(config: TrainConfig, out: pathlib.Path, resume: bool = False, eval_mode: str = "stochastic", log=print) -> dict:
+    """Train ``config`` into the run folder ``out``. Returns the evaluation summary."""
+    trainer = make_trainer(config)
+    env, hyper = trainer.env, trainer.hyper
+    sensor_names = list(env.sensors.names)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt_path = out / "checkpoint.msgpack"
+
+    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
+    state = init(_seed_keys(config), hyper)
+    sharding = _sharding(config.seeds)
+    if sharding is not None:
+        state = jax.device_put(state, sharding)
+    if resume:
+        state = checkpoint.load(ckpt_path, state)
+        if sharding is not None:
+            state = jax.device_put(state, sharding)
+        log(f"resumed {out} at update {int(np.asarray(state.update)[0])}/{config.num_updates}")
+    else:
+        resolved = {
+            **config.to_dict(),
+            "resolved": {
+                "kappa": float(hyper.env_params.kappa),
+                "Q": np.asarray(hyper.env_params.Q).tolist(),
+                "sensors": sensor_names,
+                "num_steps_per_env": config.num_steps,
+                "num_updates": config.num_updates,
+                "devices": [str(d) for d in jax.local_devices()],
+                "jax": jax.__version__,
+            },
+        }
+        (out / "config.json").write_text(json.dumps(resolved, indent=2))
+    done = int(np.asarray(state.update)[0])
+    writer = MetricsWriter(out / "metrics.csv", keep_until_update=done if resume else None)
+    if not resume and writer.path.exists():
+        writer.path.unlink()
+
+    run = jax.vmap(trainer.run, in_axes=(0, None, None))
+    compiled: dict[int, Any] = {}
+    batch = config.timesteps_per_batch * config.seeds
+    t_start = time.perf_counter()
+    while done < config.num_updates:
+        n = min(config.chunk_updates, config.num_updates - done)
+        if n not in compiled:
+            t0 = time.perf_counter()
+            compiled[n] = jax.jit(run, static_argnums=2).lower(state, hyper, n).compile()
+            log(f"compiled a chunk of {n} updates x {config.seeds} seed(s) in {time.perf_counter() - t0:.1f} s")
+        t0 = time.perf_counter()
+        new_state, metrics = compiled[n](state, hyper)
+        jax.block_until_ready(new_state)
+        dt = time.perf_counter() - t0
+        if not bool(np.all(np.asarray(metrics.params_finite))):
+            bad = np.flatnonzero(~np.asarray(metrics.params_finite).all(axis=1)).tolist()
+            raise TrainingDiverged(
+                f"parameters became non-finite (seeds {bad}) in updates {done + 1}-{done + n}; training stopped. "
+                f"The last good checkpoint ({ckpt_path}, update {done}) is intact."
+            )
+        state = new_state
+        done += n
+        writer.append(metrics_rows(metrics, sensor_names, batch * n / dt, time.perf_counter() - t_start))
+        checkpoint.save(ckpt_path, state)
+        m = jax.tree.map(np.asarray, metrics)
+        ret = np.nanmean(m.task_return[:, -1]) if np.isfinite(m.task_return[:, -1]).any() else float("nan")
+        log(
+            f"update {done:5d}/{config.num_updates} | {batch * n / dt:9,.0f} env-steps/s | "
+            f"task return {ret:9.2f} | obs fraction {m.obs_fraction[:, -1].mean():.3f} | "
+            f"mean beta [{' '.join(f'{b:.3f}' for b in m.mean_beta[:, -1].mean(0))}] | kl {m.kl[:, -1].mean():.2e}"
+        )
+    return evaluate_run(trainer, state, out, eval_mode, log)
+
+
+def evaluate_run(trainer, state, out: pathlib.Path, mode: str, log=print) -> dict:
+    config = trainer.config
+    evaluate = make_evaluate(trainer.env, trainer.policy, config.eval_episodes, mode)
+    per_seed = []
+    t0 = time.perf_counter()
+    for s in range(config.seeds):
+        actor = jax.tree.map(lambda x: x[s], state.params["actor"])
+        key = jax.random.fold_in(jax.random.PRNGKey(config.seed + 1_000_003), s)
+        stats = evaluate(actor, key, trainer.hyper.env_params)
+        per_seed.append(summarize(stats, list(trainer.env.sensors.names), mode, seed=s))
+    means = np.array([r["task_return_mean"] for r in per_seed])
+    result = {
+        "env": config.env,
+        "scenario": config.scenario,
+        "algo": config.algo,
+        "episodes": config.eval_episodes,
+        "policy_mode": mode,
+        "task_return_mean": float(means.mean()),
+        "task_return_std_over_seeds": float(means.std()),
+        "observation_fraction": float(np.mean([r["observation_fraction"] for r in per_seed])),
+        "seeds": per_seed,
+    }
+    (out / "eval.json").write_text(json.dumps(result, indent=2))
+    log(
+        f"evaluation ({config.eval_episodes} episodes x {config.seeds} seed(s), {mode}, {time.perf_counter() - t0:.1f} s): "
+        f"task return {result['task_return_mean']:.2f} +- {result['task_return_std_over_seeds']:.2f} over seeds, "
+        f"observation fraction {result['observation_fraction']:.3f}"
+    )
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.resume:
+            out = pathlib.Path(args.resume)
+            if not (out / "checkpoint.msgpack").exists() or not (out / "config.json").exists():
+                parser.error(f"--resume {out}: no config.json and checkpoint.msgpack there")
+            saved = json.loads((out / "config.json").read_text())
+            saved.pop("resolved", None)
+            config = TrainConfig.from_dict(saved).validate()
+            resume = True
+        else:
+            config = resolve_config(args)
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            out = pathlib.Path(args.out or f"runs/{stamp}_{config.env}_{config.scenario}_{config.algo}")
+            if (out / "checkpoint.msgpack").exists():
+                parser.error(f"--out {out} already holds a run; use --resume {out} or another --out")
+            resume = False
+    except ValueError as error:
+        parser.error(str(error))
+    print(f"run folder {out}: {config.env} / scenario {config.scenario} / {config.algo}, "
+          f"{config.seeds} seed(s) x {config.num_updates} updates of {config.timesteps_per_batch} env-steps "
+          f"({config.num_envs} envs x {config.num_steps} steps)", flush=True)
+    try:
+        train_run(config, out, resume=resume, eval_mode=args.eval_mode, log=lambda s: print(s, flush=True))
+    except TrainingDiverged as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"\ninterrupted; the last finished chunk is saved. Continue with: python -m obsjax.train --resume {out}", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
