@@ -1,0 +1,155 @@
+"""Layer 3: TRPO and GAE pieces against independent references."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.flatten_util import ravel_pytree
+
+from obsjax.agents import distributions as D
+from obsjax.agents.gae import gae
+from obsjax.agents.trpo import conjugate_gradient, fisher_vector_product, line_search
+
+jax.config.update("jax_enable_x64", False)
+
+
+def test_conjugate_gradient_solves_spd_system():
+    rng = np.random.default_rng(0)
+    M = rng.normal(size=(8, 8))
+    A = M @ M.T + 8 * np.eye(8)
+    b = rng.normal(size=8)
+    x = conjugate_gradient(lambda v: jnp.asarray(A, jnp.float32) @ v, jnp.asarray(b, jnp.float32), iters=10)
+    np.testing.assert_allclose(np.asarray(x), np.linalg.solve(A, b), rtol=1e-3, atol=1e-4)
+
+
+def test_conjugate_gradient_stops_at_residual_tolerance():
+    """Like the reference, it stops updating once r.r < tol: with A = I, one step solves it exactly."""
+    b = jnp.array([1.0, 2.0, 3.0])
+    x = conjugate_gradient(lambda v: v, b, iters=10)
+    np.testing.assert_array_equal(np.asarray(x), np.asarray(b))
+    assert np.all(np.isfinite(np.asarray(x)))
+
+
+def _tiny_policy():
+    """A tiny Gaussian-times-categorical policy: linear layers, 2-d obs."""
+    dist = D.ActionDist(D.diag_gaussian(1), D.categorical(3))
+    key = jax.random.PRNGKey(0)
+    params = {"w": jax.random.normal(key, (2, 4)) * 0.5, "b": jnp.zeros(4), "logstd": (jnp.array([0.1]), jnp.zeros(0))}
+
+    def dist_params(params, obs):
+        return dist.from_outputs(obs @ params["w"] + params["b"], params["logstd"])
+
+    return dist, params, dist_params
+
+
+def test_fisher_vector_product_equals_explicit_fisher():
+    dist, params, dist_params = _tiny_policy()
+    obs = jax.random.normal(jax.random.PRNGKey(1), (6, 2))
+    theta, unravel = ravel_pytree(params)
+    old = jax.lax.stop_gradient(dist_params(params, obs))
+
+    def mean_kl(th):
+        return jnp.mean(dist.kl(old, dist_params(unravel(th), obs)))
+
+    # the explicit Fisher of these exponential families: E_obs[J^T F_dist J], with F_dist the
+    # Fisher information of each part's natural outputs. Build it from the log-likelihood instead:
+    # F = E_{a ~ pi}[grad log pi grad log pi^T], estimated exactly by enumerating the categorical
+    # part and integrating the Gaussian by quadrature.
+    nodes, weights = np.polynomial.hermite_e.hermegauss(40)
+    F = np.zeros((theta.size, theta.size))
+    for i in range(obs.shape[0]):
+        p = jax.tree.map(lambda x: x[i], old)
+        mean, logstd = p[0]
+        probs = np.asarray(jax.nn.softmax(p[1]))
+        for node, w in zip(nodes, weights / weights.sum()):
+            a_c = mean + jnp.exp(logstd) * node
+            for k in range(3):
+                def logp(th, a_c=a_c, k=k, i=i):
+                    q = dist_params(unravel(th), obs[i])
+                    return dist.log_prob(q, (a_c, jnp.int32(k)))
+                g = np.asarray(jax.grad(logp)(theta), np.float64)
+                F += w * probs[k] * np.outer(g, g)
+    F /= obs.shape[0]
+    v = np.asarray(jax.random.normal(jax.random.PRNGKey(2), theta.shape), np.float64)
+    fvp = fisher_vector_product(mean_kl, theta, jnp.asarray(v, jnp.float32), 0.01)
+    np.testing.assert_allclose(np.asarray(fvp), F @ v + 0.01 * v, rtol=2e-3, atol=2e-4)
+
+
+def test_line_search_takes_first_acceptable_try():
+    theta = jnp.zeros(2)
+    fullstep = jnp.array([4.0, 0.0])
+
+    def f_and_kl(th):  # improves only for small steps; KL grows with the step
+        x = th[0]
+        return x * (2.0 - x), x**2 / 100
+
+    max_kl = 0.01
+    res = line_search(f_and_kl, theta, fullstep, 0.0, max_kl, tries=10)
+    # tries: x = 4 (kl .16, no), 2 (kl .04 > .015), 1 (kl .01 ok, improvement 1 >= 0) -> take x = 1
+    assert bool(res.accepted) and int(res.tries) == 2
+    np.testing.assert_allclose(np.asarray(res.theta), [1.0, 0.0])
+    assert float(res.kl) <= 1.5 * max_kl
+
+
+def test_line_search_reverts_when_nothing_is_acceptable():
+    theta = jnp.array([0.5, -1.0])
+    res = line_search(lambda th: (-jnp.sum(th**2) - 10.0, 0.0 * th[0]), theta, jnp.array([1.0, 1.0]), -1.25, 0.01)
+    assert not bool(res.accepted) and int(res.tries) == 10
+    np.testing.assert_array_equal(np.asarray(res.theta), np.asarray(theta))
+
+
+def test_line_search_rejects_non_finite_tries():
+    theta = jnp.zeros(1)
+    # the full step gives NaN, the half step is fine
+    res = line_search(lambda th: (jnp.where(th[0] > 0.75, jnp.nan, th[0]), 0.0 * th[0]), theta, jnp.ones(1), 0.0, 1.0)
+    assert bool(res.accepted) and int(res.tries) == 1
+
+
+def _gae_loop(r, v, nv, term, done, gamma, lam):
+    T = len(r)
+    adv = np.zeros(T)
+    last = 0.0
+    for t in reversed(range(T)):
+        delta = r[t] + gamma * (0.0 if term[t] else nv[t]) - v[t]
+        last = delta + gamma * lam * (0.0 if done[t] else last)
+        adv[t] = last
+    return adv, adv + v
+
+
+def test_gae_scan_equals_python_loop_with_truncation_and_termination():
+    rng = np.random.default_rng(0)
+    T = 50
+    r, v, nv = rng.normal(size=T), rng.normal(size=T), rng.normal(size=T)
+    term = np.zeros(T, bool)
+    trunc = np.zeros(T, bool)
+    term[[7, 30]] = True
+    trunc[[15, 44]] = True
+    done = term | trunc
+    adv, tgt = gae(*(jnp.asarray(x, jnp.float32) for x in (r, v, nv)), jnp.asarray(term), jnp.asarray(done), 0.98, 0.9)
+    ref_adv, ref_tgt = _gae_loop(r, v, nv, term, done, 0.98, 0.9)
+    np.testing.assert_allclose(np.asarray(adv), ref_adv, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(tgt), ref_tgt, rtol=1e-5, atol=1e-5)
+    # a truncated step bootstraps from the final observation's value; a terminated one does not
+    assert adv[15] == pytest.approx(r[15] + 0.98 * nv[15] - v[15], abs=1e-5)
+    assert adv[7] == pytest.approx(r[7] - v[7], abs=1e-5)
+
+
+@pytest.mark.parametrize(
+    "part, params, other",
+    [
+        (D.categorical(3), jnp.array([0.1, -0.5, 1.0]), jnp.array([0.3, 0.2, -1.0])),
+        (D.diag_gaussian(2), (jnp.array([0.1, -0.5]), jnp.array([0.2, -0.3])), (jnp.array([0.4, 0.1]), jnp.array([-0.1, 0.2]))),
+        (D.bernoulli((3,)), jnp.array([0.1, -2.0, 1.5]), jnp.array([0.5, 0.0, -1.0])),
+        (D.bernoulli(()), jnp.array(0.7), jnp.array(-0.4)),
+    ],
+)
+def test_distribution_parts_against_monte_carlo(part, params, other):
+    """Entropy and KL of each part match Monte Carlo estimates from its own sample and log_prob."""
+    keys = jax.random.split(jax.random.PRNGKey(0), 200_000)
+    xs = jax.vmap(lambda k: part.sample(k, params))(keys)
+    lp = jax.vmap(lambda x: part.log_prob(params, x))(xs)
+    lq = jax.vmap(lambda x: part.log_prob(other, x))(xs)
+    assert float(part.entropy(params)) == pytest.approx(float(-lp.mean()), abs=0.02)
+    assert float(part.kl(params, other)) == pytest.approx(float((lp - lq).mean()), abs=0.02)
