@@ -1,0 +1,183 @@
+"""Layers 5 and 6: the training entry point — smoke runs, determinism, resume, errors, devices, sweeps."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from obsjax import train as cli
+from obsjax.agents import TrainConfig, make_trainer
+
+TINY = [
+    "--env", "CartPole-v1", "--num-envs", "4", "--timesteps-per-batch", "64", "--vf-minibatch", "32",
+    "--ppo-minibatch", "32", "--eval-episodes", "8", "--chunk-updates", "2",
+]
+VOLATILE = {"env_steps_per_s", "wall_s"}
+
+
+def _rows(run: pathlib.Path):
+    with open(run / "metrics.csv") as f:
+        return [{k: v for k, v in r.items() if k not in VOLATILE} for r in csv.DictReader(f)]
+
+
+def test_smoke_run_writes_the_run_folder(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli.main([*TINY, "--scenario", "B", "--total-timesteps", "256", "--seeds", "2", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "env-steps/s" in printed and "obs fraction" in printed and "compiled" in printed
+    config = json.loads((out / "config.json").read_text())
+    assert config["scenario"] == "B" and config["resolved"]["kappa"] == pytest.approx(0.04)
+    rows = _rows(out)
+    assert len(rows) == 4 * 2  # updates x seeds
+    assert {"task_return", "shaped_return", "obs_fraction", "kl", "entropy", "value_loss", "mean_beta_theta"} <= set(rows[0])
+    result = json.loads((out / "eval.json").read_text())
+    assert result["episodes"] == 8 and len(result["seeds"]) == 2 and result["policy_mode"] == "stochastic"
+    assert (out / "checkpoint.msgpack").stat().st_size > 0
+    assert not list(out.glob(".*.tmp"))  # no temporary checkpoint left behind
+
+
+def test_help_lists_the_flags(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["--help"])
+    assert exit_info.value.code == 0
+    text = capsys.readouterr().out
+    for flag in ["--env", "--scenario", "--algo", "--total-timesteps", "--num-envs", "--seeds", "--kappa", "--out", "--config", "--resume", "--max-kl"]:
+        assert flag in text
+
+
+def test_same_seed_same_metrics_and_resume_continues_exactly(tmp_path):
+    args = [*TINY, "--scenario", "A", "--total-timesteps", "256"]
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert cli.main([*args, "--out", str(a)]) == 0
+
+    # Interrupt run b right after its first chunk's checkpoint, then resume it.
+    config = cli.resolve_config(cli.build_parser().parse_args(args))
+    calls = []
+
+    def log(line):
+        calls.append(line)
+        if line.startswith("update"):
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        cli.train_run(config, b, log=log)
+    assert len(_rows(b)) == 2 and not (b / "eval.json").exists()
+    assert cli.main(["--resume", str(b)]) == 0
+    assert _rows(a) == _rows(b)
+    assert (a / "checkpoint.msgpack").read_bytes() == (b / "checkpoint.msgpack").read_bytes()
+    ea, eb = json.loads((a / "eval.json").read_text()), json.loads((b / "eval.json").read_text())
+    assert ea["task_return_mean"] == eb["task_return_mean"]
+
+
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        (["--env", "Nope-v0"], "invalid choice"),
+        (["--scenario", "C"], "invalid choice"),
+        (["--algo", "sac"], "invalid choice"),
+        (["--total-timesteps", "0"], "total_timesteps must be >= 1"),
+        (["--timesteps-per-batch", "100", "--num-envs", "3"], "must be divisible by num_envs"),
+        (["--total-timesteps", "10"], "at least one batch"),
+        (["--kappa", "-1"], "kappa must be >= 0"),
+    ],
+)
+def test_bad_input_fails_before_anything_is_written(tmp_path, capsys, bad, message):
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main([*TINY, *bad, "--out", str(out)])
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_config_file_and_refusal_to_overwrite(tmp_path, capsys):
+    cfg = tmp_path / "cfg.json"
+    cfg.write_text(json.dumps({"env": "Pendulum-v0", "scenario": "none", "total_timesteps": 128, "num_envs": 2,
+                               "timesteps_per_batch": 64, "vf_minibatch": 32, "eval_episodes": 2}))
+    out = tmp_path / "run"
+    assert cli.main(["--config", str(cfg), "--out", str(out)]) == 0
+    assert json.loads((out / "config.json").read_text())["env"] == "Pendulum-v0"
+    with pytest.raises(SystemExit):
+        cli.main(["--config", str(cfg), "--out", str(out)])
+    assert "already holds a run" in capsys.readouterr().err
+
+
+def test_non_finite_parameters_stop_training_and_keep_the_last_checkpoint(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli.main([*TINY, "--algo", "ppo", "--scenario", "none", "--total-timesteps", "128", "--out", str(out)]) == 0
+    good = (out / "checkpoint.msgpack").read_bytes()
+    config = json.loads((out / "config.json").read_text())
+    config.update(total_timesteps=512, ppo_lr=1e38, max_grad_norm=1e38)  # an update that must overflow
+    (out / "config.json").write_text(json.dumps(config))
+    assert cli.main(["--resume", str(out)]) == 1
+    assert "non-finite" in capsys.readouterr().err
+    assert (out / "checkpoint.msgpack").read_bytes() == good
+
+
+def test_kappa_grid_times_seeds_in_one_compiled_call_equals_separate_runs():
+    config = TrainConfig(env="CartPole-v1", scenario="B", total_timesteps=128, num_envs=4,
+                         timesteps_per_batch=64, vf_minibatch=32)
+    trainer = make_trainer(config)
+    kappas = jnp.array([0.0, 0.5, 2.0])
+    keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
+    hyper = trainer.hyper
+
+    def one(key, kappa):
+        return trainer.train(key, hyper.replace(env_params=hyper.env_params.replace(kappa=kappa)))[1]
+
+    grid = jax.jit(jax.vmap(jax.vmap(one, in_axes=(0, None)), in_axes=(None, 0)))(keys, kappas)
+    assert grid.task_return.shape == (3, 2, 2)  # kappas x seeds x updates
+    single = jax.jit(one)
+    for i, kappa in enumerate(kappas):
+        for s in range(2):
+            m = single(keys[s], kappa)
+            np.testing.assert_allclose(np.asarray(grid.shaped_return[i, s]), np.asarray(m.shaped_return), rtol=1e-5, atol=1e-5)
+            np.testing.assert_allclose(np.asarray(grid.obs_fraction[i, s]), np.asarray(m.obs_fraction), rtol=1e-5)
+    # the cost really enters: more kappa, lower shaped return for the same behaviour early on
+    assert float(grid.shaped_return[0, 0, 0]) > float(grid.shaped_return[2, 0, 0])
+
+
+SHARD_SCRIPT = """
+import json, pathlib, sys
+import jax
+from obsjax import train as cli
+args = cli.build_parser().parse_args(sys.argv[2:])
+config = cli.resolve_config(args)
+out = pathlib.Path(sys.argv[1])
+cli.train_run(config, out, log=lambda s: None)
+print(json.dumps({"devices": len(jax.local_devices())}))
+"""
+
+
+def test_seeds_sharded_over_two_devices_equal_the_single_device_run(tmp_path):
+    args = [*TINY, "--scenario", "B", "--total-timesteps", "128", "--seeds", "2"]
+    outs = {}
+    for devices in (1, 2):
+        env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}", "JAX_PLATFORMS": "cpu"}
+        out = tmp_path / f"d{devices}"
+        log = tmp_path / f"d{devices}.log"
+        with open(log, "w") as f:  # files, not pipes: a child JAX process blocked on a pipe here
+            proc = subprocess.run([sys.executable, "-c", SHARD_SCRIPT, str(out), *args], env=env, stdout=f,
+                                  stderr=subprocess.STDOUT, cwd=pathlib.Path(__file__).resolve().parent.parent, timeout=300)
+        text = log.read_text()
+        assert proc.returncode == 0, text
+        assert json.loads(text.strip().splitlines()[-1])["devices"] == devices
+        outs[devices] = out
+    rows1, rows2 = _rows(outs[1]), _rows(outs[2])
+    assert len(rows1) == 4
+    # Each device compiles a batch-1 program where one device compiles batch 2, so the last bits of
+    # reductions can differ; CG on a Fisher damped by only 2.35e-5 amplifies them in the step (and
+    # so in its KL). Everything the rollouts produce must agree to float precision.
+    loose = {"kl": 0.05, "entropy": 1e-4, "value_loss": 1e-4}
+    for r1, r2 in zip(rows1, rows2):
+        for k in r1:
+            assert float(r1[k]) == pytest.approx(float(r2[k]), rel=loose.get(k, 1e-5), abs=1e-6), k
