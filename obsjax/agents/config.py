@@ -148,9 +148,17 @@ class TrainConfig:
 PRESETS: dict[str, dict[str, Any]] = {
     # The paper: 1024 env-steps per update from one environment.
     "paper": {"num_envs": 1, "timesteps_per_batch": 1024},
-    # Thousands of envs: 2048 x 16 = 32768 env-steps per update. Value/PPO minibatches grow with
-    # the batch so an update stays a few hundred optimiser steps.
-    "large-batch": {"num_envs": 2048, "timesteps_per_batch": 32768, "vf_minibatch": 4096, "ppo_minibatch": 4096},
+    # Thousands of envs (beyond the paper): 2048 x 16 = 32768 env-steps per update, 32 times the
+    # paper's. Minibatches grow with the batch, and the value function / PPO take fewer epochs
+    # (3 and 4), since each epoch already sees 32 times the data: an update is ~24 optimiser steps.
+    "large-batch": {
+        "num_envs": 2048,
+        "timesteps_per_batch": 32768,
+        "vf_minibatch": 4096,
+        "vf_iters": 3,
+        "ppo_minibatch": 4096,
+        "ppo_epochs": 4,
+    },
 }
 
 

@@ -53,14 +53,12 @@ def collect(policy, env, actor_params, runner: RunnerState, key, env_params, num
     num_envs = runner.obs.shape[0]
     step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
 
-    def body(runner: RunnerState, key):
-        k_act, k_env = jax.random.split(key)
+    def body(runner: RunnerState, keys):
+        k_act, k_env = keys[0], keys[1:]
         carry, dist_params = policy.actor(actor_params, runner.carry, runner.obs)
         action = policy.dist.sample(k_act, dist_params)
         log_prob = policy.dist.log_prob(dist_params, action)
-        obs, env_state, reward, term, trunc, info = step(
-            jax.random.split(k_env, num_envs), runner.env_state, policy.action_clip(action), env_params
-        )
+        obs, env_state, reward, term, trunc, info = step(k_env, runner.env_state, policy.action_clip(action), env_params)
         done = term | trunc
         task = runner.ep_task_return + info["task_reward"]
         shaped = runner.ep_shaped_return + reward
@@ -90,4 +88,7 @@ def collect(policy, env, actor_params, runner: RunnerState, key, env_params, num
         )
         return runner, out
 
-    return jax.lax.scan(body, runner, jax.random.split(key, num_steps))
+    # every key of the batch in one vectorised draw, outside the sequential loop: per step, one
+    # for the policy and one per environment
+    keys = jax.random.split(key, (num_steps, 1 + num_envs))
+    return jax.lax.scan(body, runner, keys)
