@@ -1,0 +1,131 @@
+"""Learning benchmark: the paper's Table 1 with the paper's TRPO settings, 5 seeds a cell.
+
+    python benchmarks/learning.py [--quick] [--out benchmarks/results/learning] [--seeds 5]
+
+Each cell (env x scenario) is a ``python -m obsjax.train`` run folder under ``--out``, trained with
+the Table 3 hyperparameters (1024-step batches from one env) and evaluated on 1000 episodes per
+seed. Reruns skip finished cells and resume unfinished ones. Writes ``learning.json`` and
+``learning.md``: per-seed task returns, mean +- std over seeds, the paper's number, the
+observation fraction (B) and mean beta per sensor (A), and the env-steps each seed needed to first
+reach the paper's return (window mean of the last 100 training episodes). ``--presets`` also runs
+the large-batch preset on CartPole for return against env-steps and wall-clock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
+
+from benchmarks.machine import describe  # noqa: E402
+from obsjax.agents import PRESETS, TrainConfig  # noqa: E402
+from obsjax.train import train_run  # noqa: E402
+
+PAPER = {  # Table 1 (and A.4 for the vertical-position Mountain Car)
+    ("MountainCarContinuous-v0", "none"): 94, ("MountainCarContinuous-v0", "A"): 94, ("MountainCarContinuous-v0", "B"): 94,
+    ("Pendulum-v0", "none"): -152, ("Pendulum-v0", "A"): -158, ("Pendulum-v0", "B"): -170,
+    ("CartPole-v1", "none"): 494, ("CartPole-v1", "A"): 482, ("CartPole-v1", "B"): 472,
+    ("MountainCarContinuousVertical-v0", "A"): 93,
+}
+BUDGET = {"CartPole-v1": 300_000, "Pendulum-v0": 1_000_000, "MountainCarContinuous-v0": 300_000,
+          "MountainCarContinuousVertical-v0": 300_000}
+
+
+def cell_dir(out: pathlib.Path, env: str, scenario: str, preset: str) -> pathlib.Path:
+    return out / f"{env}_{scenario}_{preset}"
+
+
+def run_cell(out, env, scenario, preset, seeds, budget, eval_episodes, log):
+    folder = cell_dir(out, env, scenario, preset)
+    if (folder / "eval.json").exists():
+        log(f"[skip] {folder.name}: finished")
+        return folder
+    config = TrainConfig(env=env, scenario=scenario, seeds=seeds, total_timesteps=budget,
+                         eval_episodes=eval_episodes, chunk_updates=25, **PRESETS[preset]).validate()
+    resume = (folder / "checkpoint.msgpack").exists()
+    log(f"[run] {folder.name}: {seeds} seeds x {budget:,} env-steps" + (" (resuming)" if resume else ""))
+    train_run(config, folder, resume=resume, log=lambda s: log("   " + s))
+    return folder
+
+
+def summarize_cell(folder: pathlib.Path, env: str, scenario: str) -> dict:
+    result = json.loads((folder / "eval.json").read_text())
+    with open(folder / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    target = PAPER.get((env, scenario))
+    needed = {}
+    for r in rows:
+        s = int(r["seed"])
+        if target is not None and s not in needed and float(r["task_return"]) >= target:
+            needed[s] = int(r["env_steps"])
+    per_seed = [s["task_return_mean"] for s in result["seeds"]]
+    wall = max(float(r["wall_s"]) for r in rows)
+    return {
+        "env": env, "scenario": scenario, "paper": target, "per_seed": per_seed,
+        "mean": float(np.mean(per_seed)), "std": float(np.std(per_seed)),
+        "at_least_paper": int(sum(v >= target for v in per_seed)) if target is not None else None,
+        "observation_fraction": result["observation_fraction"],
+        "mean_beta": {k: float(np.mean([s["mean_beta"][k] for s in result["seeds"]])) for k in result["seeds"][0]["mean_beta"]},
+        "env_steps_to_paper": [needed.get(s) for s in range(len(per_seed))],
+        "train_wall_s": wall,
+        "env_steps_per_seed": int(rows[-1]["env_steps"]),
+    }
+
+
+def markdown(summary: list[dict], machine: dict) -> str:
+    lines = [
+        f"Machine: {machine['cpu']}, {machine['cores']} cores, JAX {machine['jax']}. TRPO, Table 3 settings, 1024-step batches; "
+        "task return over 1000 evaluation episodes per seed (stochastic policy), mean +- std over seeds.",
+        "",
+        "| env | scenario | ours | paper | seeds >= paper | per seed | obs fraction | mean beta | env-steps to paper (per seed) | train wall s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for c in summary:
+        beta = ", ".join(f"{k} {v:.2f}" for k, v in c["mean_beta"].items()) if c["scenario"] == "A" else "-"
+        frac = f"{c['observation_fraction']:.2f}" if c["scenario"] != "A" else "1"
+        steps = ", ".join("-" if v is None else f"{v // 1000}k" for v in c["env_steps_to_paper"])
+        lines.append(
+            f"| {c['env']} | {c['scenario']} | {c['mean']:.1f} +- {c['std']:.1f} | {c['paper']} | "
+            f"{c['at_least_paper']}/{len(c['per_seed'])} | {', '.join(f'{v:.0f}' for v in c['per_seed'])} | {frac} | {beta} | {steps} | {c['train_wall_s']:.0f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="tiny budgets: a smoke run")
+    parser.add_argument("--out", default="benchmarks/results/learning")
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--cells", nargs="*", help="env:scenario pairs (default: all of Table 1 and A.4)")
+    parser.add_argument("--presets", action="store_true", help="also CartPole none with the large-batch preset")
+    args = parser.parse_args(argv)
+    out = pathlib.Path(args.out)
+    cells = [tuple(c.split(":")) for c in args.cells] if args.cells else list(PAPER)
+    log = lambda s: print(s, flush=True)  # noqa: E731
+    machine = describe()
+    summary = []
+    t0 = time.time()
+    jobs = [(env, sc, "paper") for env, sc in cells]
+    if args.presets:
+        jobs.append(("CartPole-v1", "none", "large-batch"))
+    for env, scenario, preset in jobs:
+        budget = 2048 if args.quick else BUDGET[env]
+        if preset == "large-batch":
+            budget = 32768 * (2 if args.quick else 40)
+        folder = run_cell(out, env, scenario, preset, args.seeds, budget, 10 if args.quick else 1000, log)
+        summary.append({**summarize_cell(folder, env, scenario), "preset": preset})
+        (out / "learning.json").write_text(json.dumps({"machine": machine, "cells": summary}, indent=2))
+        (out / "learning.md").write_text(markdown(summary, machine))
+    log(markdown(summary, machine))
+    log(f"total {time.time() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
