@@ -1,0 +1,140 @@
+"""Training throughput of TRPO and PPO: env-steps/s, compile time apart, and distance from the matmul limit.
+
+    python benchmarks/train_speed.py [--quick]
+
+Configurations: the paper's 1024-step batch from one env (1 seed, and 16 seeds vmapped in one
+call) and the large-batch preset (2048 envs x 16 steps, 1 seed). Each runs a compiled chunk of
+updates after a warm-up. FLOPs are counted from the network shapes (``flops_per_env_step``; XLA's
+cost analysis counts a loop body once), and the machine's limit comes from jitted matmuls
+measured in the same run. Goals (issue 3), on this 2-core CPU: at the
+paper's batch TRPO >= 50k env-steps/s for one seed and >= 300k with 16 seeds; >= 200k at a large
+batch. Reference: sb3-contrib TRPO with these settings trains at 1.3k-3.3k env-steps/s here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
+
+from benchmarks.machine import describe  # noqa: E402
+from obsjax.agents import PRESETS, TrainConfig, make_trainer  # noqa: E402
+
+
+def matmul_gflops() -> dict:
+    out = {}
+    for m, k, n in [(16384, 64, 64), (2048, 2048, 2048)]:
+        a = jax.random.normal(jax.random.PRNGKey(0), (m, k))
+        b = jax.random.normal(jax.random.PRNGKey(1), (k, n))
+        f = jax.jit(lambda a, b: jnp.tanh(a @ b))
+        jax.block_until_ready(f(a, b))
+        reps = 50 if m * k * n < 1e9 else 5
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            jax.block_until_ready(f(a, b))
+        out[f"{m}x{k}@{k}x{n}"] = 2 * m * k * n * reps / (time.perf_counter() - t0) / 1e9
+    return out
+
+
+def flops_per_env_step(config: TrainConfig, trainer) -> float:
+    """Matmul FLOPs of one env-step of training, counted from the networks' shapes.
+
+    f = 2 * sum(fan_in * fan_out) per sample per forward pass; a backward pass costs 2f and a
+    Hessian-vector product about 4f. Per env-step (one sample of the batch):
+      rollout: actor f_a; values of obs and final obs: 2 f_c;
+      TRPO: old policy f_a, gradient 3 f_a, CG (cg_iters + 1) HVPs on 1/fvp_subsample of the batch
+            4 f_a each, line search ``linesearch_tries`` f_a, value fitting vf_iters * 3 f_c;
+      PPO: ppo_epochs * 3 (f_a + f_c).
+    """
+    obs_dim = int(trainer.env.observation_space(trainer.hyper.env_params).shape[0])
+    dims = [obs_dim, *config.hidden]
+
+    def f(out_dim):
+        layers = [*dims, out_dim]
+        return 2.0 * sum(a * b for a, b in zip(layers[:-1], layers[1:]))
+
+    f_a, f_c = f(max(trainer.policy.dist.num_outputs, 1)), f(1)
+    total = f_a + 2 * f_c
+    if config.algo == "trpo":
+        total += f_a + 3 * f_a + (config.cg_iters + 1) * 4 * f_a / config.fvp_subsample
+        total += config.linesearch_tries * f_a + config.vf_iters * 3 * f_c
+    else:
+        total += config.ppo_epochs * 3 * (f_a + f_c)
+    return total
+
+
+def measure(env: str, algo: str, layout: str, seeds: int, updates: int) -> dict:
+    config = TrainConfig(env=env, scenario="A", algo=algo, seeds=seeds, total_timesteps=10**9, **PRESETS[layout])
+    trainer = make_trainer(config)
+    keys = jax.random.split(jax.random.PRNGKey(0), seeds)
+    state = jax.jit(jax.vmap(trainer.init))(keys)
+    run = jax.jit(jax.vmap(trainer.run, in_axes=(0, None, None)), static_argnums=2)
+    t0 = time.perf_counter()
+    compiled = run.lower(state, None, updates).compile()
+    compile_s = time.perf_counter() - t0
+    state, _ = jax.block_until_ready(compiled(state, None))  # warm-up
+    t0 = time.perf_counter()
+    jax.block_until_ready(compiled(state, None))
+    run_s = time.perf_counter() - t0
+    steps = config.timesteps_per_batch * updates * seeds
+    flops = flops_per_env_step(config, trainer) * steps
+    return {
+        "env": env, "algo": algo, "layout": layout, "seeds": seeds, "updates": updates,
+        "compile_s": compile_s, "run_s": run_s, "env_steps_per_s": steps / run_s,
+        "flops_per_env_step": flops / steps, "achieved_gflops": flops / run_s / 1e9,
+    }
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--out", default="benchmarks/results")
+    args = parser.parse_args(argv)
+    machine = describe()
+    print(machine, flush=True)
+    limit = matmul_gflops()
+    print("matmul GFLOP/s:", {k: round(v, 1) for k, v in limit.items()}, flush=True)
+    envs = ["CartPole-v1"] if args.quick else ["CartPole-v1", "Pendulum-v0", "MountainCarContinuous-v0"]
+    rows = []
+    for env in envs:
+        for algo in ("trpo", "ppo"):
+            for layout, seeds, updates in [("paper", 1, 20), ("paper", 16, 5), ("large-batch", 1, 3)]:
+                if args.quick:
+                    updates = 2
+                r = measure(env, algo, layout, seeds, updates)
+                r["fraction_of_matmul_limit"] = r["achieved_gflops"] / limit["16384x64@64x64"]
+                rows.append(r)
+                print(
+                    f"{env:26s} {algo:4s} {layout:11s} seeds={seeds:2d}: {r['env_steps_per_s']:10,.0f} env-steps/s "
+                    f"(compile {r['compile_s']:.1f} s; {r['flops_per_env_step'] / 1e3:.0f} kFLOP/step, "
+                    f"{r['achieved_gflops']:.1f} GFLOP/s = {r['fraction_of_matmul_limit']:.0%} of the 16384x64 matmul rate)",
+                    flush=True,
+                )
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "train_speed.json").write_text(json.dumps({"machine": machine, "matmul_gflops": limit, "rows": rows}, indent=2))
+    lines = [
+        f"Machine: {machine['cpu']}, {machine['cores']} cores, JAX {machine['jax']}; matmul limit "
+        + ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in limit.items()) + ".",
+        "",
+        "| env | algo | batch | seeds | env-steps/s | compile s | kFLOP/env-step | GFLOP/s | of matmul rate |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['env']} | {r['algo']} | {r['layout']} | {r['seeds']} | {r['env_steps_per_s']:,.0f} | {r['compile_s']:.1f} | "
+            f"{r['flops_per_env_step'] / 1e3:.0f} | {r['achieved_gflops']:.1f} | {r['fraction_of_matmul_limit']:.0%} |"
+        )
+    (out / "train_speed.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
