@@ -98,6 +98,41 @@ def markdown(summary: list[dict], machine: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def plot_presets(out: pathlib.Path, figure: pathlib.Path, env: str = "CartPole-v1", scenario: str = "none") -> None:
+    """Task return against env-steps and against wall-clock, paper batch vs large batch (mean over seeds)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
+    for preset, color in [("paper", "C0"), ("large-batch", "C1")]:
+        folder = cell_dir(out, env, scenario, preset)
+        if not (folder / "metrics.csv").exists():
+            continue
+        with open(folder / "metrics.csv") as f:
+            rows = list(csv.DictReader(f))
+        updates = sorted({int(r["update"]) for r in rows})
+        by_update = {u: [float(r["task_return"]) for r in rows if int(r["update"]) == u] for u in updates}
+        steps = [next(int(r["env_steps"]) for r in rows if int(r["update"]) == u) for u in updates]
+        wall = [max(float(r["wall_s"]) for r in rows if int(r["update"]) == u) for u in updates]
+        mean = [np.nanmean(by_update[u]) if np.isfinite(by_update[u]).any() else np.nan for u in updates]
+        seeds = len(by_update[updates[0]])
+        label = f"{preset} ({'1 env x 1024' if preset == 'paper' else '2048 envs x 16'} steps/update, {seeds} seeds)"
+        axes[0].plot(steps, mean, color=color, label=label)
+        axes[1].plot(wall, mean, color=color, label=label)
+    axes[0].set_xlabel("env-steps per seed")
+    axes[1].set_xlabel("wall-clock seconds (all seeds trained together)")
+    for ax in axes:
+        ax.set_ylabel("task return (last 100 episodes)")
+        ax.grid(alpha=0.3)
+    axes[1].legend(loc="lower right", fontsize=8)
+    fig.suptitle(f"{env}, scenario {scenario}: TRPO (Table 3) with the paper's batch and a large batch")
+    figure.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(figure, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="tiny budgets: a smoke run")
@@ -123,6 +158,8 @@ def main(argv=None):
         summary.append({**summarize_cell(folder, env, scenario), "preset": preset})
         (out / "learning.json").write_text(json.dumps({"machine": machine, "cells": summary}, indent=2))
         (out / "learning.md").write_text(markdown(summary, machine))
+    if args.presets:
+        plot_presets(out, out / "presets.png")
     log(markdown(summary, machine))
     log(f"total {time.time() - t0:.0f} s")
 

@@ -27,6 +27,8 @@ def test_learns_to_read_the_sign(algo):
     m = _train(env, algo, 40)
     assert m.task_return[0] < 7.0  # random: 5
     assert m.task_return[-1] > 9.0  # optimal: 10
+    if algo == "trpo":  # every accepted step respects the trust region's tolerance
+        assert m.accepted.mean() > 0.5 and np.all(m.kl[m.accepted] <= 1.5 * FAST["max_kl"])
 
 
 @pytest.mark.parametrize("algo", ["trpo", "ppo"])
