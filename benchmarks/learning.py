@@ -140,6 +140,7 @@ def main(argv=None):
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--cells", nargs="*", help="env:scenario pairs (default: all of Table 1 and A.4)")
     parser.add_argument("--presets", action="store_true", help="also CartPole none with the large-batch preset")
+    parser.add_argument("--total-timesteps", type=int, help="env-steps per seed for every cell (default: per env, BUDGET)")
     args = parser.parse_args(argv)
     out = pathlib.Path(args.out)
     cells = [tuple(c.split(":")) for c in args.cells] if args.cells else list(PAPER)
@@ -151,7 +152,7 @@ def main(argv=None):
     if args.presets:
         jobs.append(("CartPole-v1", "none", "large-batch"))
     for env, scenario, preset in jobs:
-        budget = 2048 if args.quick else BUDGET[env]
+        budget = 2048 if args.quick else (args.total_timesteps or BUDGET[env])
         if preset == "large-batch":
             budget = 32768 * (2 if args.quick else 40)
         folder = run_cell(out, env, scenario, preset, args.seeds, budget, 10 if args.quick else 1000, log)

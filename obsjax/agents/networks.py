@@ -1,6 +1,6 @@
 """MLPs as in stable-baselines' ``MlpPolicy``: tanh hidden layers, orthogonal init.
 
-Hidden layers use orthogonal weights with scale sqrt(2) and zero biases; the policy's output layer
+Hidden layers use orthogonal weights (``orthogonal`` below) with scale sqrt(2) and zero biases; the policy's output layer
 uses scale 0.01 and the value's scale 1, as stable-baselines' ``linear(..., init_scale)`` does.
 """
 
@@ -14,6 +14,34 @@ import jax.numpy as jnp
 import numpy as np
 
 
+def orthogonal(scale: float = 1.0):
+    """Orthogonal initialisation (Haar-distributed, like ``flax.linen.initializers.orthogonal``).
+
+    Built by Gram-Schmidt (twice, for stability) from plain matrix products rather than a LAPACK
+    QR: under ``jax.vmap`` over seeds a batched QR runs through jaxlib's CPU ``ParallelBatchMap``,
+    which was seen to deadlock on this 2-core machine (both pool threads waiting on each other).
+    Gram-Schmidt's R has a positive diagonal, so Q has the same distribution as a sign-corrected QR.
+    """
+
+    def init(key, shape, dtype=jnp.float32):
+        n_rows, n_cols = int(np.prod(shape[:-1])), shape[-1]
+        m, n = max(n_rows, n_cols), min(n_rows, n_cols)
+        a = jax.random.normal(key, (m, n), jnp.float32)
+
+        def column(j, q):
+            v = a[:, j]
+            for _ in range(2):  # unfilled columns of q are zero, so q q^T v projects on the filled ones
+                v = v - q @ (q.T @ v)
+            return q.at[:, j].set(v / jnp.linalg.norm(v))
+
+        q = jax.lax.fori_loop(0, n, column, jnp.zeros((m, n), jnp.float32))
+        if n_rows < n_cols:
+            q = q.T
+        return (scale * q).reshape(shape).astype(dtype)
+
+    return init
+
+
 class MLP(nn.Module):
     hidden: Sequence[int]
     out_dim: int
@@ -22,6 +50,6 @@ class MLP(nn.Module):
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         for h in self.hidden:
-            x = nn.Dense(h, kernel_init=nn.initializers.orthogonal(np.sqrt(2.0)), bias_init=nn.initializers.zeros)(x)
+            x = nn.Dense(h, kernel_init=orthogonal(np.sqrt(2.0)), bias_init=nn.initializers.zeros)(x)
             x = jnp.tanh(x)
-        return nn.Dense(self.out_dim, kernel_init=nn.initializers.orthogonal(self.out_scale), bias_init=nn.initializers.zeros)(x)
+        return nn.Dense(self.out_dim, kernel_init=orthogonal(self.out_scale), bias_init=nn.initializers.zeros)(x)
