@@ -165,7 +165,7 @@ def test_seeds_sharded_over_two_devices_equal_the_single_device_run(tmp_path):
         env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}", "JAX_PLATFORMS": "cpu"}
         out = tmp_path / f"d{devices}"
         log = tmp_path / f"d{devices}.log"
-        with open(log, "w") as f:  # files, not pipes: a child JAX process blocked on a pipe here
+        with open(log, "w") as f:
             proc = subprocess.run([sys.executable, "-c", SHARD_SCRIPT, str(out), *args], env=env, stdout=f,
                                   stderr=subprocess.STDOUT, cwd=pathlib.Path(__file__).resolve().parent.parent, timeout=300)
         text = log.read_text()
