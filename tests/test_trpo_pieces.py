@@ -16,12 +16,13 @@ jax.config.update("jax_enable_x64", False)
 
 
 def test_conjugate_gradient_solves_spd_system():
+    """10 CG iterations solve a 10x10 SPD system with condition number 100 (steepest descent would not)."""
     rng = np.random.default_rng(0)
-    M = rng.normal(size=(8, 8))
-    A = M @ M.T + 8 * np.eye(8)
-    b = rng.normal(size=8)
+    Q, _ = np.linalg.qr(rng.normal(size=(10, 10)))
+    A = Q @ np.diag(np.logspace(0, 2, 10)) @ Q.T
+    b = rng.normal(size=10)
     x = conjugate_gradient(lambda v: jnp.asarray(A, jnp.float32) @ v, jnp.asarray(b, jnp.float32), iters=10)
-    np.testing.assert_allclose(np.asarray(x), np.linalg.solve(A, b), rtol=1e-3, atol=1e-4)
+    np.testing.assert_allclose(np.asarray(x), np.linalg.solve(A, b), rtol=1e-3, atol=1e-3)
 
 
 def test_conjugate_gradient_stops_at_residual_tolerance():
@@ -102,8 +103,11 @@ def test_line_search_reverts_when_nothing_is_acceptable():
 
 def test_line_search_rejects_non_finite_tries():
     theta = jnp.zeros(1)
-    # the full step gives NaN, the half step is fine
-    res = line_search(lambda th: (jnp.where(th[0] > 0.75, jnp.nan, th[0]), 0.0 * th[0]), theta, jnp.ones(1), 0.0, 1.0)
+    # the full step's objective is +inf (an "improvement" that must not be taken), the half step is fine
+    res = line_search(lambda th: (jnp.where(th[0] > 0.75, jnp.inf, th[0]), 0.0 * th[0]), theta, jnp.ones(1), 0.0, 1.0)
+    assert bool(res.accepted) and int(res.tries) == 1
+    # and a NaN KL is rejected too
+    res = line_search(lambda th: (th[0], jnp.where(th[0] > 0.75, jnp.nan, 0.0)), theta, jnp.ones(1), 0.0, 1.0)
     assert bool(res.accepted) and int(res.tries) == 1
 
 
