@@ -124,26 +124,39 @@ def test_non_finite_parameters_stop_training_and_keep_the_last_checkpoint(tmp_pa
 
 
 def test_kappa_grid_times_seeds_in_one_compiled_call_equals_separate_runs():
-    config = TrainConfig(env="CartPole-v1", scenario="B", total_timesteps=128, num_envs=4,
-                         timesteps_per_batch=64, vf_minibatch=32)
+    """A 3-kappa x 2-seed grid in one compiled call gives each lane its own separate run.
+
+    Pendulum in Scenario A keeps every sample continuous in the parameters: a batch-6 program and a
+    batch-1 program round differently in the last bits, and with discrete actions such a bit can
+    flip a sampled action and legitimately change a run; here it can only move numbers slightly.
+    """
+    # cg_damping 0.1, not the paper's 2.35e-5: with almost no damping CG amplifies the last-bit
+    # differences between differently batched programs into visibly different steps
+    config = TrainConfig(env="Pendulum-v0", scenario="A", total_timesteps=192, num_envs=4,
+                         timesteps_per_batch=64, vf_minibatch=32, cg_damping=0.1)
     trainer = make_trainer(config)
-    kappas = jnp.array([0.0, 0.5, 2.0])
+    kappas = jnp.array([0.0, 1.0, 20.0])
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
     hyper = trainer.hyper
 
     def one(key, kappa):
-        return trainer.train(key, hyper.replace(env_params=hyper.env_params.replace(kappa=kappa)))[1]
+        state, metrics = trainer.train(key, hyper.replace(env_params=hyper.env_params.replace(kappa=kappa)))
+        return state.params["actor"], metrics
 
-    grid = jax.jit(jax.vmap(jax.vmap(one, in_axes=(0, None)), in_axes=(None, 0)))(keys, kappas)
-    assert grid.task_return.shape == (3, 2, 2)  # kappas x seeds x updates
+    grid_actor, grid = jax.jit(jax.vmap(jax.vmap(one, in_axes=(0, None)), in_axes=(None, 0)))(keys, kappas)
+    assert grid.value_loss.shape == (3, 2, 3)  # kappas x seeds x updates
     single = jax.jit(one)
     for i, kappa in enumerate(kappas):
         for s in range(2):
-            m = single(keys[s], kappa)
-            np.testing.assert_allclose(np.asarray(grid.shaped_return[i, s]), np.asarray(m.shaped_return), rtol=1e-5, atol=1e-5)
-            np.testing.assert_allclose(np.asarray(grid.obs_fraction[i, s]), np.asarray(m.obs_fraction), rtol=1e-5)
-    # the cost really enters: more kappa, lower shaped return for the same behaviour early on
-    assert float(grid.shaped_return[0, 0, 0]) > float(grid.shaped_return[2, 0, 0])
+            actor, m = single(keys[s], kappa)
+            for name in ("value_loss", "entropy", "mean_beta"):
+                np.testing.assert_allclose(np.asarray(getattr(grid, name)[i, s]), np.asarray(getattr(m, name)), rtol=1e-3, atol=1e-6)
+            for a, b in zip(jax.tree.leaves(grid_actor), jax.tree.leaves(actor)):
+                np.testing.assert_allclose(np.asarray(a[i, s]), np.asarray(b), rtol=0, atol=2e-5)
+    spread = max(float(jnp.abs(a[0, 0] - a[2, 0]).max()) for a in jax.tree.leaves(grid_actor))
+    assert spread > 100 * 2e-5  # the kappas move the parameters far more than the tolerance
+    # the cost really enters: kappa rewards inaccuracy, so the value targets (and losses) differ
+    assert not np.allclose(np.asarray(grid.value_loss[0, 0]), np.asarray(grid.value_loss[2, 0]))
 
 
 SHARD_SCRIPT = """
@@ -159,7 +172,8 @@ print(json.dumps({"devices": len(jax.local_devices())}))
 
 
 def test_seeds_sharded_over_two_devices_equal_the_single_device_run(tmp_path):
-    args = [*TINY, "--scenario", "B", "--total-timesteps", "128", "--seeds", "2"]
+    # Pendulum in Scenario A: all samples continuous in the parameters (see the kappa-grid test)
+    args = [*TINY, "--env", "Pendulum-v0", "--scenario", "A", "--total-timesteps", "128", "--seeds", "2", "--cg-damping", "0.1"]
     outs = {}
     for devices in (1, 2):
         env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}", "JAX_PLATFORMS": "cpu"}
@@ -174,10 +188,8 @@ def test_seeds_sharded_over_two_devices_equal_the_single_device_run(tmp_path):
         outs[devices] = out
     rows1, rows2 = _rows(outs[1]), _rows(outs[2])
     assert len(rows1) == 4
-    # Each device compiles a batch-1 program where one device compiles batch 2, so the last bits of
-    # reductions can differ; CG on a Fisher damped by only 2.35e-5 amplifies them in the step (and
-    # so in its KL). Everything the rollouts produce must agree to float precision.
-    loose = {"kl": 0.05, "entropy": 1e-4, "value_loss": 1e-4}
+    # Each device compiles a batch-1 program where one device compiles batch 2, so the last bits can
+    # differ (damping 0.1 keeps CG from amplifying them, as in the kappa-grid test).
     for r1, r2 in zip(rows1, rows2):
         for k in r1:
-            assert float(r1[k]) == pytest.approx(float(r2[k]), rel=loose.get(k, 1e-5), abs=1e-6), k
+            assert float(r1[k]) == pytest.approx(float(r2[k]), rel=1e-4, abs=1e-6, nan_ok=True), k
