@@ -81,18 +81,18 @@ def summarize_cell(folder: pathlib.Path, env: str, scenario: str) -> dict:
 
 def markdown(summary: list[dict], machine: dict) -> str:
     lines = [
-        f"Machine: {machine['cpu']}, {machine['cores']} cores, JAX {machine['jax']}. TRPO, Table 3 settings, 1024-step batches; "
+        f"Machine: {machine['cpu']}, {machine['cores']} cores, JAX {machine['jax']}. TRPO, Table 3 settings; "
         "task return over 1000 evaluation episodes per seed (stochastic policy), mean +- std over seeds.",
         "",
-        "| env | scenario | ours | paper | seeds >= paper | per seed | obs fraction | mean beta | env-steps to paper (per seed) | train wall s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| env | scenario | batch | env-steps/seed | ours | paper | seeds >= paper | per seed | obs fraction | mean beta | env-steps to paper (per seed) | train wall s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in summary:
         beta = ", ".join(f"{k} {v:.2f}" for k, v in c["mean_beta"].items()) if c["scenario"] == "A" else "-"
         frac = f"{c['observation_fraction']:.2f}" if c["scenario"] != "A" else "1"
         steps = ", ".join("-" if v is None else f"{v // 1000}k" for v in c["env_steps_to_paper"])
         lines.append(
-            f"| {c['env']} | {c['scenario']} | {c['mean']:.1f} +- {c['std']:.1f} | {c['paper']} | "
+            f"| {c['env']} | {c['scenario']} | {c.get('preset', 'paper')} | {c['env_steps_per_seed'] // 1000}k | {c['mean']:.1f} +- {c['std']:.1f} | {c['paper']} | "
             f"{c['at_least_paper']}/{len(c['per_seed'])} | {', '.join(f'{v:.0f}' for v in c['per_seed'])} | {frac} | {beta} | {steps} | {c['train_wall_s']:.0f} |"
         )
     return "\n".join(lines) + "\n"

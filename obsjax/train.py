@@ -89,11 +89,13 @@ def resolve_config(args: argparse.Namespace) -> TrainConfig:
     return config.replace(**changes).validate()
 
 
-def metrics_rows(metrics: Metrics, sensor_names, steps_per_s: float, wall_s: float) -> list[dict]:
+def metrics_rows(metrics: Metrics, sensor_names, steps_per_s: float, chunk_start_s: float, chunk_s: float) -> list[dict]:
+    """Rows of metrics.csv for one chunk; ``wall_s`` is interpolated over the chunk's updates."""
     m = jax.tree.map(np.asarray, metrics)  # leaves (seeds, updates, ...)
     rows = []
     seeds, updates = m.update.shape
     for u in range(updates):
+        wall_s = chunk_start_s + chunk_s * (u + 1) / updates
         for s in range(seeds):
             row = {
                 "seed": s,
@@ -206,6 +208,7 @@ def train_run(config: TrainConfig, out: pathlib.Path, resume: bool = False, eval
             compiled[n] = jax.jit(run, static_argnums=2).lower(state, hyper, n).compile()
             log(f"compiled a chunk of {n} updates x {config.seeds} seed(s) in {time.perf_counter() - t0:.1f} s")
         t0 = time.perf_counter()
+        chunk_start = t0 - t_start
         new_state, metrics = compiled[n](state, hyper)
         jax.block_until_ready(new_state)
         dt = time.perf_counter() - t0
@@ -217,7 +220,7 @@ def train_run(config: TrainConfig, out: pathlib.Path, resume: bool = False, eval
             )
         state = new_state
         done += n
-        writer.append(metrics_rows(metrics, sensor_names, batch * n / dt, time.perf_counter() - t_start))
+        writer.append(metrics_rows(metrics, sensor_names, batch * n / dt, chunk_start, dt))
         checkpoint.save(ckpt_path, state)
         m = jax.tree.map(np.asarray, metrics)
         ret = np.nanmean(m.task_return[:, -1]) if np.isfinite(m.task_return[:, -1]).any() else float("nan")
