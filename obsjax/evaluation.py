@@ -11,13 +11,26 @@ part's mode (Gaussian mean, most likely category or bit). The default is ``stoch
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from obsjax import binning
+from obsjax.binning import BinSpec
+
 POLICY_MODES = ("stochastic", "deterministic")
+
+
+class StepRecord(NamedTuple):
+    """Per-step arrays (T, E, ...), returned with ``record=True`` (for tests and close analysis)."""
+
+    observed: jax.Array  # sensor readings the agent decided on
+    true: jax.Array  # true sensor readings at that moment
+    beta: jax.Array
+    skipped: jax.Array
+    alive: jax.Array
 
 
 class EpisodeStats(NamedTuple):
@@ -28,8 +41,28 @@ class EpisodeStats(NamedTuple):
     beta_sum: jax.Array  # (E, n) sum of applied beta per sensor
 
 
-def make_evaluate(env, policy, num_episodes: int, mode: str = "stochastic", max_steps: int | None = None):
-    """A jitted ``evaluate(actor_params, key, env_params) -> EpisodeStats`` over ``num_episodes`` episodes."""
+class Evaluation(NamedTuple):
+    stats: EpisodeStats
+    observed_bins: Any  # binning.Bins by the readings the agent saw, or None
+    true_bins: Any  # binning.Bins by the true readings, or None
+    record: Any  # StepRecord, or None
+
+
+def make_evaluate(
+    env,
+    policy,
+    num_episodes: int,
+    mode: str = "stochastic",
+    max_steps: int | None = None,
+    bins: BinSpec | None = None,
+    record: bool = False,
+):
+    """A jitted ``evaluate(actor_params, key, env_params)`` over ``num_episodes`` episodes.
+
+    Returns ``EpisodeStats``, or an ``Evaluation`` when ``bins`` (a ``binning.BinSpec`` over the
+    sensor readings) or ``record`` is given: binned beta and skip statistics by observed and by
+    true readings, accumulated inside the scan, and optionally every step's arrays.
+    """
     if mode not in POLICY_MODES:
         raise ValueError(f"unknown policy mode {mode!r}; valid: {', '.join(POLICY_MODES)}")
     if num_episodes < 1:
@@ -43,16 +76,21 @@ def make_evaluate(env, policy, num_episodes: int, mode: str = "stochastic", max_
         obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_reset, num_episodes), env_params)
         n = env.n
         zeros = jnp.zeros(num_episodes)
+        read = env.sensors.read
+        empty = binning.zeros(bins, n) if bins is not None else None
         init = (
             state,
             obs,
             policy.initial_carry(num_episodes),
             jnp.ones(num_episodes, bool),
             EpisodeStats(zeros, zeros, zeros, jnp.zeros((num_episodes, n)), jnp.zeros((num_episodes, n))),
+            obs,  # the true observation now (the first one is exact)
+            (empty, empty),
         )
 
         def body(carry, key):
-            state, obs, pcarry, alive, acc = carry
+            state, obs, pcarry, alive, acc, true_obs, (b_obs, b_true) = carry
+            x_obs, x_true = read(obs), read(true_obs)
             k_act, k_env = jax.random.split(key)
             pcarry, dist_params = policy.actor(actor_params, pcarry, obs)
             if mode == "deterministic":
@@ -71,10 +109,18 @@ def make_evaluate(env, policy, num_episodes: int, mode: str = "stochastic", max_
                 sampled=acc.sampled + a[:, None] * info["sampled"],
                 beta_sum=acc.beta_sum + a[:, None] * info["beta"],
             )
-            return (state, obs, pcarry, alive & ~(term | trunc), acc), None
+            skipped = 1.0 - info["sampled"].astype(jnp.float32)
+            if bins is not None:
+                b_obs = binning.accumulate(b_obs, bins, x_obs, info["beta"], skipped, a)
+                b_true = binning.accumulate(b_true, bins, x_true, info["beta"], skipped, a)
+            rec = StepRecord(x_obs, x_true, info["beta"], skipped, alive) if record else None
+            carry = (state, obs, pcarry, alive & ~(term | trunc), acc, info["true_obs"], (b_obs, b_true))
+            return carry, rec
 
-        (_, _, _, _, acc), _ = jax.lax.scan(body, init, jax.random.split(k_run, horizon))
-        return acc
+        (_, _, _, _, acc, _, (b_obs, b_true)), rec = jax.lax.scan(body, init, jax.random.split(k_run, horizon))
+        if bins is None and not record:
+            return acc
+        return Evaluation(acc, b_obs, b_true, rec)
 
     return jax.jit(evaluate)
 

@@ -10,7 +10,9 @@ A ``Sensors`` object says:
 - ``obs_index``: for each observation component, the sensor it comes from (used when sensors
   are held or skipped one by one);
 - ``perturb(obs, delta)``: the observation when sensor i reads off by ``delta[i]``. It must
-  return ``obs`` exactly when ``delta`` is 0.
+  return ``obs`` exactly when ``delta`` is 0;
+- ``read(obs)``: the sensor readings behind an observation (n,), the variables the paper's plots
+  are drawn over (Pendulum: the angle and the angular velocity).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ class Sensors(NamedTuple):
     names: tuple[str, ...]
     obs_index: tuple[int, ...]
     perturb: Callable[[jax.Array, jax.Array], jax.Array]
+    read: Callable[[jax.Array], jax.Array] = lambda obs: obs
 
     @property
     def n(self) -> int:
@@ -51,4 +54,7 @@ def pendulum_angle() -> Sensors:
         cd, sd = jnp.cos(delta[0]), jnp.sin(delta[0])
         return jnp.stack([c * cd - s * sd, s * cd + c * sd, w + delta[1]]).astype(obs.dtype)
 
-    return Sensors(("theta", "theta_dot"), (0, 0, 1), perturb)
+    def read(obs):
+        return jnp.stack([jnp.arctan2(obs[..., 1], obs[..., 0]), obs[..., 2]], axis=-1)
+
+    return Sensors(("theta", "theta_dot"), (0, 0, 1), perturb, read)
