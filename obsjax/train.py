@@ -7,6 +7,7 @@ seeds (and sharded over devices when there are several), and writes a run folder
     metrics.csv      one row per update per seed
     checkpoint.msgpack  the whole training state after the last finished chunk (atomic writes)
     eval.json        the post-training evaluation (``--eval-episodes`` episodes per seed)
+    bins.npz         its binned beta / skip statistics (``python -m obsjax.plot RUN_DIR`` draws them)
 
 ``--resume RUN_DIR`` continues from the checkpoint and ends exactly where an uninterrupted run
 ends. Defaults are the paper's (TRPO, Table 3). Every config field is a flag; ``--config FILE``
@@ -33,7 +34,7 @@ from obsjax import checkpoint
 from obsjax.agents.config import ALGOS, PRESETS, TrainConfig
 from obsjax.agents.trainer import Metrics, make_trainer
 from obsjax.envs import ENV_IDS
-from obsjax.evaluation import POLICY_MODES, make_evaluate, summarize
+from obsjax.evaluation import POLICY_MODES
 from obsjax.observation import SCENARIOS
 
 CHOICES = {"env": ENV_IDS, "scenario": SCENARIOS, "algo": ALGOS}
@@ -160,6 +161,24 @@ def _sharding(seeds: int):
     return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
 
 
+def read_run_config(run_dir: pathlib.Path) -> TrainConfig:
+    """The validated config of a run folder (its config.json, without the resolved extras)."""
+    saved = json.loads((run_dir / "config.json").read_text())
+    saved.pop("resolved", None)
+    return TrainConfig.from_dict(saved).validate()
+
+
+def load_run(run_dir: str | pathlib.Path):
+    """``(config, trainer, state)`` of a run folder, the state restored from its checkpoint."""
+    run_dir = pathlib.Path(run_dir)
+    if not (run_dir / "checkpoint.msgpack").exists() or not (run_dir / "config.json").exists():
+        raise FileNotFoundError(f"{run_dir}: no config.json and checkpoint.msgpack there (not a run folder)")
+    config = read_run_config(run_dir)
+    trainer = make_trainer(config)
+    template = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(_seed_keys(config), trainer.hyper)
+    return config, trainer, checkpoint.load(run_dir / "checkpoint.msgpack", template)
+
+
 def train_run(config: TrainConfig, out: pathlib.Path, resume: bool = False, eval_mode: str = "stochastic", log=print) -> dict:
     """Train ``config`` into the run folder ``out``. Returns the evaluation summary."""
     trainer = make_trainer(config)
@@ -229,38 +248,9 @@ def train_run(config: TrainConfig, out: pathlib.Path, resume: bool = False, eval
             f"task return {ret:9.2f} | obs fraction {m.obs_fraction[:, -1].mean():.3f} | "
             f"mean beta [{' '.join(f'{b:.3f}' for b in m.mean_beta[:, -1].mean(0))}] | kl {m.kl[:, -1].mean():.2e}"
         )
-    return evaluate_run(trainer, state, out, eval_mode, log)
+    from obsjax.evaluate import evaluate_run
 
-
-def evaluate_run(trainer, state, out: pathlib.Path, mode: str, log=print) -> dict:
-    config = trainer.config
-    evaluate = make_evaluate(trainer.env, trainer.policy, config.eval_episodes, mode)
-    per_seed = []
-    t0 = time.perf_counter()
-    for s in range(config.seeds):
-        actor = jax.tree.map(lambda x: x[s], state.params["actor"])
-        key = jax.random.fold_in(jax.random.PRNGKey(config.seed + 1_000_003), s)
-        stats = evaluate(actor, key, trainer.hyper.env_params)
-        per_seed.append(summarize(stats, list(trainer.env.sensors.names), mode, seed=s))
-    means = np.array([r["task_return_mean"] for r in per_seed])
-    result = {
-        "env": config.env,
-        "scenario": config.scenario,
-        "algo": config.algo,
-        "episodes": config.eval_episodes,
-        "policy_mode": mode,
-        "task_return_mean": float(means.mean()),
-        "task_return_std_over_seeds": float(means.std()),
-        "observation_fraction": float(np.mean([r["observation_fraction"] for r in per_seed])),
-        "seeds": per_seed,
-    }
-    (out / "eval.json").write_text(json.dumps(result, indent=2))
-    log(
-        f"evaluation ({config.eval_episodes} episodes x {config.seeds} seed(s), {mode}, {time.perf_counter() - t0:.1f} s): "
-        f"task return {result['task_return_mean']:.2f} +- {result['task_return_std_over_seeds']:.2f} over seeds, "
-        f"observation fraction {result['observation_fraction']:.3f}"
-    )
-    return result
+    return evaluate_run(trainer, state, out, eval_mode, log=log)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -271,9 +261,7 @@ def main(argv: list[str] | None = None) -> int:
             out = pathlib.Path(args.resume)
             if not (out / "checkpoint.msgpack").exists() or not (out / "config.json").exists():
                 parser.error(f"--resume {out}: no config.json and checkpoint.msgpack there")
-            saved = json.loads((out / "config.json").read_text())
-            saved.pop("resolved", None)
-            config = TrainConfig.from_dict(saved).validate()
+            config = read_run_config(out)
             resume = True
         else:
             config = resolve_config(args)
