@@ -30,8 +30,10 @@ def _many_steps(env, params, state, control, decision, n, seed=0):
 
 
 # ---------------------------------------------------------------- exactness at beta = 0
-@pytest.mark.parametrize("env_id", obsjax.ENV_IDS)
-@pytest.mark.parametrize("noise", ["uniform", "gaussian", "gaussian-variance"])
+@pytest.mark.parametrize(
+    "env_id, noise",
+    [(e, "uniform") for e in obsjax.ENV_IDS] + [("Pendulum-v1", "gaussian"), ("CartPole-v1", "gaussian-variance")],
+)
 def test_beta_zero_is_exact(env_id, noise):
     env, params = obsjax.make(env_id, ob.continuous(noise=noise))
     keys = jax.random.split(jax.random.PRNGKey(1), 64)

@@ -174,18 +174,18 @@ print(json.dumps({"devices": len(jax.local_devices())}))
 def test_seeds_sharded_over_two_devices_equal_the_single_device_run(tmp_path):
     # Pendulum in Scenario A: all samples continuous in the parameters (see the kappa-grid test)
     args = [*TINY, "--env", "Pendulum-v0", "--scenario", "A", "--total-timesteps", "128", "--seeds", "2", "--cg-damping", "0.1"]
-    outs = {}
-    for devices in (1, 2):
-        env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}", "JAX_PLATFORMS": "cpu"}
-        out = tmp_path / f"d{devices}"
-        log = tmp_path / f"d{devices}.log"
-        with open(log, "w") as f:
-            proc = subprocess.run([sys.executable, "-c", SHARD_SCRIPT, str(out), *args], env=env, stdout=f,
-                                  stderr=subprocess.STDOUT, cwd=pathlib.Path(__file__).resolve().parent.parent, timeout=300)
-        text = log.read_text()
-        assert proc.returncode == 0, text
-        assert json.loads(text.strip().splitlines()[-1])["devices"] == devices
-        outs[devices] = out
+    outs = {1: tmp_path / "d1", 2: tmp_path / "d2"}
+    assert len(jax.local_devices()) == 1  # this process: the single-device run
+    cli.train_run(cli.resolve_config(cli.build_parser().parse_args(args)), outs[1], log=lambda s: None)
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
+    log = tmp_path / "d2.log"
+    with open(log, "w") as f:
+        proc = subprocess.run([sys.executable, "-c", SHARD_SCRIPT, str(outs[2]), *args], env=env, stdout=f,
+                              stderr=subprocess.STDOUT, cwd=pathlib.Path(__file__).resolve().parent.parent, timeout=300)
+    text = log.read_text()
+    assert proc.returncode == 0, text
+    assert json.loads(text.strip().splitlines()[-1])["devices"] == 2
+    assert len(json.loads((outs[2] / "config.json").read_text())["resolved"]["devices"]) == 2
     rows1, rows2 = _rows(outs[1]), _rows(outs[2])
     assert len(rows1) == 4
     # Each device compiles a batch-1 program where one device compiles batch 2, so the last bits can

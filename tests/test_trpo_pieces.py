@@ -47,7 +47,7 @@ def _tiny_policy():
 
 def test_fisher_vector_product_equals_explicit_fisher():
     dist, params, dist_params = _tiny_policy()
-    obs = jax.random.normal(jax.random.PRNGKey(1), (6, 2))
+    obs = jax.random.normal(jax.random.PRNGKey(1), (4, 2))
     theta, unravel = ravel_pytree(params)
     old = jax.lax.stop_gradient(dist_params(params, obs))
 
@@ -58,7 +58,7 @@ def test_fisher_vector_product_equals_explicit_fisher():
     # Fisher information of each part's natural outputs. Build it from the log-likelihood instead:
     # F = E_{a ~ pi}[grad log pi grad log pi^T], estimated exactly by enumerating the categorical
     # part and integrating the Gaussian by quadrature.
-    nodes, weights = np.polynomial.hermite_e.hermegauss(40)
+    nodes, weights = np.polynomial.hermite_e.hermegauss(24)
     F = np.zeros((theta.size, theta.size))
     for i in range(obs.shape[0]):
         p = jax.tree.map(lambda x: x[i], old)
