@@ -70,9 +70,11 @@ def evaluate_run(trainer, state, out: pathlib.Path, mode: str = "stochastic", ep
     meta = {"env": config.env, "scenario": config.scenario, "sensors": names, "policy_mode": mode, "episodes": episodes,
             "edges": [spec.edges(i).tolist() for i in range(spec.n)], "pairs": [list(p) for p in spec.pairs]}
     np.savez_compressed(out / "bins.npz", meta=np.array(json.dumps(meta)), **arrays)
+    spread = (f"+- {summary['task_return_std_over_seeds']:.2f} over seeds" if config.seeds > 1
+              else f"(std {per_seed[0]['task_return_std']:.2f} over episodes)")
     log(
         f"evaluation ({episodes} episodes x {config.seeds} seed(s), {mode}, {time.perf_counter() - t0:.1f} s): "
-        f"task return {summary['task_return_mean']:.2f} +- {summary['task_return_std_over_seeds']:.2f} over seeds, "
+        f"task return {summary['task_return_mean']:.2f} {spread}, "
         f"observation fraction {summary['observation_fraction']:.3f}"
     )
     return summary

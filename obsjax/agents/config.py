@@ -28,8 +28,8 @@ def _f(default, help: str, **kw):
 
 @dataclass(frozen=True)
 class TrainConfig:
-    env: str = _f("MountainCarContinuous-v0", "environment id")
-    scenario: str = _f("A", "observation scenario")
+    env: str = _f("CartPole-v1", "environment id")
+    scenario: str = _f("B", "observation scenario")
     algo: str = _f("trpo", "training algorithm")
     total_timesteps: int = _f(1_000_000, "env-steps per seed (rounded down to whole batches)")
     num_envs: int = _f(1, "parallel environments per seed (the paper: 1)")
