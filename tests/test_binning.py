@@ -78,3 +78,25 @@ def test_bad_bin_spec():
         binning.make_spec([(1.0, 0.0)])
     with pytest.raises(ValueError, match="num_bins"):
         binning.make_spec([(0.0, 1.0)], num_bins=0)
+
+
+@pytest.mark.parametrize("env_id, scenario", [("CartPole-v1", "component-skip"), ("MountainCarContinuous-v0", "A")])
+def test_eval_summary_is_consistent_with_the_recorded_steps(env_id, scenario):
+    """observation_fraction = fresh readings / (steps x sensors), mean beta and lengths likewise."""
+    from obsjax.evaluation import summarize
+
+    env, params = obsjax.make(env_id, scenario)
+    policy = make_policy(env, params)
+    actor = policy.init(jax.random.PRNGKey(3))["actor"]
+    out = make_evaluate(env, policy, 10, record=True, max_steps=80)(actor, jax.random.PRNGKey(4), params)
+    rec = jax.tree.map(np.asarray, out.record)
+    alive = rec.alive.astype(np.float64)  # (T, E)
+    steps = alive.sum()
+    summary = summarize(out.stats, env.sensors.names, "stochastic", seed=0)
+    fresh = (alive[..., None] * (1 - rec.skipped)).sum()
+    assert summary["observation_fraction"] == pytest.approx(fresh / (steps * env.n), rel=1e-5)
+    for j, name in enumerate(env.sensors.names):
+        assert summary["mean_beta"][name] == pytest.approx((alive * rec.beta[..., j]).sum() / steps, rel=1e-4, abs=1e-6)
+    assert summary["episode_length_mean"] == pytest.approx(alive.sum(0).mean(), rel=1e-6)
+    if scenario == "A":
+        assert summary["observation_fraction"] == 1.0
