@@ -103,7 +103,8 @@ def plot_run(run_dir: str | pathlib.Path, seed: int = 0) -> list[pathlib.Path]:
     written = []
     for basis in BASES:
         means = {k: data[f"{basis}_{k}"][seed] for k in ("beta1", "skip1", "beta2", "skip2")}
-        title = f"{env}, scenario {scenario}, seed {seed}\nbinned by {basis} {'observation' if basis == 'observed' else 'state'}"
+        by = "what the agent observed" if basis == "observed" else "the true state"
+        title = f"{env}, scenario {scenario}, seed {seed}\nbinned by {by}"
         for kind, fig in (("1d", plot_1d(means, edges, names, scenario, title)),
                           ("2d", plot_2d(means, edges, names, pairs, scenario, title))):
             target = out / f"{basis}_{kind}.png"
