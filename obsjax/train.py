@@ -161,6 +161,12 @@ def _sharding(seeds: int):
     return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
 
 
+def _initial_states(trainer):
+    """Every seed's freshly initialised training state (also the template a checkpoint loads into)."""
+    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
+    return init(_seed_keys(trainer.config), trainer.hyper)
+
+
 def read_run_config(run_dir: pathlib.Path) -> TrainConfig:
     """The validated config of a run folder (its config.json, without the resolved extras)."""
     saved = json.loads((run_dir / "config.json").read_text())
@@ -175,8 +181,7 @@ def load_run(run_dir: str | pathlib.Path):
         raise FileNotFoundError(f"{run_dir}: no config.json and checkpoint.msgpack there (not a run folder)")
     config = read_run_config(run_dir)
     trainer = make_trainer(config)
-    template = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(_seed_keys(config), trainer.hyper)
-    return config, trainer, checkpoint.load(run_dir / "checkpoint.msgpack", template)
+    return config, trainer, checkpoint.load(run_dir / "checkpoint.msgpack", _initial_states(trainer))
 
 
 def train_run(config: TrainConfig, out: pathlib.Path, resume: bool = False, eval_mode: str = "stochastic", log=print) -> dict:
@@ -187,15 +192,13 @@ def train_run(config: TrainConfig, out: pathlib.Path, resume: bool = False, eval
     out.mkdir(parents=True, exist_ok=True)
     ckpt_path = out / "checkpoint.msgpack"
 
-    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
-    state = init(_seed_keys(config), hyper)
+    state = _initial_states(trainer)
+    if resume:
+        state = checkpoint.load(ckpt_path, state)
     sharding = _sharding(config.seeds)
     if sharding is not None:
         state = jax.device_put(state, sharding)
     if resume:
-        state = checkpoint.load(ckpt_path, state)
-        if sharding is not None:
-            state = jax.device_put(state, sharding)
         log(f"resumed {out} at update {int(np.asarray(state.update)[0])}/{config.num_updates}")
     else:
         resolved = {
