@@ -1,27 +1,3 @@
-"""What machine a number came from: CPU model, cores, JAX version and backend."""
+"""What machine a number came from (kept here for the benchmark scripts; lives in ``obsjax.machine``)."""
 
-from __future__ import annotations
-
-import os
-import platform
-
-
-def describe() -> dict[str, str | int]:
-    import jax
-
-    model = platform.processor() or "unknown CPU"
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    model = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return {
-        "cpu": model,
-        "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 0,
-        "jax": jax.__version__,
-        "backend": jax.default_backend(),
-        "devices": str(jax.devices()),
-    }
+from obsjax.machine import describe, summary  # noqa: F401

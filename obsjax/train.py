@@ -71,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
         elif f.name in ("Q", "hidden"):
             kw["type"] = float if f.name == "Q" else int
             kw["nargs"] = "+"
-        elif f.name == "kappa":
+        elif f.name in ("kappa", "schedule"):
             kw["type"] = float
         else:
             kw["type"] = type(f.default)

@@ -38,6 +38,9 @@ class TrainConfig:
     seed: int = _f(0, "base seed; seed i uses fold_in(PRNGKey(seed), i)")
     kappa: float | None = _f(None, "observation cost weight (default: the paper's Table 2 value)")
     Q: tuple[float, ...] | None = _f(None, "noise scale per sensor (default: the paper's, A.2)")
+    schedule: float | None = _f(
+        None, "fixed schedules only: skip probability (random-skip), period k (periodic), beta (fixed-beta)"
+    )
     noise: str = _f("uniform", "Scenario A noise model: uniform (the paper) or gaussian")
     hidden: tuple[int, ...] = _f((64, 64), "hidden layer sizes of the actor and of the critic")
     gamma: float = _f(0.98, "discount factor (Table 3: 0.98)")
@@ -120,6 +123,10 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.kappa is not None and self.kappa < 0:
             raise ValueError(f"kappa must be >= 0, got {self.kappa}")
+        if self.schedule is not None:
+            from obsjax.observation.scenarios import get_scenario
+
+            get_scenario(self.scenario, self.schedule)  # raises on a non-schedule scenario or a bad value
         return self
 
     def replace(self, **changes: Any) -> TrainConfig:

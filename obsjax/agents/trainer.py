@@ -87,6 +87,10 @@ def make_env(config: TrainConfig):
     scenario: Any = config.scenario
     if config.scenario == "A":
         scenario = sc.continuous(noise=config.noise)
+    elif config.scenario == "fixed-beta":
+        scenario = sc.fixed_beta(0.5 if config.schedule is None else config.schedule, noise=config.noise)
+    elif config.schedule is not None:
+        scenario = sc.get_scenario(config.scenario, config.schedule)
     overrides = {}
     if config.kappa is not None:
         overrides["kappa"] = config.kappa

@@ -5,13 +5,18 @@ from obsjax.observation.costs import CostModel, additive, awgn_power, inaccuracy
 from obsjax.observation.noise import NoiseModel, gaussian, uniform
 from obsjax.observation.presets import PRESETS, Preset
 from obsjax.observation.scenarios import (
+    LEARNED,
     SCENARIOS,
+    SCHEDULES,
     Acquisition,
     Scenario,
     component_skip,
     continuous,
+    fixed_beta,
     levels,
     none,
+    periodic,
+    random_skip,
     skip,
 )
 from obsjax.observation.sensors import Sensors, identity, pendulum_angle
@@ -19,8 +24,10 @@ from obsjax.observation.spaces import MultiBinary
 from obsjax.observation.wrapper import CostlyObservation, ObsParams, ObsState
 
 __all__ = [
+    "LEARNED",
     "PRESETS",
     "SCENARIOS",
+    "SCHEDULES",
     "Acquisition",
     "CostModel",
     "CostlyObservation",
@@ -35,6 +42,7 @@ __all__ = [
     "awgn_power",
     "component_skip",
     "continuous",
+    "fixed_beta",
     "costs",
     "gaussian",
     "identity",
@@ -43,6 +51,8 @@ __all__ = [
     "noise",
     "none",
     "pendulum_angle",
+    "periodic",
+    "random_skip",
     "scenarios",
     "sensors",
     "skip",

@@ -49,10 +49,11 @@ class Preset:
         return (np.asarray(self.q_fraction) * (hi - lo)).astype(np.float32)
 
     def kappa(self, scenario: str) -> float:
-        """The paper's cost weight for ``scenario``: kappa_A for A, kappa_B for the skip-type scenarios."""
+        """The paper's cost weight for ``scenario``: kappa_A for A (and the fixed-beta baseline),
+        kappa_B for the skip-type scenarios."""
         if scenario == "none":
             return 0.0
-        return self.kappa_A if scenario == "A" else self.kappa_B
+        return self.kappa_A if scenario in ("A", "fixed-beta") else self.kappa_B
 
 
 _TWELVE_DEG = 12 * 2 * math.pi / 360

@@ -20,7 +20,14 @@ name               decision                        cost c
 ``B``              skip bit (int, 1 = skip)        kappa if a sample is taken (A.2: r + kappa g)
 ``levels``         level index k (int)             kappa * weight_k
 ``component-skip`` skip bit per sensor (int, (n,)) kappa * mean_i(taken_i)
+``random-skip``    none: skips with probability p   kappa if a sample is taken
+``periodic``       none: samples every k-th step    kappa if a sample is taken
+``fixed-beta``     none: beta fixed for all sensors as A
 =================  ==============================  =============================================
+
+The last three are fixed schedules, not decisions: the baselines that show what learning to
+observe buys. Their setting (p, k or beta) is the traced param ``schedule``, so a grid of them
+vmaps like kappa does.
 
 The skip convention follows the paper's decision variable beta in {0, 1}, where 1 means no
 sample. Scenario B is the two-level case ``levels(betas=(beta_F, inf), weights=(1, 0))``.
@@ -55,15 +62,20 @@ class Scenario(NamedTuple):
     decision_space: Callable[[int], gspaces.Space]
     decision_shape: Callable[[int], tuple[int, ...]]
     decision_dtype: Any
-    # (key, decision, obs, held_obs, params, sensors) -> Acquisition
+    # (key, decision, obs, held_obs, params, sensors, t) -> Acquisition; t: the env's step count
+    # in the episode after this step (1 on the first step), for schedules that depend on it
     acquire: Callable[..., Acquisition]
-    # extra params this scenario reads, as NumPy arrays: {"level_beta": ..., "level_weight": ...}
+    # extra params this scenario reads, as NumPy arrays: {"level_beta": ..., "level_weight": ...,
+    # "schedule": ...}
     param_defaults: dict[str, np.ndarray]
     # whether ``acquire`` draws random numbers; if not, the wrapper spends no key split on it
     uses_key: bool = True
 
 
-SCENARIOS = ("none", "A", "B", "levels", "component-skip")
+LEARNED = ("none", "A", "B", "levels", "component-skip")
+# Fixed observation schedules: the agent makes no decision; the baselines of ``python -m obsjax.sweep``
+SCHEDULES = ("random-skip", "periodic", "fixed-beta")
+SCENARIOS = LEARNED + SCHEDULES
 
 
 def _check_beta(name: str, value: float) -> float:
@@ -87,7 +99,7 @@ def _fixed_accuracy(beta_f: float, noise: NoiseModel):
 def none() -> Scenario:
     """The original task: the exact observation every step, at no cost, and no decision."""
 
-    def acquire(key, decision, obs, held, params, sensors):
+    def acquire(key, decision, obs, held, params, sensors, t):
         n = sensors.n
         return Acquisition(obs, jnp.zeros(n), jnp.ones(n, bool), jnp.zeros((), jnp.float32))
 
@@ -111,7 +123,7 @@ def continuous(
     if lo > hi:
         raise ValueError(f"beta_bounds must have low <= high, got {tuple(beta_bounds)}")
 
-    def acquire(key, decision, obs, held, params, sensors):
+    def acquire(key, decision, obs, held, params, sensors, t):
         beta = jnp.clip(decision.astype(jnp.float32), lo, hi)
         seen = _fresh(key, obs, beta, params, sensors, noise)
         return Acquisition(seen, beta, jnp.ones(sensors.n, bool), cost.cost(beta, params))
@@ -135,7 +147,7 @@ def skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> Scenario:
     beta_f = _check_beta("beta_f", beta_f)
     reading = _fixed_accuracy(beta_f, get_noise_model(noise))
 
-    def acquire(key, decision, obs, held, params, sensors):
+    def acquire(key, decision, obs, held, params, sensors, t):
         take = decision == 0
         seen = jnp.where(take, reading(key, obs, params, sensors), held)
         beta = jnp.where(take, beta_f, 1.0) * jnp.ones(sensors.n)
@@ -172,7 +184,7 @@ def levels(
     noise = get_noise_model(noise)
     num_levels = betas_np.size
 
-    def acquire(key, decision, obs, held, params, sensors):
+    def acquire(key, decision, obs, held, params, sensors, t):
         b = params.level_beta[decision]
         no_sample = jnp.isinf(b)
         level_beta = jnp.where(no_sample, 0.0, b)
@@ -201,7 +213,7 @@ def component_skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> 
     beta_f = _check_beta("beta_f", beta_f)
     reading = _fixed_accuracy(beta_f, get_noise_model(noise))
 
-    def acquire(key, decision, obs, held, params, sensors):
+    def acquire(key, decision, obs, held, params, sensors, t):
         take = decision == 0
         take_obs = take[jnp.asarray(sensors.obs_index)]
         seen = jnp.where(take_obs, reading(key, obs, params, sensors), held)
@@ -212,12 +224,70 @@ def component_skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> 
     return Scenario("component-skip", MultiBinary, lambda n: (n,), jnp.int32, acquire, {}, beta_f > 0)
 
 
+def _schedule_value(name: str, value: float, low: float, high: float) -> np.ndarray:
+    value = float(value)
+    if not low <= value <= high:
+        raise ValueError(f"{name} must lie in [{low}, {high}], got {value}")
+    return np.asarray(value, np.float32)
+
+
+def _no_decision(n: int) -> gspaces.Space:
+    return gspaces.Box(0.0, 1.0, (0,), jnp.float32)
+
+
+def random_skip(p_skip: float = 0.5) -> Scenario:
+    """Baseline: no decision; each step the sample is skipped with probability ``p_skip`` (traced
+    param ``schedule``) and taken exactly otherwise, hold-last and cost as Scenario B."""
+    default = _schedule_value("p_skip", p_skip, 0.0, 1.0)
+
+    def acquire(key, decision, obs, held, params, sensors, t):
+        take = jax.random.uniform(key) >= params.schedule
+        seen = jnp.where(take, obs, held)
+        beta = jnp.where(take, 0.0, 1.0) * jnp.ones(sensors.n)
+        return Acquisition(seen, beta, jnp.full(sensors.n, take), params.kappa * take.astype(jnp.float32))
+
+    return Scenario("random-skip", _no_decision, lambda n: (0,), jnp.float32, acquire, {"schedule": default})
+
+
+def periodic(every: float = 2) -> Scenario:
+    """Baseline: no decision; an exact sample on every ``every``-th step of an episode (traced param
+    ``schedule``, rounded; steps k, 2k, ... after the free first observation), hold-last between,
+    cost as Scenario B. The observation fraction is 1/k."""
+    default = _schedule_value("every", every, 1.0, 1e9)
+
+    def acquire(key, decision, obs, held, params, sensors, t):
+        k = jnp.maximum(jnp.round(params.schedule), 1.0).astype(jnp.int32)
+        take = jnp.mod(jnp.asarray(t, jnp.int32), k) == 0
+        seen = jnp.where(take, obs, held)
+        beta = jnp.where(take, 0.0, 1.0) * jnp.ones(sensors.n)
+        return Acquisition(seen, beta, jnp.full(sensors.n, take), params.kappa * take.astype(jnp.float32))
+
+    return Scenario("periodic", _no_decision, lambda n: (0,), jnp.float32, acquire, {"schedule": default}, False)
+
+
+def fixed_beta(beta: float = 0.5, noise: str | NoiseModel = "uniform", cost: str | CostModel = "inaccuracy-bonus") -> Scenario:
+    """Baseline: no decision; every sensor read at the same noise level ``beta`` (traced param
+    ``schedule``) on every step, noise and cost as Scenario A."""
+    default = _schedule_value("beta", beta, 0.0, 1.0)
+    noise, cost = get_noise_model(noise), get_cost_model(cost)
+
+    def acquire(key, decision, obs, held, params, sensors, t):
+        b = jnp.full(sensors.n, params.schedule, jnp.float32)
+        seen = _fresh(key, obs, b, params, sensors, noise)
+        return Acquisition(seen, b, jnp.ones(sensors.n, bool), cost.cost(b, params))
+
+    return Scenario("fixed-beta", _no_decision, lambda n: (0,), jnp.float32, acquire, {"schedule": default})
+
+
 _BY_NAME: dict[str, Callable[[], Scenario]] = {
     "none": none,
     "A": continuous,
     "B": skip,
     "levels": levels,
     "component-skip": component_skip,
+    "random-skip": random_skip,
+    "periodic": periodic,
+    "fixed-beta": fixed_beta,
 }
 
 
@@ -227,8 +297,14 @@ def check_scenario_name(name: str) -> str:
     return name
 
 
-def get_scenario(scenario: str | Scenario) -> Scenario:
-    """A scenario by name (one of ``SCENARIOS``, with its defaults), or the scenario itself."""
+def get_scenario(scenario: str | Scenario, schedule: float | None = None) -> Scenario:
+    """A scenario by name (one of ``SCENARIOS``, with its defaults), or the scenario itself.
+
+    ``schedule`` sets a fixed schedule's p_skip, period or beta (only for ``SCHEDULES``)."""
+    if schedule is not None:
+        if scenario not in SCHEDULES:
+            raise ValueError(f"schedule applies only to the fixed schedules {', '.join(SCHEDULES)}, not {scenario!r}")
+        return _BY_NAME[scenario](schedule)
     if isinstance(scenario, Scenario):
         return scenario
     if not isinstance(scenario, str):

@@ -39,6 +39,7 @@ class ObsParams:
     ``Q``: noise scale per sensor (n,). ``kappa``: the cost weight of Scenarios A (kappa_A), B
     (kappa_B), levels and component-skip. ``lambda_``: the weight of additive costs (eq. 8).
     ``level_beta``, ``level_weight``: the levels scenario's presets (empty otherwise).
+    ``schedule``: a fixed schedule's p_skip, period or beta (``scenarios.SCHEDULES``; empty otherwise).
     """
 
     env_params: Any
@@ -47,6 +48,7 @@ class ObsParams:
     lambda_: jax.Array
     level_beta: jax.Array
     level_weight: jax.Array
+    schedule: jax.Array
 
 
 @struct.dataclass
@@ -107,6 +109,8 @@ class CostlyObservation(environment.Environment):
                 f"sensors map {len(sensors.obs_index)} observation components, the environment has {self.obs_dim}"
             )
         self.sensors = sensors
+        if self.scenario.name == "periodic" and not hasattr(env.reset_env(jax.random.PRNGKey(0), self._env_params)[1], "time"):
+            raise ValueError("the periodic schedule needs an environment whose state counts steps (a `time` field)")
         self._defaults = self._check_coefficients(Q=Q, kappa=kappa, lambda_=lambda_)
 
     # ------------------------------------------------------------------ params
@@ -140,6 +144,7 @@ class CostlyObservation(environment.Environment):
             lambda_=jnp.asarray(checked["lambda_"]),
             level_beta=jnp.asarray(extra.get("level_beta", np.zeros(0, np.float32))),
             level_weight=jnp.asarray(extra.get("level_weight", np.zeros(0, np.float32))),
+            schedule=jnp.asarray(extra.get("schedule", np.zeros(0, np.float32))),
         )
 
     @property
@@ -168,7 +173,8 @@ class CostlyObservation(environment.Environment):
         control, decision = self._decision(action)
         key_env, key_obs = jax.random.split(key) if self.scenario.uses_key else (key, None)
         obs, env_state, reward, terminated, info = self._env.step_env(key_env, state.env_state, control, params.env_params)
-        got = self.scenario.acquire(key_obs, decision, obs, state.held_obs, params, self.sensors)
+        t = getattr(env_state, "time", 0)
+        got = self.scenario.acquire(key_obs, decision, obs, state.held_obs, params, self.sensors, t)
         reward = jnp.asarray(reward, jnp.float32)
         info = {
             **info,
