@@ -80,8 +80,11 @@ def plot_2d(means: dict, edges: list[np.ndarray], names, pairs, scenario: str, t
     return fig
 
 
-def plot_run(run_dir: str | pathlib.Path, seed: int = 0) -> list[pathlib.Path]:
-    """Write the run's figures; returns their paths."""
+def plot_run(run_dir: str | pathlib.Path, seed: int = 0, out: str | pathlib.Path | None = None,
+             note: str = "") -> list[pathlib.Path]:
+    """Write the run's figures (to ``out``, default ``RUN_DIR/figures``); returns their paths.
+
+    ``note`` is added to the titles after the seed (e.g. "best of 5 by task return")."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -98,13 +101,16 @@ def plot_run(run_dir: str | pathlib.Path, seed: int = 0) -> list[pathlib.Path]:
         raise ValueError("scenario 'none' chooses no observation accuracy: there is nothing to plot")
     edges = [np.asarray(e) for e in meta["edges"]]
     pairs = [tuple(p) for p in meta["pairs"]]
-    out = run_dir / "figures"
-    out.mkdir(exist_ok=True)
+    seeds = data["observed_beta1"].shape[0]
+    if not 0 <= seed < seeds:
+        raise IndexError(f"seed {seed} out of range: the run has seeds 0-{seeds - 1}")
+    out = pathlib.Path(out) if out is not None else run_dir / "figures"
+    out.mkdir(parents=True, exist_ok=True)
     written = []
     for basis in BASES:
         means = {k: data[f"{basis}_{k}"][seed] for k in ("beta1", "skip1", "beta2", "skip2")}
         by = "what the agent observed" if basis == "observed" else "the true state"
-        title = f"{env}, scenario {scenario}, seed {seed}\nbinned by {by}"
+        title = f"{env}, scenario {scenario}, seed {seed}{f' ({note})' if note else ''}\nbinned by {by}"
         for kind, fig in (("1d", plot_1d(means, edges, names, scenario, title)),
                           ("2d", plot_2d(means, edges, names, pairs, scenario, title))):
             target = out / f"{basis}_{kind}.png"

@@ -11,7 +11,7 @@ the same algorithm and budget whose observations follow a fixed schedule instead
 
 - ``random-skip`` (B): skip each step with probability 1 - f, f the learned observation fraction
   at each kappa (mean over seeds);
-- ``periodic`` (B): an exact sample every k-th step, k = round(1 / f);
+- ``periodic`` (B): an exact sample every k-th step, k = round(1 / f), and k = 1-4 besides;
 - ``fixed-beta`` (A): every sensor at the learned mean beta at each kappa.
 
 Baselines are trained with kappa = 0: their cost does not depend on anything they choose, so it
@@ -44,18 +44,13 @@ from obsjax.agents.trainer import make_trainer
 from obsjax.envs import ENV_IDS
 from obsjax.evaluation import POLICY_MODES, make_evaluate, summarize
 from obsjax.observation import PRESETS
+from obsjax.paper import BUDGET, TABLE1
 
 BASELINES = {"B": ("random-skip", "periodic"), "A": ("fixed-beta",)}
+PERIODS = (1, 2, 3, 4)  # periodic baseline: always trained at these k, besides the learned rates' periods
 KAPPA_MULTIPLES = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)  # x the paper's kappa: the default grid
-# The paper's Table 1 (task return at the paper's kappa), drawn as a reference line
-PAPER_RETURN = {
-    ("MountainCarContinuous-v0", "A"): 94, ("MountainCarContinuous-v0", "B"): 94,
-    ("Pendulum-v0", "A"): -158, ("Pendulum-v0", "B"): -170,
-    ("CartPole-v1", "A"): 482, ("CartPole-v1", "B"): 472,
-    ("MountainCarContinuousVertical-v0", "A"): 93,
-}
-DEFAULT_BUDGET = {"CartPole-v1": 300_000, "Pendulum-v0": 1_000_000, "Pendulum-v1": 1_000_000,
-                  "MountainCarContinuous-v0": 300_000, "MountainCarContinuousVertical-v0": 300_000}
+PAPER_RETURN = TABLE1  # task return at the paper's kappa, drawn as a reference line
+DEFAULT_BUDGET = BUDGET
 
 
 def default_kappas(env: str, scenario: str) -> list[float]:
@@ -289,8 +284,9 @@ def baseline_settings(name: str, learned: list[dict]) -> list[dict]:
         values = sorted({round(1.0 - g["observation_fraction"], 3) for g in groups})
         return [{"kappa": 0.0, "schedule": float(min(max(v, 0.0), 1.0))} for v in values]
     if name == "periodic":
-        values = sorted({int(round(1.0 / max(g["observation_fraction"], 1e-3))) for g in groups})
-        return [{"kappa": 0.0, "schedule": float(max(v, 1))} for v in values]
+        # the learned rates' periods, and k = 1-4 besides, so the plot shows where periodic sampling breaks
+        values = sorted({max(int(round(1.0 / max(g["observation_fraction"], 1e-3))), 1) for g in groups} | set(PERIODS))
+        return [{"kappa": 0.0, "schedule": float(v)} for v in values]
     if name == "fixed-beta":
         values = sorted({round(g["mean_beta"], 3) for g in groups})
         return [{"kappa": 0.0, "schedule": float(min(max(v, 0.0), 1.0))} for v in values]

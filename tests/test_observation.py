@@ -190,6 +190,73 @@ def test_levels_with_zero_and_infinity_equal_scenario_b():
         np.testing.assert_array_equal(a, b)
 
 
+# ---------------------------------------------------------------- fixed schedules (sweep baselines)
+def _no_decisions(T):
+    return jnp.zeros((T, 0), jnp.float32)
+
+
+def test_periodic_samples_every_kth_step_of_each_episode_and_holds_between():
+    env, params = obsjax.make("CartPole-v1", "periodic")
+    params = params.replace(schedule=jnp.asarray(3.0))
+    T = 1500
+    controls = jnp.asarray(np.random.default_rng(3).integers(0, 2, T), jnp.int32)
+    obs0, (obs, r, done, info) = _rollout(env, params, _no_decisions(T), controls)
+    assert done.sum() > 20
+    held, t_in_episode = obs0, 0
+    for t in range(T):
+        t_in_episode += 1
+        take = t_in_episode % 3 == 0
+        assert bool(info["sampled"][t].all()) == take and bool(info["sampled"][t].any()) == take
+        assert float(info["obs_cost"][t]) == pytest.approx(float(params.kappa) * take)
+        if done[t]:
+            held, t_in_episode = obs[t], 0
+        elif take:
+            held = info["true_obs"][t]
+        np.testing.assert_array_equal(obs[t], held)
+
+
+def test_random_skip_rate_is_the_schedule_and_equals_b_with_those_decisions():
+    env, params = obsjax.make("CartPole-v1", "random-skip")
+    T = 4000
+    controls = jnp.asarray(np.random.default_rng(4).integers(0, 2, T), jnp.int32)
+    for p_skip in (0.2, 0.75):
+        _, (obs, r, done, info) = _rollout(env, params.replace(schedule=jnp.asarray(p_skip)), _no_decisions(T), controls)
+        taken = info["sampled"][:, 0]
+        # binomial: 4000 draws, std of the rate ~0.007
+        assert abs(1 - taken.mean() - p_skip) < 0.03
+        # what it saw is exactly Scenario B's hold-last under the same take/skip sequence
+        env_b, params_b = obsjax.make("CartPole-v1", "B")
+        _, (obs_b, _, _, info_b) = _rollout(env_b, params_b, jnp.asarray(~taken, jnp.int32), controls)
+        np.testing.assert_array_equal(obs, obs_b)
+        np.testing.assert_array_equal(info["sampled"], info_b["sampled"])
+
+
+def test_fixed_beta_is_scenario_a_at_that_beta():
+    env, params = obsjax.make("MountainCarContinuous-v0", "fixed-beta")
+    env_a, params_a = obsjax.make("MountainCarContinuous-v0", "A")
+    T = 300
+    controls = jnp.asarray(np.random.default_rng(5).uniform(-1, 1, (T, 1)), jnp.float32)
+    _, (obs, r, done, info) = _rollout(env, params.replace(schedule=jnp.asarray(0.3)), _no_decisions(T), controls)
+    _, (obs_a, r_a, _, info_a) = _rollout(env_a, params_a, jnp.full((T, 2), 0.3, jnp.float32), controls)
+    np.testing.assert_allclose(obs, obs_a, atol=1e-6)
+    np.testing.assert_allclose(r, r_a, atol=1e-6)
+    np.testing.assert_allclose(info["beta"], 0.3, atol=1e-7)
+    assert np.abs(obs - info["true_obs"]).max() > 0  # noise was applied
+
+
+def test_schedules_take_no_decision_and_check_their_setting():
+    for name in ob.SCHEDULES:
+        env, params = obsjax.make("CartPole-v1", name)
+        assert env.decision_space(params).shape == (0,)
+        assert params.schedule.shape == ()
+    with pytest.raises(ValueError, match="p_skip must lie in"):
+        ob.random_skip(1.5)
+    with pytest.raises(ValueError, match="every must lie in"):
+        ob.periodic(0)
+    with pytest.raises(ValueError, match="only to the fixed schedules"):
+        ob.scenarios.get_scenario("B", 0.5)
+
+
 # ---------------------------------------------------------------- shaped rewards
 SCENARIO_CASES = ["none", "A", "B", "levels", "component-skip"]
 

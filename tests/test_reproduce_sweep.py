@@ -1,0 +1,104 @@
+"""Smoke runs of python -m obsjax.reproduce --quick and python -m obsjax.sweep with tiny budgets,
+and the pieces they rest on (the Pareto frontier, the baselines' matched settings)."""
+
+from __future__ import annotations
+
+import json
+import struct
+
+import pytest
+
+from obsjax import reproduce, sweep
+
+
+def _png_size(path):
+    head = path.read_bytes()[:24]
+    assert head[:8] == b"\x89PNG\r\n\x1a\n"
+    return struct.unpack(">II", head[16:24])
+
+
+def test_reproduce_quick_writes_table_figures_json_and_resumes(tmp_path, capsys):
+    out = tmp_path / "repro"
+    args = ["--out", str(out), "--quick", "--cells", "CartPole-v1:B", "--seeds", "2", "--total-timesteps", "1024",
+            "--episodes", "6"]
+    assert reproduce.main(args) == 0
+    result = json.loads((out / "results.json").read_text())
+    (cell,) = result["cells"]
+    assert cell["env"] == "CartPole-v1" and cell["scenario"] == "B" and cell["paper"] == 472
+    assert len(cell["task_return_per_seed"]) == 2 and cell["episodes"] == 6
+    assert 0 < cell["observation_fraction"] < 1
+    md = (out / "results.md").read_text()
+    assert "| CartPole-v1 |" in md and "472" in md and f"fraction {cell['observation_fraction']:.2f}" in md
+    figures = sorted(p.name for p in (out / "figures").glob("*.png"))
+    assert figures == ["fig08_CartPole-v1_B_1d.png", "fig10_CartPole-v1_B_2d.png"]
+    assert sorted(p.name for p in (out / "figures" / "true").glob("*.png")) == figures
+    for name in figures:
+        assert "figures/" + name in md
+        w, h = _png_size(out / "figures" / name)
+        assert w >= 400 and h >= 300 and (out / "figures" / name).stat().st_size > 10_000
+    capsys.readouterr()
+    # a rerun skips the finished cell and writes the same numbers
+    assert reproduce.main(args) == 0
+    assert "finished earlier: skipped" in capsys.readouterr().out
+    assert json.loads((out / "results.json").read_text())["cells"] == result["cells"]
+    # other settings into the same folder are refused, not mixed in
+    assert reproduce.main(args[:-2] + ["--episodes", "7"]) == 1
+
+
+def test_reproduce_rejects_unknown_cells_before_writing(tmp_path):
+    with pytest.raises(SystemExit):
+        reproduce.main(["--out", str(tmp_path / "x"), "--cells", "CartPole-v1:C"])
+    assert not (tmp_path / "x").exists()
+
+
+def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
+    out = tmp_path / "sweep"
+    args = ["--env", "CartPole-v1", "--scenario", "B", "--kappas", "0", "0.04", "--seeds", "2", "--total-timesteps",
+            "1024", "--episodes", "6", "--baselines", "random-skip", "--out", str(out)]
+    assert sweep.main(args) == 0  # (periodic trains the same way; its schedule is tested in test_observation)
+    result = json.loads((out / "sweep.json").read_text())
+    points = result["points"]
+    families = [p["family"] for p in points]
+    assert families.count("learned") == 4  # 2 kappas x 2 seeds, trained in one call
+    assert set(families) == {"learned", "random-skip"}
+    learned = [p for p in points if p["family"] == "learned"]
+    assert sorted({p["kappa"] for p in learned}) == [0.0, 0.04]
+    # the random-skip baseline is set to the learned rates
+    rates = sorted({round(1 - p["observation_fraction"], 3) for p in learned})
+    groups = sweep._group(learned, "observation_fraction")
+    assert sorted({p["schedule"] for p in points if p["family"] == "random-skip"}) == sorted(
+        {round(1 - g["observation_fraction"], 3) for g in groups})
+    assert rates  # (per-seed rates differ; the baseline uses the mean over seeds)
+    w, h = _png_size(out / "frontier.png")
+    assert w >= 600 and h >= 400
+    assert "| learned | 0.04 |" in (out / "sweep.md").read_text()
+    capsys.readouterr()
+    assert sweep.main(args) == 0
+    assert capsys.readouterr().out.count("finished earlier: skipped") == 2
+
+
+def test_sweep_rejects_bad_input_before_writing(tmp_path):
+    for bad in (["--baselines", "fixed-beta"], ["--kappas", "-1"], ["--scenario", "levels"]):
+        with pytest.raises(SystemExit):
+            sweep.main(["--out", str(tmp_path / "x"), *bad])
+    assert not (tmp_path / "x").exists()
+
+
+def test_pareto_front_keeps_only_undominated_points():
+    # B: less observation (lower x) is cheaper
+    xs, ys = [0.2, 0.5, 0.6, 0.9, 1.0], [100, 300, 250, 400, 390]
+    assert sorted(sweep.pareto(xs, ys, cheaper_is_higher_x=False)) == [0, 1, 3]
+    # A: a higher beta is cheaper
+    xs, ys = [0.1, 0.3, 0.5, 0.7], [480, 470, 475, 200]
+    assert sorted(sweep.pareto(xs, ys, cheaper_is_higher_x=True)) == [0, 2, 3]
+
+
+def test_baseline_settings_match_the_learned_points():
+    learned = [{"kappa": k, "schedule": None, "observation_fraction": f, "mean_beta_all": b, "task_return_mean": 1.0}
+               for k, f, b in [(0.0, 1.0, 0.1), (0.0, 1.0, 0.3), (0.1, 0.25, 0.5), (0.1, 0.35, 0.7)]]
+    assert sweep.baseline_settings("random-skip", learned) == [{"kappa": 0.0, "schedule": 0.0},
+                                                              {"kappa": 0.0, "schedule": 0.7}]
+    assert [s["schedule"] for s in sweep.baseline_settings("periodic", learned)] == [1.0, 2.0, 3.0, 4.0]
+    learned[2]["observation_fraction"] = learned[3]["observation_fraction"] = 0.1
+    assert [s["schedule"] for s in sweep.baseline_settings("periodic", learned)] == [1.0, 2.0, 3.0, 4.0, 10.0]
+    assert [s["schedule"] for s in sweep.baseline_settings("fixed-beta", learned)] == [0.2, 0.6]
