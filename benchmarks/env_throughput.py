@@ -1,11 +1,22 @@
-"""Random-policy env-steps/s of every environment and observation mode, beside gymnasium's Python loop.
+"""Environment stepping: obsjax against gymnasium's Python envs, plain and through its vector API.
 
     python benchmarks/env_throughput.py [--quick] [--out benchmarks/results]
 
-For each env: the unwrapped obsjax env and every scenario of the wrapper, at 1, 64, 1024 and
-8192 environments (jit-compiled ``lax.scan`` of vmapped steps, compile time apart), and
-gymnasium's own env stepped in a Python loop. Writes ``env_throughput.json`` and a markdown table.
-Goals (issue 2): at 8192 envs >= 5M env-steps/s for every env and mode, and >= half the unwrapped rate.
+Random actions throughout. For each env, the unwrapped obsjax env and every learned observation
+mode of the wrapper run at 1, 64, 1024, 8192 and 65536 environments (one jit-compiled
+``lax.scan`` of vmapped steps, compile time apart); beside them, in the same run and alternating
+with them, gymnasium's env in a plain Python loop and ``gymnasium.make_vec`` (its own vectorised
+env where it has one, CartPole's; else ``SyncVectorEnv``) at the same sizes. gymnasium has no
+observation modes: its numbers are the original env's, the cost of the modes is ours alone.
+
+Peak memory: for obsjax, XLA's own account of the compiled program (arguments + outputs +
+temporaries, ``compiled.memory_analysis()``); for gymnasium, ``tracemalloc``'s peak while making
+and stepping the envs (a separate, untimed pass). ``SyncVectorEnv`` stops at 8192 envs (making
+65536 Python envs takes minutes); the native vector env runs every size.
+
+Writes ``env_throughput.json``, ``env_throughput.md`` and ``figures/stepping.png`` (throughput
+against the number of envs). Goals: at 8192 envs >= 100x gymnasium's Python loop (issue 5) and
+>= 5M env-steps/s, >= half the unwrapped rate in every mode (issue 2).
 """
 
 from __future__ import annotations
@@ -15,6 +26,7 @@ import json
 import pathlib
 import sys
 import time
+import tracemalloc
 
 import jax
 import numpy as np
@@ -23,16 +35,25 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 import obsjax  # noqa: E402
 from benchmarks.machine import describe  # noqa: E402
-from obsjax.rollout import make_random_rollout, timed  # noqa: E402
+from obsjax.observation import LEARNED  # noqa: E402
+from obsjax.rollout import make_random_rollout  # noqa: E402
 
 GYM_IDS = {"Pendulum-v0": "Pendulum-v1", "MountainCarContinuousVertical-v0": "MountainCarContinuous-v0"}
+SIZES = (1, 64, 1024, 8192, 65536)
+SYNC_MAX = 8192
 
 
-def gymnasium_rate(env_id: str, steps: int) -> float | None:
+def _gym():
     try:
-        import gymnasium as gym
+        import gymnasium
     except ImportError:
-        print("  gymnasium not installed: skipping its Python loop", flush=True)
+        return None
+    return gymnasium
+
+
+def gymnasium_loop_rate(env_id: str, steps: int) -> float | None:
+    gym = _gym()
+    if gym is None:
         return None
     env = gym.make(GYM_IDS.get(env_id, env_id))
     env.action_space.seed(0)
@@ -45,60 +66,190 @@ def gymnasium_rate(env_id: str, steps: int) -> float | None:
     return steps / (time.perf_counter() - t0)
 
 
-def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="fewer sizes and steps: a smoke run")
-    parser.add_argument("--out", default="benchmarks/results", help="folder for JSON and markdown")
-    parser.add_argument("--envs", nargs="*", default=list(obsjax.ENV_IDS))
-    args = parser.parse_args(argv)
-    sizes = [1, 64] if args.quick else [1, 64, 1024, 8192]
-    modes = [None, *obsjax.SCENARIOS]
-    total_steps = 20_000 if args.quick else 4_000_000  # per measurement, so small batches run longer
-    results = {"machine": describe(), "sizes": sizes, "rows": []}
-    print(results["machine"], flush=True)
-    for env_id in args.envs:
-        gym_rate = gymnasium_rate(env_id, 2_000 if args.quick else 50_000)
+def _make_vec(gym, env_id: str, n: int):
+    gid = GYM_IDS.get(env_id, env_id)
+    try:
+        return gym.make_vec(gid, num_envs=n, vectorization_mode="vector_entry_point"), "native"
+    except Exception:  # gymnasium raises its own Error when an env has no vector entry point
+        if n > SYNC_MAX:
+            return None, "sync"
+        return gym.make_vec(gid, num_envs=n, vectorization_mode="sync"), "sync"
+
+
+def gymnasium_vector(env_id: str, n: int, total_steps: int, memory: bool) -> dict | None:
+    """Env-steps/s of ``gymnasium.make_vec`` at ``n`` envs (auto-reset inside), and its peak memory."""
+    gym = _gym()
+    if gym is None:
+        return None
+    if memory:
+        tracemalloc.start()
+    env, kind = _make_vec(gym, env_id, n)
+    if env is None:
+        if memory:
+            tracemalloc.stop()
+        return None
+    env.action_space.seed(0)
+    env.reset(seed=0)
+    steps = max(5, min(2000, total_steps // n))
+    actions = [env.action_space.sample() for _ in range(min(steps, 50))]
+    t0 = time.perf_counter()
+    for i in range(steps):
+        env.step(actions[i % len(actions)])
+    rate = n * steps / (time.perf_counter() - t0)
+    peak = None
+    if memory:
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    env.close()
+    return {"rate": rate, "kind": kind, "peak_bytes": peak}
+
+
+def obsjax_rate(env, params, n: int, total_steps: int) -> dict:
+    steps = max(10, min(2000, total_steps // n))
+    fn = make_random_rollout(env, params, n, steps)
+    key = jax.random.PRNGKey(0)
+    t0 = time.perf_counter()
+    compiled = fn.lower(key).compile()
+    compile_s = time.perf_counter() - t0
+    mem = compiled.memory_analysis()
+    peak = None
+    if mem is not None:
+        peak = int(mem.argument_size_in_bytes + mem.output_size_in_bytes + mem.temp_size_in_bytes)
+    jax.block_until_ready(compiled(key))  # warm-up
+    t0 = time.perf_counter()
+    jax.block_until_ready(compiled(jax.random.PRNGKey(1)))
+    return {"rate": n * steps / (time.perf_counter() - t0), "compile_s": compile_s, "peak_bytes": peak}
+
+
+def run(quick: bool = False, envs=None, sizes=None, modes=None, log=print) -> dict:
+    envs = list(envs or (["CartPole-v1"] if quick else obsjax.ENV_IDS))
+    sizes = list(sizes or ((1, 64) if quick else SIZES))
+    modes = list(modes or ((None, "B") if quick else (None, *LEARNED)))
+    total = 20_000 if quick else 2_000_000  # env-steps per measurement; small batches run longer
+    have_gym = _gym() is not None
+    if not have_gym:
+        log("gymnasium is not installed: its side of the stepping comparison is skipped (pip install -e '.[bench]')")
+    results = {"machine": describe(), "sizes": sizes, "rows": [], "gymnasium": {}}
+    for env_id in envs:
+        gym_row = {"loop": None, "vector": {}}
+        if have_gym:
+            # alternate: gymnasium's loop, then obsjax sizes each followed by gymnasium's vector env at that size
+            gym_row["loop"] = gymnasium_loop_rate(env_id, 2_000 if quick else 50_000)
         for mode in modes:
             env, params = obsjax.make(env_id, mode)
-            row = {"env": env_id, "mode": mode or "unwrapped", "gymnasium_loop": gym_rate, "rates": {}, "compile_s": {}}
+            row = {"env": env_id, "mode": mode or "unwrapped", "rates": {}, "compile_s": {}, "peak_bytes": {}}
             for n in sizes:
-                steps = max(10, min(2000, total_steps // n))
-                stats, compile_s, run_s = timed(make_random_rollout(env, params, n, steps), jax.random.PRNGKey(0), repeats=2)
-                row["rates"][n] = int(stats.steps) / run_s
-                row["compile_s"][n] = compile_s
+                r = obsjax_rate(env, params, n, total)
+                row["rates"][n], row["compile_s"][n], row["peak_bytes"][n] = r["rate"], r["compile_s"], r["peak_bytes"]
+                if have_gym and mode is None:
+                    v = gymnasium_vector(env_id, n, total // 20, memory=False)
+                    if v is not None:
+                        v["peak_bytes"] = gymnasium_vector(env_id, n, 10 * n, memory=True)["peak_bytes"]
+                    gym_row["vector"][n] = v
             results["rows"].append(row)
-            print(
-                f"{env_id:34s} {row['mode']:15s} "
-                + " ".join(f"{n}:{row['rates'][n] / 1e6:7.3f}M" for n in sizes)
-                + f"  (compile {np.mean(list(row['compile_s'].values())):.2f} s)",
-                flush=True,
-            )
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "env_throughput.json").write_text(json.dumps(results, indent=2))
-    (out / "env_throughput.md").write_text(markdown(results))
-    print(markdown(results))
+            log(f"{env_id:34s} {row['mode']:15s} " + " ".join(f"{n}:{row['rates'][n] / 1e6:7.3f}M" for n in sizes)
+                + f"  (compile {np.mean(list(row['compile_s'].values())):.2f} s)")
+        if have_gym:
+            results["gymnasium"][env_id] = gym_row
+            vec = gym_row["vector"]
+            cells = [f"{n}:" + ("-" if vec.get(n) is None else f"{vec[n]['rate'] / 1e3:.0f}k") for n in sizes]
+            log(f"{env_id:34s} {'gymnasium':15s} loop {gym_row['loop'] / 1e3:.0f}k; vector " + " ".join(cells))
     return results
+
+
+def _mb(b):
+    return "-" if b is None else f"{b / 2**20:.3g}"
 
 
 def markdown(results: dict) -> str:
     sizes = results["sizes"]
-    big = sizes[-1]
+    big = 8192 if 8192 in sizes else sizes[-1]
+    m = results["machine"]
     lines = [
-        f"Machine: {results['machine']['cpu']}, {results['machine']['cores']} cores, JAX {results['machine']['jax']} ({results['machine']['backend']}).",
+        f"Machine: {m['cpu']}, {m['cores']} cores, JAX {m['jax']} ({m['backend']}). Env-steps/s with random actions; "
+        "obsjax compile time apart.",
         "",
-        "| env | mode | " + " | ".join(f"{n} envs" for n in sizes) + f" | vs unwrapped @{big} | gymnasium loop | x gymnasium @{big} |",
+        "| env | mode | " + " | ".join(f"{n} envs" for n in sizes) + f" | vs unwrapped @{big} | x gymnasium loop @{big} | x gymnasium vector @{big} |",
         "|---|---|" + "---|" * len(sizes) + "---|---|---|",
     ]
     unwrapped = {r["env"]: r["rates"][big] for r in results["rows"] if r["mode"] == "unwrapped"}
     for r in results["rows"]:
-        gym_rate = r["gymnasium_loop"]
+        g = results["gymnasium"].get(r["env"])
         cells = " | ".join(f"{r['rates'][n] / 1e6:.3f}M" for n in sizes)
-        ratio = r["rates"][big] / unwrapped[r["env"]]
-        gym = f"{gym_rate / 1e3:.0f}k" if gym_rate else "n/a"
-        speedup = f"{r['rates'][big] / gym_rate:,.0f}x" if gym_rate else "n/a"
-        lines.append(f"| {r['env']} | {r['mode']} | {cells} | {ratio:.2f} | {gym} | {speedup} |")
+        ratio = r["rates"][big] / unwrapped[r["env"]] if r["env"] in unwrapped else float("nan")
+        loop = f"{r['rates'][big] / g['loop']:,.0f}x" if g and g["loop"] else "n/a"
+        vec = g["vector"].get(big) if g else None
+        vx = f"{r['rates'][big] / vec['rate']:,.0f}x" if vec else "n/a"
+        lines.append(f"| {r['env']} | {r['mode']} | {cells} | {ratio:.2f} | {loop} | {vx} |")
+    if results["gymnasium"]:
+        lines += ["", "gymnasium, the same envs (original task): env-steps/s and peak memory (MB); obsjax unwrapped beside it.", "",
+                  "| env | loop (1 env) | " + " | ".join(f"vector {n}" for n in sizes) + " | "
+                  + " | ".join(f"MB gym/obsjax @{n}" for n in sizes) + " |",
+                  "|---|---|" + "---|" * (2 * len(sizes))]
+        for env_id, g in results["gymnasium"].items():
+            ours = next(r for r in results["rows"] if r["env"] == env_id and r["mode"] == "unwrapped")
+            vec = g["vector"]
+            rates = " | ".join("-" if vec.get(n) is None else f"{vec[n]['rate'] / 1e3:,.0f}k ({vec[n]['kind']})" for n in sizes)
+            mem = " | ".join(f"{_mb(vec[n]['peak_bytes']) if vec.get(n) else '-'} / {_mb(ours['peak_bytes'][n])}" for n in sizes)
+            lines.append(f"| {env_id} | {g['loop'] / 1e3:.0f}k | {rates} | {mem} |")
     return "\n".join(lines) + "\n"
+
+
+def plot(results: dict, target: pathlib.Path) -> pathlib.Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    envs = list(dict.fromkeys(r["env"] for r in results["rows"]))
+    fig, axes = plt.subplots(1, len(envs), figsize=(4.2 * len(envs), 3.8), constrained_layout=True, squeeze=False)
+    for ax, env_id in zip(axes[0], envs):
+        for r in results["rows"]:
+            if r["env"] != env_id:
+                continue
+            ns = sorted(int(n) for n in r["rates"])
+            style = "-" if r["mode"] in ("unwrapped", "B") else ":"
+            ax.plot(ns, [r["rates"][n] for n in ns], style, marker="o", ms=3, label=f"obsjax {r['mode']}")
+        g = results["gymnasium"].get(env_id)
+        if g:
+            vec = {int(n): v for n, v in g["vector"].items() if v}
+            if vec:
+                ns = sorted(vec)
+                ax.plot(ns, [vec[n]["rate"] for n in ns], "k--", marker="s", ms=3, label="gymnasium vector")
+            if g["loop"]:
+                ax.axhline(g["loop"], color="gray", ls="-.", label="gymnasium loop (1 env)")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("number of environments")
+        ax.set_ylabel("env-steps/s")
+        ax.set_title(env_id, fontsize=9)
+        ax.grid(alpha=0.3, which="both")
+    axes[0][0].legend(fontsize=6)
+    m = results["machine"]
+    fig.suptitle(f"Stepping with random actions: obsjax against gymnasium ({m['cpu']}, {m['cores']} cores)", fontsize=10)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(target, dpi=100)
+    plt.close(fig)
+    return target
+
+
+def write(results: dict, out: pathlib.Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "env_throughput.json").write_text(json.dumps(results, indent=2))
+    (out / "env_throughput.md").write_text(markdown(results))
+    plot(results, out / "figures" / "stepping.png")
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="CartPole, 1 and 64 envs, two modes: a smoke run")
+    parser.add_argument("--out", default="benchmarks/results", help="folder for JSON, markdown and the plot")
+    parser.add_argument("--envs", nargs="*", choices=obsjax.ENV_IDS)
+    args = parser.parse_args(argv)
+    results = run(args.quick, args.envs, log=lambda s: print(s, flush=True))
+    write(results, pathlib.Path(args.out))
+    print(markdown(results))
+    return results
 
 
 if __name__ == "__main__":
