@@ -1,5 +1,8 @@
 """Learning benchmark: the paper's Table 1 with the paper's TRPO settings, 5 seeds a cell.
 
+(``python -m obsjax.reproduce`` is the user-facing reproduction with the figures; this script adds
+the env-steps each seed needed to reach the paper and the batch-layout comparison.)
+
     python benchmarks/learning.py [--quick] [--out benchmarks/results/learning] [--seeds 5]
 
 Each cell (env x scenario) is a ``python -m obsjax.train`` run folder under ``--out``, trained with
@@ -26,16 +29,10 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 from benchmarks.machine import describe  # noqa: E402
 from obsjax.agents import PRESETS, TrainConfig  # noqa: E402
+from obsjax.paper import BUDGET, TABLE1  # noqa: E402
 from obsjax.train import train_run  # noqa: E402
 
-PAPER = {  # Table 1 (and A.4 for the vertical-position Mountain Car)
-    ("MountainCarContinuous-v0", "none"): 94, ("MountainCarContinuous-v0", "A"): 94, ("MountainCarContinuous-v0", "B"): 94,
-    ("Pendulum-v0", "none"): -152, ("Pendulum-v0", "A"): -158, ("Pendulum-v0", "B"): -170,
-    ("CartPole-v1", "none"): 494, ("CartPole-v1", "A"): 482, ("CartPole-v1", "B"): 472,
-    ("MountainCarContinuousVertical-v0", "A"): 93,
-}
-BUDGET = {"CartPole-v1": 300_000, "Pendulum-v0": 1_000_000, "MountainCarContinuous-v0": 300_000,
-          "MountainCarContinuousVertical-v0": 300_000}
+PAPER = TABLE1  # Table 1 (and A.4 for the vertical-position Mountain Car)
 
 
 def cell_dir(out: pathlib.Path, env: str, scenario: str, preset: str) -> pathlib.Path:

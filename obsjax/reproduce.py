@@ -249,7 +249,7 @@ def main(argv=None) -> int:
     try:
         reproduce(pathlib.Path(args.out), cells, seeds, episodes, steps, args.seed, log=lambda s: print(s, flush=True))
     except KeyboardInterrupt:
-        print(f"\ninterrupted; finished cells and chunks are saved. Rerun the same command to continue.", file=sys.stderr)
+        print("\ninterrupted; finished cells and chunks are saved. Rerun the same command to continue.", file=sys.stderr)
         return 130
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)

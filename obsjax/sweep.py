@@ -368,7 +368,7 @@ def main(argv=None) -> int:
     try:
         sweep(config, kappas, out, args.baselines, episodes, args.mode, log=lambda s: print(s, flush=True))
     except KeyboardInterrupt:
-        print(f"\ninterrupted; finished chunks are saved. Rerun the same command to continue.", file=sys.stderr)
+        print("\ninterrupted; finished chunks are saved. Rerun the same command to continue.", file=sys.stderr)
         return 130
     except (ValueError, RuntimeError) as error:
         print(f"error: {error}", file=sys.stderr)
