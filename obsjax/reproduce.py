@@ -83,7 +83,19 @@ def run_cell(config: TrainConfig, folder: pathlib.Path, log=print) -> dict:
     return train_run(config, folder, resume=resume, log=lambda s: log("   " + s))
 
 
-def cell_summary(env: str, scenario: str, result: dict) -> dict:
+def _train_wall_s(folder: pathlib.Path) -> float | None:
+    """Training seconds of a run folder (its metrics.csv's last wall_s, compile included)."""
+    import csv
+
+    path = folder / "metrics.csv"
+    if not path.exists():
+        return None
+    with open(path, newline="") as f:
+        walls = [float(r["wall_s"]) for r in csv.DictReader(f)]
+    return max(walls) if walls else None
+
+
+def cell_summary(env: str, scenario: str, result: dict, folder: pathlib.Path | None = None) -> dict:
     seeds = result["seeds"]
     per_seed = [s["task_return_mean"] for s in seeds]
     paper = TABLE1[(env, scenario)]
@@ -104,6 +116,7 @@ def cell_summary(env: str, scenario: str, result: dict) -> dict:
         "episode_length_mean": float(np.mean([s["episode_length_mean"] for s in seeds])),
         "episodes": result["episodes"],
         "policy_mode": result["policy_mode"],
+        "train_wall_s": _train_wall_s(folder) if folder is not None else None,
     }
 
 
@@ -156,7 +169,8 @@ def markdown(cells: dict, figures: dict[int, list[str]], meta: dict) -> str:
         f"TRPO with the paper's Table 3 settings (1024-step batches from one environment) and Table 2's kappas; "
         f"{meta['seeds']} seeds per cell, {meta['episodes']} evaluation episodes per seed ({meta['policy_mode']} policy). "
         f"Env-steps per seed: {', '.join(f'{e} {b:,}' for e, b in meta['budget'].items())}. "
-        f"Machine: {meta['machine']}. Wall time {meta['wall_s']:.0f} s.",
+        f"Machine: {meta['machine']}. This invocation took {meta['wall_s']:.0f} s (cells finished earlier were skipped); "
+        "each cell's training time is in the per-cell table.",
         "",
         "## Table 1: average task return (ours: mean +- std over seeds; the paper: one number)",
         "",
@@ -174,13 +188,14 @@ def markdown(cells: dict, figures: dict[int, list[str]], meta: dict) -> str:
                 row.append(_fmt_observation(c))
         lines.append("| " + " | ".join(row) + " |")
     lines += ["", "Per cell:", "",
-              "| env | scenario | ours | paper | seeds >= paper | per seed | observation | shaped return | episode length |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "| env | scenario | ours | paper | seeds >= paper | per seed | observation | shaped return | episode length | train s (all seeds) |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for (env, scenario), c in cells.items():
         lines.append(
             f"| {env} | {SCENARIO_TITLES[scenario]} | {_fmt_cell(c)} | {c['paper']:g} | {c['seeds_at_least_paper']}/"
             f"{len(c['task_return_per_seed'])} | {', '.join(f'{v:.1f}' for v in c['task_return_per_seed'])} | "
-            f"{_fmt_observation(c)} | {c['shaped_return_mean']:.1f} | {c['episode_length_mean']:.0f} |")
+            f"{_fmt_observation(c)} | {c['shaped_return_mean']:.1f} | {c['episode_length_mean']:.0f} | "
+            + ("-" if c["train_wall_s"] is None else f"{c['train_wall_s']:.0f}") + " |")
     lines += ["", "## Figures 1-10", "",
               "Binned by what the agent observed, as in the paper (the same binned by the true state: `figures/true/`). "
               "Never-visited bins are pink. Each figure shows the cell's best seed by task return."]
@@ -205,7 +220,7 @@ def reproduce(out: pathlib.Path, cells: list[tuple[str, str]], seeds: int, episo
         log(f"[{i}/{len(configs)}] {env} / {SCENARIO_TITLES[scenario]}: {seeds} seeds x {config.num_updates * config.timesteps_per_batch:,} "
             f"env-steps (elapsed {elapsed:.0f} s, {100 * done_steps / total_steps:.0f}% of all env-steps done)")
         result = run_cell(config, out / "cells" / cell_name(env, scenario), log)
-        summaries[(env, scenario)] = cell_summary(env, scenario, result)
+        summaries[(env, scenario)] = cell_summary(env, scenario, result, out / "cells" / cell_name(env, scenario))
         done_steps += config.num_updates * config.timesteps_per_batch * seeds
         c = summaries[(env, scenario)]
         log(f"   task return {_fmt_cell(c)} (paper {c['paper']:g}); {_fmt_observation(c)}")
