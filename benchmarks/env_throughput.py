@@ -91,10 +91,9 @@ def gymnasium_vector(env_id: str, n: int, total_steps: int, memory: bool) -> dic
     env.action_space.seed(0)
     env.reset(seed=0)
     steps = max(5, min(2000, total_steps // n))
-    actions = [env.action_space.sample() for _ in range(min(steps, 50))]
     t0 = time.perf_counter()
-    for i in range(steps):
-        env.step(actions[i % len(actions)])
+    for _ in range(steps):
+        env.step(env.action_space.sample())  # sampled inside the timing, as obsjax samples inside its scan
     rate = n * steps / (time.perf_counter() - t0)
     peak = None
     if memory:

@@ -94,9 +94,9 @@ def markdown(results: dict) -> str:
             out.append(f"| {g['goal']} | {'>= ' + fmt(g['target'])} | {fmt(g['value'])} | {'yes' if g['met'] else 'no'} |")
         out.append("")
     if results.get("stepping"):
-        out += ["### 1. Stepping", "", env_throughput.markdown(results["stepping"])]
+        out += [f"### 1. Stepping{_when(results['stepping'])}", "", env_throughput.markdown(results["stepping"])]
     if results.get("training"):
-        out += ["### 2-3. Training and evaluation", "", versus_sb3.markdown(results["training"])]
+        out += [f"### 2-3. Training and evaluation{_when(results['training'])}", "", versus_sb3.markdown(results["training"])]
     comp = compile_times(results)
     if comp:
         out += ["### 4. Compile time (obsjax; stable-baselines compiles nothing)", "", "| what | compile s |", "|---|---|"]
@@ -104,11 +104,15 @@ def markdown(results: dict) -> str:
     lim = results.get("limit")
     if lim:
         rates = ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in lim["matmul_gflops"].items())
-        out += ["### 5. Distance from the machine's limit", "", f"Jitted matmuls in this run: {rates}.", "",
+        out += [f"### 5. Distance from the machine's limit{_when(lim)}", "", f"Jitted matmuls in this run: {rates}.", "",
                 "| env | algo | seeds | kFLOP / env-step | achieved GFLOP/s | of the 16384x64 matmul rate |", "|---|---|---|---|---|---|"]
         out += [f"| {r['env']} | {r['algo']} | {r['seeds']} | {r['kflop_per_env_step']:.0f} | {r['gflops']:.1f} | {r['fraction']:.0%} |"
                 for r in lim["rows"]] + [""]
     return "\n".join(out)
+
+
+def _when(section: dict) -> str:
+    return f" (measured {section['date']})" if section.get("date") else ""
 
 
 def compile_times(results: dict) -> dict:
@@ -139,18 +143,26 @@ def main(argv=None) -> int:
     out = pathlib.Path(args.out)
     t0 = time.perf_counter()
     results = {"machine": describe(), "quick": args.quick, "date": time.strftime("%Y-%m-%d")}
+    previous = out / "benchmarks.json"
+    if set(args.sections) != set(SECTIONS) and previous.exists():
+        # a partial rerun keeps the other sections of the last run (their own dates say when)
+        old = json.loads(previous.read_text())
+        if old.get("quick") == args.quick and old.get("machine", {}).get("cpu") == results["machine"]["cpu"]:
+            for name in ("stepping", "training", "limit"):
+                if name in old and name not in args.sections:
+                    results[name] = old[name]
     log(f"machine: {results['machine']}")
     if "stepping" in args.sections:
         log("== 1. stepping: obsjax vs gymnasium")
-        results["stepping"] = env_throughput.run(args.quick, log=log)
+        results["stepping"] = {**env_throughput.run(args.quick, log=log), "date": time.strftime("%Y-%m-%d %H:%M")}
         env_throughput.write(results["stepping"], out)
     if "training" in args.sections:
         log("== 2-3. training and evaluation: obsjax vs stable-baselines")
-        results["training"] = versus_sb3.run(args.quick, log=log)
+        results["training"] = {**versus_sb3.run(args.quick, log=log), "date": time.strftime("%Y-%m-%d %H:%M")}
         versus_sb3.write(results["training"], out)
     if "limit" in args.sections:
         log("== 5. distance from the machine's limit")
-        results["limit"] = limit_section(results)
+        results["limit"] = {**limit_section(results), "date": time.strftime("%Y-%m-%d %H:%M")}
     results["goals"] = goals(results)
     results["compile_s"] = compile_times(results)
     results["wall_s"] = time.perf_counter() - t0

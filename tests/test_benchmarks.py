@@ -25,6 +25,6 @@ def test_benchmarks_quick_without_comparison_packages(tmp_path, monkeypatch, cap
     assert all(0 < r["fraction"] for r in results["limit"]["rows"])
     assert results["goals"] == []  # nothing to compare against
     md = (tmp_path / "benchmarks.md").read_text()
-    assert "### 1. Stepping" in md and "### 5. Distance from the machine's limit" in md and "n/a" in md
+    assert "### 1. Stepping (measured " in md and "### 5. Distance from the machine's limit" in md and "n/a" in md
     for name in ("stepping.png", "learning_curves.png"):
         assert (tmp_path / "figures" / name).stat().st_size > 5_000

@@ -102,3 +102,35 @@ def test_baseline_settings_match_the_learned_points():
     learned[2]["observation_fraction"] = learned[3]["observation_fraction"] = 0.1
     assert [s["schedule"] for s in sweep.baseline_settings("periodic", learned)] == [1.0, 2.0, 3.0, 4.0, 10.0]
     assert [s["schedule"] for s in sweep.baseline_settings("fixed-beta", learned)] == [0.2, 0.6]
+
+
+def test_sweep_family_resumes_exactly_after_an_interruption(tmp_path, monkeypatch):
+    import jax
+    import numpy as np
+
+    from obsjax import checkpoint
+    from obsjax.agents import TrainConfig
+
+    config = TrainConfig(env="CartPole-v1", scenario="B", seeds=2, total_timesteps=2048, chunk_updates=1).validate()
+    settings = [{"kappa": 0.0, "schedule": None}, {"kappa": 0.04, "schedule": None}]
+    whole = sweep.train_family(sweep.Family("learned", config, settings), tmp_path / "whole", log=lambda s: None)
+
+    real_save, calls = checkpoint.save, []
+
+    def save_then_stop(path, state):
+        real_save(path, state)
+        calls.append(path)
+        raise KeyboardInterrupt  # as if Ctrl-C came right after the first chunk's checkpoint
+
+    monkeypatch.setattr(sweep.checkpoint, "save", save_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        sweep.train_family(sweep.Family("learned", config, settings), tmp_path / "cut", log=lambda s: None)
+    monkeypatch.setattr(sweep.checkpoint, "save", real_save)
+    assert len(calls) == 1
+    resumed = sweep.train_family(sweep.Family("learned", config, settings), tmp_path / "cut", log=lambda s: None)
+    assert int(np.asarray(resumed.update)[0]) == 2
+    for a, b in zip(jax.tree.leaves(whole), jax.tree.leaves(resumed)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # a family with other settings is refused in that folder
+    with pytest.raises(ValueError, match="other settings"):
+        sweep.train_family(sweep.Family("learned", config, settings[:1]), tmp_path / "cut", log=lambda s: None)
