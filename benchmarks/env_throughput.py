@@ -156,6 +156,22 @@ def run(quick: bool = False, envs=None, sizes=None, modes=None, log=print) -> di
     return results
 
 
+def from_json(results: dict) -> dict:
+    """Results read back from JSON, with the env counts as ints again (JSON keys are strings)."""
+    ints = lambda d: {int(k): v for k, v in d.items()}  # noqa: E731
+    for r in results["rows"]:
+        for key in ("rates", "compile_s", "peak_bytes"):
+            r[key] = ints(r[key])
+    for g in results["gymnasium"].values():
+        g["vector"] = ints(g["vector"])
+    return results
+
+
+def ratio(x: float) -> str:
+    """A speed ratio: whole numbers from 10x up, two significant digits below (0.36x)."""
+    return f"{x:,.0f}x" if x >= 10 else f"{x:.2g}x"
+
+
 def _mb(b):
     return "-" if b is None else f"{b / 2**20:.3g}"
 
@@ -175,11 +191,11 @@ def markdown(results: dict) -> str:
     for r in results["rows"]:
         g = results["gymnasium"].get(r["env"])
         cells = " | ".join(f"{r['rates'][n] / 1e6:.3f}M" for n in sizes)
-        ratio = r["rates"][big] / unwrapped[r["env"]] if r["env"] in unwrapped else float("nan")
-        loop = f"{r['rates'][big] / g['loop']:,.0f}x" if g and g["loop"] else "n/a"
+        vs_unwrapped = r["rates"][big] / unwrapped[r["env"]] if r["env"] in unwrapped else float("nan")
+        loop = ratio(r["rates"][big] / g["loop"]) if g and g["loop"] else "n/a"
         vec = g["vector"].get(big) if g else None
-        vx = f"{r['rates'][big] / vec['rate']:,.0f}x" if vec else "n/a"
-        lines.append(f"| {r['env']} | {r['mode']} | {cells} | {ratio:.2f} | {loop} | {vx} |")
+        vx = ratio(r["rates"][big] / vec["rate"]) if vec else "n/a"
+        lines.append(f"| {r['env']} | {r['mode']} | {cells} | {vs_unwrapped:.2f} | {loop} | {vx} |")
     if results["gymnasium"]:
         lines += ["", "gymnasium, the same envs (original task): env-steps/s and peak memory (MB); obsjax unwrapped beside it.", "",
                   "| env | loop (1 env) | " + " | ".join(f"vector {n}" for n in sizes) + " | "

@@ -90,7 +90,7 @@ def markdown(results: dict) -> str:
     if results.get("goals"):
         out += ["### Goals", "", "| goal | target | measured | met |", "|---|---|---|---|"]
         for g in results["goals"]:
-            fmt = (lambda v: f"{v:.1f}") if g.get("kind") == "return" else (lambda v: f"{v:,.0f}x")
+            fmt = (lambda v: f"{v:.1f}") if g.get("kind") == "return" else env_throughput.ratio
             out.append(f"| {g['goal']} | {'>= ' + fmt(g['target'])} | {fmt(g['value'])} | {'yes' if g['met'] else 'no'} |")
         out.append("")
     if results.get("stepping"):
@@ -150,7 +150,7 @@ def main(argv=None) -> int:
         if old.get("quick") == args.quick and old.get("machine", {}).get("cpu") == results["machine"]["cpu"]:
             for name in ("stepping", "training", "limit"):
                 if name in old and name not in args.sections:
-                    results[name] = old[name]
+                    results[name] = env_throughput.from_json(old[name]) if name == "stepping" else old[name]
     log(f"machine: {results['machine']}")
     if "stepping" in args.sections:
         log("== 1. stepping: obsjax vs gymnasium")

@@ -40,6 +40,7 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
+from benchmarks.env_throughput import ratio  # noqa: E402
 from benchmarks.machine import describe  # noqa: E402
 from benchmarks.train_speed import flops_per_env_step  # noqa: E402
 from obsjax.agents import TrainConfig, make_trainer  # noqa: E402
@@ -238,7 +239,7 @@ def markdown(results: dict) -> str:
         one = 0.5 * (r["obsjax"]["env_steps_per_s"] + r["obsjax_again"]["env_steps_per_s"])
         lines.append(
             f"| {r['env']} | {r['algo']} | {r['budget']:,} | {one:,.0f} | {r['obsjax_many']['seeds']}, {r['obsjax_many']['env_steps_per_s']:,.0f} | "
-            + (f"{b['env_steps_per_s']:,.0f} | {r['speedup_1_seed']:,.0f}x | {r['speedup_many_seeds']:,.0f}x | " if b else "n/a | n/a | n/a | ")
+            + (f"{b['env_steps_per_s']:,.0f} | {ratio(r['speedup_1_seed'])} | {ratio(r['speedup_many_seeds'])} | " if b else "n/a | n/a | n/a | ")
             + f"{r['obsjax']['compile_s']:.1f} | {r['obsjax']['final_return']:.1f} / {r['obsjax_many']['final_return']:.1f} | "
             + (f"{b['final_return']:.1f} |" if b else "n/a |"))
     if results["evaluation"]:
@@ -250,7 +251,7 @@ def markdown(results: dict) -> str:
             o, b = e["obsjax"], e["baseline"]
             lines.append(
                 f"| {e['env']} | {o['episodes']} | {e['obsjax_run_s']:.3f} | {o['compile_s']:.1f} | "
-                + (f"{b['episodes']} | {b['run_s']:.1f} | {b['run_s_per_1000']:.1f} | {e['speedup']:,.0f}x | "
+                + (f"{b['episodes']} | {b['run_s']:.1f} | {b['run_s_per_1000']:.1f} | {ratio(e['speedup'])} | "
                    f"{o['return']:.1f} / {b['return']:.1f} | {o['episode_length']:.0f} / {b['episode_length']:.0f} |"
                    if b else f"n/a | n/a | n/a | n/a | {o['return']:.1f} / n/a | {o['episode_length']:.0f} / n/a |"))
     return "\n".join(lines) + "\n"

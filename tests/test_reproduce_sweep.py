@@ -127,8 +127,11 @@ def test_sweep_family_resumes_exactly_after_an_interruption(tmp_path, monkeypatc
         sweep.train_family(sweep.Family("learned", config, settings), tmp_path / "cut", log=lambda s: None)
     monkeypatch.setattr(sweep.checkpoint, "save", real_save)
     assert len(calls) == 1
-    resumed = sweep.train_family(sweep.Family("learned", config, settings), tmp_path / "cut", log=lambda s: None)
+    lines = []
+    resumed = sweep.train_family(sweep.Family("learned", config, settings), tmp_path / "cut", log=lines.append)
     assert int(np.asarray(resumed.update)[0]) == 2
+    assert "[learned] resuming at update 1/2" in lines  # it continued; it did not start again
+    assert [line for line in lines if "| task return" in line][0].startswith("[learned] update 2/2")
     for a, b in zip(jax.tree.leaves(whole), jax.tree.leaves(resumed)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     # a family with other settings is refused in that folder
