@@ -177,7 +177,8 @@ def test_seeds_sharded_over_two_devices_equal_the_single_device_run(tmp_path):
     outs = {1: tmp_path / "d1", 2: tmp_path / "d2"}
     assert len(jax.local_devices()) == 1  # this process: the single-device run
     cli.train_run(cli.resolve_config(cli.build_parser().parse_args(args)), outs[1], log=lambda s: None)
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
+    flags = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"  # keeps conftest's
+    env = {**os.environ, "XLA_FLAGS": flags.strip(), "JAX_PLATFORMS": "cpu"}
     log = tmp_path / "d2.log"
     with open(log, "w") as f:
         proc = subprocess.run([sys.executable, "-c", SHARD_SCRIPT, str(outs[2]), *args], env=env, stdout=f,
