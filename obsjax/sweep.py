@@ -321,20 +321,20 @@ def sweep(config: TrainConfig, kappas, out: pathlib.Path, baselines=None, episod
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m obsjax.sweep", description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--env", default="CartPole-v1", choices=ENV_IDS)
-    parser.add_argument("--scenario", default="B", choices=sorted(BASELINES), help="A (frontier over mean beta) or B (over observation fraction)")
+    parser = argparse.ArgumentParser(prog="python -m obsjax.sweep", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--env", default="CartPole-v1", choices=ENV_IDS, help="environment (default CartPole-v1)")
+    parser.add_argument("--scenario", default="B", choices=sorted(BASELINES),
+                        help="A (frontier over mean beta) or B (over observation fraction; the default)")
     parser.add_argument("--kappas", type=float, nargs="+",
                         help=f"cost weights to train (default: the paper's kappa x {list(KAPPA_MULTIPLES)})")
-    parser.add_argument("--seeds", type=int, default=3, help="seeds per kappa (and per baseline setting)")
+    parser.add_argument("--seeds", type=int, default=3, help="seeds per kappa and per baseline setting (default 3)")
     parser.add_argument("--total-timesteps", type=int, help=f"env-steps per agent (default: per env, {DEFAULT_BUDGET})")
-    parser.add_argument("--episodes", type=int, default=1000, help="evaluation episodes per agent")
-    parser.add_argument("--mode", choices=POLICY_MODES, default="stochastic", help="evaluation policy mode")
+    parser.add_argument("--episodes", type=int, default=1000, help="evaluation episodes per agent (default 1000)")
+    parser.add_argument("--mode", choices=POLICY_MODES, default="stochastic", help="evaluation policy mode (default stochastic)")
     parser.add_argument("--baselines", nargs="*", help="fixed schedules to compare (default: random-skip periodic for B, fixed-beta for A)")
-    parser.add_argument("--algo", choices=("trpo", "ppo"), default="trpo")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--chunk-updates", type=int, default=25, help="updates per compiled chunk (progress and checkpoints between)")
+    parser.add_argument("--algo", choices=("trpo", "ppo"), default="trpo", help="training algorithm (default trpo)")
+    parser.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    parser.add_argument("--chunk-updates", type=int, default=25, help="updates per compiled chunk, with progress and a checkpoint between (default 25)")
     parser.add_argument("--quick", action="store_true", help="a fast look: 4 kappas, 2 seeds, 50k env-steps, 100 episodes")
     parser.add_argument("--out", help="output folder (default: runs/sweep_<env>_<scenario>)")
     return parser
