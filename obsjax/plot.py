@@ -31,7 +31,7 @@ def _label(name: str) -> str:
 
 
 def _quantity(scenario: str) -> tuple[str, str]:
-    return ("beta", "mean noise level beta") if scenario == "A" else ("skip", "skip frequency")
+    return ("beta", "mean noise level beta") if scenario in ("A", "fixed-beta") else ("skip", "skip frequency")
 
 
 def plot_1d(means: dict, edges: list[np.ndarray], names, scenario: str, title: str):
