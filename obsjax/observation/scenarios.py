@@ -70,6 +70,8 @@ class Scenario(NamedTuple):
     param_defaults: dict[str, np.ndarray]
     # whether ``acquire`` draws random numbers; if not, the wrapper spends no key split on it
     uses_key: bool = True
+    # whether ``acquire`` reads ``t``: the wrapped env's state must then count steps (``time``)
+    needs_step_count: bool = False
 
 
 LEARNED = ("none", "A", "B", "levels", "component-skip")
@@ -89,6 +91,17 @@ def _fresh(key, obs, beta, params, sensors: Sensors, noise: NoiseModel) -> jax.A
     return sensors.perturb(obs, noise.sample(key, beta, params.Q))
 
 
+def _no_decision(n: int) -> gspaces.Space:
+    return gspaces.Box(0.0, 1.0, (0,), jnp.float32)
+
+
+def _take_or_hold(take, reading, held, beta_f, params, sensors: Sensors) -> Acquisition:
+    """The whole observation: ``reading`` (at accuracy ``beta_f``) if ``take``, else the held one; cost kappa per sample."""
+    seen = jnp.where(take, reading, held)
+    beta = jnp.where(take, beta_f, 1.0) * jnp.ones(sensors.n)
+    return Acquisition(seen, beta, jnp.full(sensors.n, take), params.kappa * take.astype(jnp.float32))
+
+
 def _fixed_accuracy(beta_f: float, noise: NoiseModel):
     """The fresh reading at a fixed accuracy ``beta_f``: the exact observation, with no draw, when it is 0."""
     if beta_f == 0.0:
@@ -103,9 +116,7 @@ def none() -> Scenario:
         n = sensors.n
         return Acquisition(obs, jnp.zeros(n), jnp.ones(n, bool), jnp.zeros((), jnp.float32))
 
-    return Scenario(
-        "none", lambda n: gspaces.Box(0.0, 1.0, (0,), jnp.float32), lambda n: (0,), jnp.float32, acquire, {}, False
-    )
+    return Scenario("none", _no_decision, lambda n: (0,), jnp.float32, acquire, {}, False)
 
 
 def continuous(
@@ -148,11 +159,7 @@ def skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> Scenario:
     reading = _fixed_accuracy(beta_f, get_noise_model(noise))
 
     def acquire(key, decision, obs, held, params, sensors, t):
-        take = decision == 0
-        seen = jnp.where(take, reading(key, obs, params, sensors), held)
-        beta = jnp.where(take, beta_f, 1.0) * jnp.ones(sensors.n)
-        cost = params.kappa * take.astype(jnp.float32)
-        return Acquisition(seen, beta, jnp.full(sensors.n, take), cost)
+        return _take_or_hold(decision == 0, reading(key, obs, params, sensors), held, beta_f, params, sensors)
 
     return Scenario("B", lambda n: gspaces.Discrete(2), lambda n: (), jnp.int32, acquire, {}, beta_f > 0)
 
@@ -231,20 +238,13 @@ def _schedule_value(name: str, value: float, low: float, high: float) -> np.ndar
     return np.asarray(value, np.float32)
 
 
-def _no_decision(n: int) -> gspaces.Space:
-    return gspaces.Box(0.0, 1.0, (0,), jnp.float32)
-
-
 def random_skip(p_skip: float = 0.5) -> Scenario:
     """Baseline: no decision; each step the sample is skipped with probability ``p_skip`` (traced
     param ``schedule``) and taken exactly otherwise, hold-last and cost as Scenario B."""
     default = _schedule_value("p_skip", p_skip, 0.0, 1.0)
 
     def acquire(key, decision, obs, held, params, sensors, t):
-        take = jax.random.uniform(key) >= params.schedule
-        seen = jnp.where(take, obs, held)
-        beta = jnp.where(take, 0.0, 1.0) * jnp.ones(sensors.n)
-        return Acquisition(seen, beta, jnp.full(sensors.n, take), params.kappa * take.astype(jnp.float32))
+        return _take_or_hold(jax.random.uniform(key) >= params.schedule, obs, held, 0.0, params, sensors)
 
     return Scenario("random-skip", _no_decision, lambda n: (0,), jnp.float32, acquire, {"schedule": default})
 
@@ -257,12 +257,10 @@ def periodic(every: float = 2) -> Scenario:
 
     def acquire(key, decision, obs, held, params, sensors, t):
         k = jnp.maximum(jnp.round(params.schedule), 1.0).astype(jnp.int32)
-        take = jnp.mod(jnp.asarray(t, jnp.int32), k) == 0
-        seen = jnp.where(take, obs, held)
-        beta = jnp.where(take, 0.0, 1.0) * jnp.ones(sensors.n)
-        return Acquisition(seen, beta, jnp.full(sensors.n, take), params.kappa * take.astype(jnp.float32))
+        return _take_or_hold(jnp.mod(jnp.asarray(t, jnp.int32), k) == 0, obs, held, 0.0, params, sensors)
 
-    return Scenario("periodic", _no_decision, lambda n: (0,), jnp.float32, acquire, {"schedule": default}, False)
+    return Scenario("periodic", _no_decision, lambda n: (0,), jnp.float32, acquire, {"schedule": default},
+                    uses_key=False, needs_step_count=True)
 
 
 def fixed_beta(beta: float = 0.5, noise: str | NoiseModel = "uniform", cost: str | CostModel = "inaccuracy-bonus") -> Scenario:

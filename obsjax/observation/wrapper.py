@@ -109,8 +109,8 @@ class CostlyObservation(environment.Environment):
                 f"sensors map {len(sensors.obs_index)} observation components, the environment has {self.obs_dim}"
             )
         self.sensors = sensors
-        if self.scenario.name == "periodic" and not hasattr(env.reset_env(jax.random.PRNGKey(0), self._env_params)[1], "time"):
-            raise ValueError("the periodic schedule needs an environment whose state counts steps (a `time` field)")
+        if self.scenario.needs_step_count and not hasattr(env.reset_env(jax.random.PRNGKey(0), self._env_params)[1], "time"):
+            raise ValueError(f"scenario {self.scenario.name!r} needs an environment whose state counts steps (a `time` field)")
         self._defaults = self._check_coefficients(Q=Q, kappa=kappa, lambda_=lambda_)
 
     # ------------------------------------------------------------------ params
