@@ -26,6 +26,11 @@ from obsjax.evaluation import POLICY_MODES, make_evaluate, summarize
 from obsjax.observation import PRESETS
 
 
+def evaluation_key(seed: int, i: int) -> jax.Array:
+    """The evaluation key of agent ``i`` of a run with base ``seed``: apart from every training key."""
+    return jax.random.fold_in(jax.random.PRNGKey(seed + 1_000_003), i)
+
+
 def default_spec(trainer, num_bins: int = 20) -> binning.BinSpec:
     """Bins over the paper's ranges of each sensor (``PRESETS``), else the finite observation bounds."""
     preset = PRESETS.get(trainer.config.env)
@@ -47,7 +52,7 @@ def evaluate_run(trainer, state, out: pathlib.Path, mode: str = "stochastic", ep
     t0 = time.perf_counter()
     for s in range(config.seeds):
         actor = jax.tree.map(lambda x: x[s], state.params["actor"])
-        key = jax.random.fold_in(jax.random.PRNGKey(config.seed + 1_000_003), s)
+        key = evaluation_key(config.seed, s)
         result = evaluate(actor, key, trainer.hyper.env_params)
         per_seed.append(summarize(result.stats, names, mode, seed=s))
         bins["observed"].append(binning.means(result.observed_bins))

@@ -32,7 +32,6 @@ import json
 import pathlib
 import sys
 import time
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -42,9 +41,11 @@ from obsjax import checkpoint
 from obsjax.agents.config import TrainConfig
 from obsjax.agents.trainer import make_trainer
 from obsjax.envs import ENV_IDS
+from obsjax.evaluate import evaluation_key
 from obsjax.evaluation import POLICY_MODES, make_evaluate, summarize
 from obsjax.observation import PRESETS
 from obsjax.paper import BUDGET, TABLE1
+from obsjax.train import run_in_chunks, seed_keys
 
 BASELINES = {"B": ("random-skip", "periodic"), "A": ("fixed-beta",)}
 PERIODS = (1, 2, 3, 4)  # periodic baseline: always trained at these k, besides the learned rates' periods
@@ -62,11 +63,6 @@ def _stack(trees):
     return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
 
 
-def _seed_keys(seed: int, seeds: int):
-    base = jax.random.PRNGKey(seed)
-    return [jax.random.fold_in(base, i) for i in range(seeds)]
-
-
 class Family:
     """One scenario trained over a grid of settings x seeds as a single vmapped batch."""
 
@@ -81,7 +77,7 @@ class Family:
                 schedule=(jnp.asarray(s["schedule"], jnp.float32) if s.get("schedule") is not None
                           else base.env_params.schedule),
             )
-            for k in _seed_keys(config.seed, config.seeds):
+            for k in seed_keys(config):
                 hypers.append(base.replace(env_params=params))
                 keys.append(k)
         self.hyper = _stack(hypers)  # (points x seeds, ...)
@@ -90,6 +86,13 @@ class Family:
 
     def describe(self) -> dict:
         return {"family": self.name, "config": self.config.to_dict(), "settings": self.settings}
+
+    def check_folder(self, folder: pathlib.Path) -> None:
+        """Refuse a folder whose grid.json records other settings than this family's."""
+        grid = folder / "grid.json"
+        saved = json.loads(grid.read_text()) if grid.exists() else None
+        if saved != json.loads(json.dumps(self.describe())):  # (through JSON: tuples become lists)
+            raise ValueError(f"{folder} holds a sweep with other settings; use another --out or delete it")
 
     def initial_state(self):
         return jax.jit(jax.vmap(self.trainer.init))(self.keys, self.hyper)
@@ -101,9 +104,7 @@ def train_family(family: Family, folder: pathlib.Path, log=print):
     grid_path, ckpt_path = folder / "grid.json", folder / "checkpoint.msgpack"
     state = family.initial_state()
     if ckpt_path.exists():
-        saved = json.loads(grid_path.read_text()) if grid_path.exists() else None
-        if saved != json.loads(json.dumps(family.describe())):
-            raise ValueError(f"{folder} holds a sweep with other settings; use another --out or delete it")
+        family.check_folder(folder)
         state = checkpoint.load(ckpt_path, state)
     else:
         grid_path.write_text(json.dumps(family.describe(), indent=2))
@@ -112,27 +113,13 @@ def train_family(family: Family, folder: pathlib.Path, log=print):
     if done:
         log(f"[{family.name}] resuming at update {done}/{total}")
     run = jax.vmap(family.trainer.run, in_axes=(0, 0, None))
-    compiled: dict[int, Any] = {}
-    chunk = max(1, min(config.chunk_updates, total))
-    while done < total:
-        n = min(chunk, total - done)
-        if n not in compiled:
-            t0 = time.perf_counter()
-            compiled[n] = jax.jit(run, static_argnums=2).lower(state, family.hyper, n).compile()
-            log(f"[{family.name}] compiled {n} updates x {family.size} agents in {time.perf_counter() - t0:.1f} s")
-        t0 = time.perf_counter()
-        new_state, metrics = compiled[n](state, family.hyper)
-        jax.block_until_ready(new_state)
-        dt = time.perf_counter() - t0
-        finite = np.asarray(metrics.params_finite)
-        if not finite.all():
-            raise RuntimeError(f"[{family.name}] parameters became non-finite in updates {done + 1}-{done + n} "
-                               f"(agents {np.flatnonzero(~finite.all(1)).tolist()}); the last checkpoint is intact")
-        state, done = new_state, done + n
+    on_compile = lambda n, s: log(f"[{family.name}] compiled {n} updates x {family.size} agents in {s:.1f} s")  # noqa: E731
+    for c in run_in_chunks(run, state, family.hyper, total, config.chunk_updates, ckpt_path, "agents", on_compile):
+        state, metrics = c.state, c.metrics
         checkpoint.save(ckpt_path, state)
         ret = np.asarray(metrics.task_return[:, -1]).reshape(len(family.settings), -1)
         per_point = " ".join("nan" if not np.isfinite(r).any() else f"{np.nanmean(r):.0f}" for r in ret)
-        log(f"[{family.name}] update {done}/{total} | {family.size * config.timesteps_per_batch * n / dt:,.0f} env-steps/s "
+        log(f"[{family.name}] update {c.done}/{total} | {family.size * config.timesteps_per_batch * c.n / c.seconds:,.0f} env-steps/s "
             f"| task return per setting [{per_point}] | obs fraction {float(np.mean(metrics.obs_fraction[:, -1])):.2f}")
     return state
 
@@ -141,7 +128,7 @@ def evaluate_family(family: Family, state, episodes: int, mode: str) -> list[dic
     """Evaluate every agent of the family on ``episodes`` episodes, in one vmapped call."""
     trainer = family.trainer
     evaluate = make_evaluate(trainer.env, trainer.policy, episodes, mode)
-    keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(family.config.seed + 1_000_003), i) for i in range(family.size)])
+    keys = jnp.stack([evaluation_key(family.config.seed, i) for i in range(family.size)])
     stats = jax.jit(jax.vmap(evaluate))(state.params["actor"], keys, family.hyper.env_params)
     names = list(trainer.env.sensors.names)
     points = []
@@ -158,11 +145,9 @@ def run_family(family: Family, out: pathlib.Path, episodes: int, mode: str, log=
     folder = out / family.name
     result = folder / "points.json"
     if result.exists():
-        saved = json.loads((folder / "grid.json").read_text())
-        if saved == json.loads(json.dumps(family.describe())):
-            log(f"[{family.name}] finished earlier: skipped")
-            return json.loads(result.read_text())
-        raise ValueError(f"{folder} holds a sweep with other settings; use another --out or delete it")
+        family.check_folder(folder)
+        log(f"[{family.name}] finished earlier: skipped")
+        return json.loads(result.read_text())
     log(f"[{family.name}] training {len(family.settings)} settings x {family.config.seeds} seeds "
         f"= {family.size} agents, {family.config.num_updates} updates each, in one compiled call")
     t0 = time.perf_counter()

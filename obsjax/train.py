@@ -24,7 +24,7 @@ import pathlib
 import sys
 import time
 import typing
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -147,7 +147,8 @@ class MetricsWriter:
             w.writerows(rows)
 
 
-def _seed_keys(config: TrainConfig) -> jax.Array:
+def seed_keys(config: TrainConfig) -> jax.Array:
+    """Every seed's training key: seed i uses fold_in(PRNGKey(config.seed), i)."""
     base = jax.random.PRNGKey(config.seed)
     return jnp.stack([jax.random.fold_in(base, i) for i in range(config.seeds)])
 
@@ -164,7 +165,7 @@ def _sharding(seeds: int):
 def _initial_states(trainer):
     """Every seed's freshly initialised training state (also the template a checkpoint loads into)."""
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
-    return init(_seed_keys(trainer.config), trainer.hyper)
+    return init(seed_keys(trainer.config), trainer.hyper)
 
 
 def read_run_config(run_dir: pathlib.Path) -> TrainConfig:
@@ -182,6 +183,47 @@ def load_run(run_dir: str | pathlib.Path):
     config = read_run_config(run_dir)
     trainer = make_trainer(config)
     return config, trainer, checkpoint.load(run_dir / "checkpoint.msgpack", _initial_states(trainer))
+
+
+class Chunk(NamedTuple):
+    state: Any  # the batched training state after the chunk
+    metrics: Metrics  # its per-update metrics, leaves (batch, n, ...)
+    done: int  # updates done after it
+    n: int  # updates in it
+    started: float  # time.perf_counter() when it started
+    seconds: float  # its run time, compile excluded
+
+
+def run_in_chunks(run, state, hyper, total: int, chunk: int, ckpt_path, members: str = "seeds", on_compile=None):
+    """Run a vmapped ``Trainer.run`` from ``state``'s update count to ``total`` updates, ``chunk`` per call.
+
+    Each chunk length is compiled once (``on_compile(n, seconds)`` is told). Yields a ``Chunk`` after
+    each call, so the caller can save and report between chunks. If any parameter became non-finite,
+    raises ``TrainingDiverged`` (naming the ``members`` of the batch and the updates) instead, so
+    the caller's last checkpoint at ``ckpt_path`` is never overwritten with it.
+    """
+    compiled: dict[int, Any] = {}
+    done = int(np.asarray(state.update)[0])
+    while done < total:
+        n = min(chunk, total - done)
+        if n not in compiled:
+            t0 = time.perf_counter()
+            compiled[n] = jax.jit(run, static_argnums=2).lower(state, hyper, n).compile()
+            if on_compile is not None:
+                on_compile(n, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        new_state, metrics = compiled[n](state, hyper)
+        jax.block_until_ready(new_state)
+        seconds = time.perf_counter() - t0
+        finite = np.asarray(metrics.params_finite)
+        if not finite.all():
+            bad = np.flatnonzero(~finite.all(axis=1)).tolist()
+            raise TrainingDiverged(
+                f"parameters became non-finite ({members} {bad}) in updates {done + 1}-{done + n}; training stopped. "
+                f"The last good checkpoint ({ckpt_path}, update {done}) is intact."
+            )
+        state, done = new_state, done + n
+        yield Chunk(state, metrics, done, n, t0, seconds)
 
 
 def train_run(config: TrainConfig, out: pathlib.Path, resume: bool = False, eval_mode: str = "stochastic", log=print) -> dict:
@@ -220,29 +262,12 @@ def train_run(config: TrainConfig, out: pathlib.Path, resume: bool = False, eval
         writer.path.unlink()
 
     run = jax.vmap(trainer.run, in_axes=(0, None, None))
-    compiled: dict[int, Any] = {}
     batch = config.timesteps_per_batch * config.seeds
     t_start = time.perf_counter()
-    while done < config.num_updates:
-        n = min(config.chunk_updates, config.num_updates - done)
-        if n not in compiled:
-            t0 = time.perf_counter()
-            compiled[n] = jax.jit(run, static_argnums=2).lower(state, hyper, n).compile()
-            log(f"compiled a chunk of {n} updates x {config.seeds} seed(s) in {time.perf_counter() - t0:.1f} s")
-        t0 = time.perf_counter()
-        chunk_start = t0 - t_start
-        new_state, metrics = compiled[n](state, hyper)
-        jax.block_until_ready(new_state)
-        dt = time.perf_counter() - t0
-        if not bool(np.all(np.asarray(metrics.params_finite))):
-            bad = np.flatnonzero(~np.asarray(metrics.params_finite).all(axis=1)).tolist()
-            raise TrainingDiverged(
-                f"parameters became non-finite (seeds {bad}) in updates {done + 1}-{done + n}; training stopped. "
-                f"The last good checkpoint ({ckpt_path}, update {done}) is intact."
-            )
-        state = new_state
-        done += n
-        writer.append(metrics_rows(metrics, sensor_names, batch * n / dt, chunk_start, dt))
+    on_compile = lambda n, s: log(f"compiled a chunk of {n} updates x {config.seeds} seed(s) in {s:.1f} s")  # noqa: E731
+    for c in run_in_chunks(run, state, hyper, config.num_updates, config.chunk_updates, ckpt_path, "seeds", on_compile):
+        state, metrics, done, n, dt = c.state, c.metrics, c.done, c.n, c.seconds
+        writer.append(metrics_rows(metrics, sensor_names, batch * n / dt, c.started - t_start, dt))
         checkpoint.save(ckpt_path, state)
         m = jax.tree.map(np.asarray, metrics)
         ret = np.nanmean(m.task_return[:, -1]) if np.isfinite(m.task_return[:, -1]).any() else float("nan")
