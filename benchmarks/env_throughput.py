@@ -21,8 +21,6 @@ against the number of envs). Goals: at 8192 envs >= 100x gymnasium's Python loop
 
 from __future__ import annotations
 
-import argparse
-import json
 import pathlib
 import sys
 import time
@@ -34,6 +32,7 @@ import numpy as np
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 import obsjax  # noqa: E402
+from benchmarks import part  # noqa: E402
 from benchmarks.machine import describe  # noqa: E402
 from obsjax.observation import LEARNED  # noqa: E402
 from obsjax.rollout import make_random_rollout  # noqa: E402
@@ -249,22 +248,11 @@ def plot(results: dict, target: pathlib.Path) -> pathlib.Path:
 
 
 def write(results: dict, out: pathlib.Path) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "env_throughput.json").write_text(json.dumps(results, indent=2))
-    (out / "env_throughput.md").write_text(markdown(results))
-    plot(results, out / "figures" / "stepping.png")
+    part.write(out, "env_throughput", results, markdown, plot, "stepping.png")
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="CartPole, 1 and 64 envs, two modes: a smoke run")
-    parser.add_argument("--out", default="benchmarks/results", help="folder for JSON, markdown and the plot")
-    parser.add_argument("--envs", nargs="*", choices=obsjax.ENV_IDS)
-    args = parser.parse_args(argv)
-    results = run(args.quick, args.envs, log=lambda s: print(s, flush=True))
-    write(results, pathlib.Path(args.out))
-    print(markdown(results))
-    return results
+    return part.main(argv, __doc__, "CartPole, 1 and 64 envs, two modes: a smoke run", obsjax.ENV_IDS, run, write, markdown)
 
 
 if __name__ == "__main__":

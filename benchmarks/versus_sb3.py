@@ -29,8 +29,6 @@ libraries log it) against env-steps and against wall-clock seconds.
 
 from __future__ import annotations
 
-import argparse
-import json
 import pathlib
 import sys
 import time
@@ -40,6 +38,7 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
+from benchmarks import part  # noqa: E402
 from benchmarks.env_throughput import ratio  # noqa: E402
 from benchmarks.machine import describe  # noqa: E402
 from benchmarks.train_speed import flops_per_env_step  # noqa: E402
@@ -289,22 +288,11 @@ def plot(results: dict, target: pathlib.Path) -> pathlib.Path:
 
 
 def write(results: dict, out: pathlib.Path) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "versus_sb3.json").write_text(json.dumps(results, indent=2))
-    (out / "versus_sb3.md").write_text(markdown(results))
-    plot(results, out / "figures" / "learning_curves.png")
+    part.write(out, "versus_sb3", results, markdown, plot, "learning_curves.png")
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="CartPole, 2048 env-steps, 10 episodes: a smoke run")
-    parser.add_argument("--out", default="benchmarks/results")
-    parser.add_argument("--envs", nargs="*", choices=ENVS)
-    args = parser.parse_args(argv)
-    results = run(args.quick, args.envs, log=lambda s: print(s, flush=True))
-    write(results, pathlib.Path(args.out))
-    print(markdown(results))
-    return results
+    return part.main(argv, __doc__, "CartPole, 2048 env-steps, 10 episodes: a smoke run", ENVS, run, write, markdown)
 
 
 if __name__ == "__main__":
