@@ -70,15 +70,14 @@ def run_cell(config: TrainConfig, folder: pathlib.Path, log=print) -> dict:
     from obsjax.train import read_run_config, train_run
 
     done = folder / "eval.json"
-    if done.exists() and (folder / "bins.npz").exists():
-        if read_run_config(folder) != config:
-            raise ValueError(f"{folder} was trained with other settings; use another --out or delete the folder")
+    finished = done.exists() and (folder / "bins.npz").exists()
+    resume = (folder / "checkpoint.msgpack").exists()
+    if (finished or resume) and read_run_config(folder) != config:
+        raise ValueError(f"{folder} holds a run with other settings; use another --out or delete the folder")
+    if finished:
         log("   finished earlier: skipped")
         return json.loads(done.read_text())
-    resume = (folder / "checkpoint.msgpack").exists()
     if resume:
-        if read_run_config(folder) != config:
-            raise ValueError(f"{folder} holds a run with other settings; use another --out or delete the folder")
         log("   resuming from its checkpoint")
     return train_run(config, folder, resume=resume, log=lambda s: log("   " + s))
 
