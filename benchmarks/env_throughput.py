@@ -35,7 +35,7 @@ import obsjax  # noqa: E402
 from benchmarks import part  # noqa: E402
 from benchmarks.machine import describe  # noqa: E402
 from obsjax.observation import LEARNED  # noqa: E402
-from obsjax.rollout import make_random_rollout  # noqa: E402
+from obsjax.rollout import make_random_rollout, timed  # noqa: E402
 
 GYM_IDS = {"Pendulum-v0": "Pendulum-v1", "MountainCarContinuousVertical-v0": "MountainCarContinuous-v0"}
 SIZES = (1, 64, 1024, 8192, 65536)
@@ -107,16 +107,14 @@ def obsjax_rate(env, params, n: int, total_steps: int) -> dict:
     fn = make_random_rollout(env, params, n, steps)
     key = jax.random.PRNGKey(0)
     t0 = time.perf_counter()
-    compiled = fn.lower(key).compile()
+    compiled = fn.lower(key).compile()  # compiled here, not in timed(), for XLA's memory account
     compile_s = time.perf_counter() - t0
     mem = compiled.memory_analysis()
     peak = None
     if mem is not None:
         peak = int(mem.argument_size_in_bytes + mem.output_size_in_bytes + mem.temp_size_in_bytes)
-    jax.block_until_ready(compiled(key))  # warm-up
-    t0 = time.perf_counter()
-    jax.block_until_ready(compiled(jax.random.PRNGKey(1)))
-    return {"rate": n * steps / (time.perf_counter() - t0), "compile_s": compile_s, "peak_bytes": peak}
+    stats, _, run_s = timed(compiled, key, repeats=2)  # the better of two runs: the first one warms up
+    return {"rate": int(stats.steps) / run_s, "compile_s": compile_s, "peak_bytes": peak}
 
 
 def run(quick: bool = False, envs=None, sizes=None, modes=None, log=print) -> dict:
