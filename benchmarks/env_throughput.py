@@ -35,7 +35,7 @@ import obsjax  # noqa: E402
 from benchmarks import part  # noqa: E402
 from benchmarks.machine import describe  # noqa: E402
 from obsjax.observation import LEARNED  # noqa: E402
-from obsjax.rollout import make_random_rollout, timed  # noqa: E402
+from benchmarks.random_policy import make_random_rollout, timed  # noqa: E402
 
 GYM_IDS = {"Pendulum-v0": "Pendulum-v1", "MountainCarContinuousVertical-v0": "MountainCarContinuous-v0"}
 SIZES = (1, 64, 1024, 8192, 65536)

@@ -28,9 +28,9 @@ import numpy as np
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 from benchmarks.machine import describe  # noqa: E402
-from obsjax.agents import PRESETS, TrainConfig  # noqa: E402
+from obsjax.agents import TrainConfig, apply_preset  # noqa: E402
 from obsjax.paper import BUDGET, TABLE1  # noqa: E402
-from obsjax import reproduce  # noqa: E402
+from obsjax import reproduction  # noqa: E402
 
 PAPER = TABLE1  # Table 1 (and A.4 for the vertical-position Mountain Car)
 
@@ -41,10 +41,10 @@ def cell_dir(out: pathlib.Path, env: str, scenario: str, preset: str) -> pathlib
 
 def run_cell(out, env, scenario, preset, seeds, budget, eval_episodes, log):
     folder = cell_dir(out, env, scenario, preset)
-    config = TrainConfig(env=env, scenario=scenario, seeds=seeds, total_timesteps=budget,
-                         eval_episodes=eval_episodes, chunk_updates=25, **PRESETS[preset]).validate()
+    config = apply_preset(TrainConfig(env=env, scenario=scenario, seeds=seeds, total_timesteps=budget,
+                                      eval_episodes=eval_episodes, chunk_updates=25), preset).validate()
     log(f"[cell] {folder.name}: {seeds} seeds x {budget:,} env-steps")
-    reproduce.run_cell(config, folder, log)  # skips a finished cell, resumes an interrupted one
+    reproduction.run_cell(config, folder, log)  # skips a finished cell, resumes an interrupted one
     return folder
 
 

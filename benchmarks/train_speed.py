@@ -25,7 +25,8 @@ import jax.numpy as jnp
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 from benchmarks.machine import describe  # noqa: E402
-from obsjax.agents import PRESETS, TrainConfig, make_trainer  # noqa: E402
+from obsjax.agents import TrainConfig, apply_preset  # noqa: E402
+from obsjax.experiment import build_trainer  # noqa: E402
 
 
 def matmul_gflops() -> dict:
@@ -51,7 +52,7 @@ def flops_per_env_step(config: TrainConfig, trainer) -> float:
       rollout: actor f_a; values of obs and final obs: 2 f_c;
       TRPO: old policy f_a, gradient 3 f_a, CG (cg_iters + 1) HVPs on 1/fvp_subsample of the batch
             4 f_a each, line search ``linesearch_tries`` f_a, value fitting vf_iters * 3 f_c;
-      PPO: ppo_epochs * 3 (f_a + f_c).
+      PPO: epochs * 3 (f_a + f_c).
     """
     obs_dim = int(trainer.env.observation_space(trainer.hyper.env_params).shape[0])
     dims = [obs_dim, *config.hidden]
@@ -66,13 +67,13 @@ def flops_per_env_step(config: TrainConfig, trainer) -> float:
         total += f_a + 3 * f_a + (config.cg_iters + 1) * 4 * f_a / config.fvp_subsample
         total += config.linesearch_tries * f_a + config.vf_iters * 3 * f_c
     else:
-        total += config.ppo_epochs * 3 * (f_a + f_c)
+        total += config.epochs * 3 * (f_a + f_c)
     return total
 
 
 def measure(env: str, algo: str, layout: str, seeds: int, updates: int) -> dict:
-    config = TrainConfig(env=env, scenario="A", algo=algo, seeds=seeds, total_timesteps=10**9, **PRESETS[layout])
-    trainer = make_trainer(config)
+    config = apply_preset(TrainConfig(env=env, scenario="A", algo=algo, seeds=seeds, total_timesteps=10**9), layout)
+    trainer = build_trainer(config)
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
     state = jax.jit(jax.vmap(trainer.init))(keys)
     run = jax.jit(jax.vmap(trainer.run, in_axes=(0, None, None)), static_argnums=2)

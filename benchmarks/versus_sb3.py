@@ -42,16 +42,17 @@ from benchmarks import part  # noqa: E402
 from benchmarks.env_throughput import ratio  # noqa: E402
 from benchmarks.machine import describe  # noqa: E402
 from benchmarks.train_speed import flops_per_env_step  # noqa: E402
-from obsjax.agents import TrainConfig, make_trainer  # noqa: E402
+from obsjax.agents import TrainConfig  # noqa: E402
 from obsjax.evaluation import make_evaluate  # noqa: E402
+from obsjax.experiment import build_trainer  # noqa: E402
 
 ENVS = ("CartPole-v1", "Pendulum-v1", "MountainCarContinuous-v0")
 BUDGET = {"CartPole-v1": 100_352, "Pendulum-v1": 200_704, "MountainCarContinuous-v0": 100_352}  # 98 and 196 batches
 SB3_EVAL_EPISODES = {"CartPole-v1": 1000, "Pendulum-v1": 200, "MountainCarContinuous-v0": 100}
 PAPER_TRPO = dict(gamma=0.98, lam=0.9, max_kl=0.000193, cg_damping=2.35e-5, cg_iters=10, vf_iters=10,
                   vf_stepsize=0.00428, vf_minibatch=128, fvp_subsample=5, linesearch_tries=10, entcoeff=0.0)
-PPO = dict(gamma=0.98, lam=0.9, ppo_lr=3e-4, ppo_epochs=10, ppo_minibatch=64, clip_eps=0.2, ppo_ent_coef=0.0,
-           ppo_vf_coef=0.5, max_grad_norm=0.5)
+PPO = dict(gamma=0.98, lam=0.9, lr=3e-4, epochs=10, minibatch=64, clip_eps=0.2, ent_coef=0.0, vf_coef=0.5,
+           max_grad_norm=0.5)
 
 
 def comparison_packages() -> dict:
@@ -69,8 +70,9 @@ def comparison_packages() -> dict:
 # ------------------------------------------------------------------ obsjax
 def obsjax_train(env: str, algo: str, budget: int, seeds: int) -> dict:
     settings = PAPER_TRPO if algo == "trpo" else PPO
-    config = TrainConfig(env=env, scenario="none", algo=algo, seeds=seeds, total_timesteps=budget, **settings).validate()
-    trainer = make_trainer(config)
+    config = TrainConfig.create(env=env, scenario="none", algo=algo, seeds=seeds, total_timesteps=budget,
+                                **settings).validate()
+    trainer = build_trainer(config)
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
     train = jax.jit(jax.vmap(trainer.train))
     t0 = time.perf_counter()
@@ -147,9 +149,9 @@ def sb3_train(env: str, algo: str, budget: int) -> dict:
         from stable_baselines3 import PPO as SB3PPO
 
         p = PPO
-        model = SB3PPO("MlpPolicy", vec, learning_rate=p["ppo_lr"], n_steps=1024, batch_size=p["ppo_minibatch"],
-                       n_epochs=p["ppo_epochs"], gamma=p["gamma"], gae_lambda=p["lam"], clip_range=p["clip_eps"],
-                       ent_coef=p["ppo_ent_coef"], vf_coef=p["ppo_vf_coef"], max_grad_norm=p["max_grad_norm"], **kwargs)
+        model = SB3PPO("MlpPolicy", vec, learning_rate=p["lr"], n_steps=1024, batch_size=p["minibatch"],
+                       n_epochs=p["epochs"], gamma=p["gamma"], gae_lambda=p["lam"], clip_range=p["clip_eps"],
+                       ent_coef=p["ent_coef"], vf_coef=p["vf_coef"], max_grad_norm=p["max_grad_norm"], **kwargs)
     curve = Curve()
     t0 = time.perf_counter()
     model.learn(total_timesteps=budget, callback=curve)

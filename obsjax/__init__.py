@@ -10,14 +10,15 @@ from typing import Any
 
 from obsjax import envs, observation
 from obsjax.envs import ENV_IDS
-from obsjax.observation import SCENARIOS, CostlyObservation, ObsParams, PRESETS
-from obsjax.observation.scenarios import Scenario, get_scenario
+from obsjax.observation import PRESETS, SCENARIOS, CostlyObservation, ObsParams
+from obsjax.observation.presets import wrap
+from obsjax.observation.scenarios import Scenario
 
 __version__ = "0.1.0"
 
 
 def make(env_id: str, scenario: str | Scenario | None = None, **overrides: Any):
-    """Return ``(env, params)``.
+    """Return ``(env, params)``: the one public way to get an obsjax environment.
 
     With ``scenario=None`` this is the plain environment and its default params. With a scenario
     (a name in ``SCENARIOS`` or a ``Scenario`` object) the environment is wrapped in
@@ -25,25 +26,11 @@ def make(env_id: str, scenario: str | Scenario | None = None, **overrides: Any):
     of ``Q``, ``kappa``, ``lambda_``, ``sensors``, ``env_params`` in ``overrides`` replaces the
     preset's value.
     """
-    env, env_params = envs.make_env(env_id)
     if scenario is None:
         if overrides:
             raise ValueError(f"overrides {sorted(overrides)} need a scenario; valid scenarios: {', '.join(SCENARIOS)}")
-        return env, env_params
-    scenario = get_scenario(scenario)
-    preset = PRESETS[env_id]
-    settings = {
-        "Q": preset.Q,
-        "kappa": preset.kappa(scenario.name),
-        "sensors": preset.sensors() if preset.sensors else None,
-        "env_params": env_params,
-    }
-    unknown = set(overrides) - {"Q", "kappa", "lambda_", "sensors", "env_params"}
-    if unknown:
-        raise ValueError(f"unknown overrides {sorted(unknown)}; valid: ['Q', 'env_params', 'kappa', 'lambda_', 'sensors']")
-    settings.update(overrides)
-    wrapped = CostlyObservation(env, scenario, **settings)
-    return wrapped, wrapped.default_params
+        return envs.create(env_id)
+    return wrap(env_id, scenario, **overrides)
 
 
 __all__ = ["ENV_IDS", "PRESETS", "SCENARIOS", "CostlyObservation", "ObsParams", "envs", "make", "observation"]

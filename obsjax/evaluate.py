@@ -1,7 +1,8 @@
-"""``python -m obsjax.evaluate RUN_DIR``: evaluate a trained run, with binned observation statistics.
+"""Command line: ``python -m obsjax.evaluate RUN_DIR`` evaluates a trained run, with binned statistics.
 
-Loads the run's checkpoint and plays ``--episodes`` episodes per seed (default: the run's
-``eval_episodes``, 1000 as in the paper) in one jitted call each. Writes
+A thin entry point over ``obsjax.runs.load_run`` and ``obsjax.runs.evaluate_run``: loads the
+run's checkpoint and plays ``--episodes`` episodes per seed (default: the run's ``eval_episodes``,
+1000 as in the paper) in one jitted call each (``obsjax.evaluation``). Writes
 
     eval.json   task return mean/std (Table 1), shaped return, observation fraction (overall and
                 per sensor), mean beta per sensor, episode length, per seed and over seeds;
@@ -13,82 +14,16 @@ Loads the run's checkpoint and plays ``--episodes`` episodes per seed (default: 
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
-import time
 
-import jax
-import numpy as np
-
-from obsjax import binning
-from obsjax.evaluation import POLICY_MODES, make_evaluate, summarize
-from obsjax.observation import PRESETS
-
-
-def evaluation_key(seed: int, i: int) -> jax.Array:
-    """The evaluation key of agent ``i`` of a run with base ``seed``: apart from every training key."""
-    return jax.random.fold_in(jax.random.PRNGKey(seed + 1_000_003), i)
-
-
-def default_spec(trainer, num_bins: int = 20) -> binning.BinSpec:
-    """Bins over the paper's ranges of each sensor (``PRESETS``), else the finite observation bounds."""
-    preset = PRESETS.get(trainer.config.env)
-    if preset is not None:
-        return binning.make_spec(preset.sensor_ranges, num_bins)
-    space = trainer.env.observation_space(trainer.hyper.env_params)
-    return binning.make_spec(list(zip(np.asarray(space.low), np.asarray(space.high))), num_bins)
-
-
-def evaluate_run(trainer, state, out: pathlib.Path, mode: str = "stochastic", episodes: int | None = None,
-                 num_bins: int = 20, log=print) -> dict:
-    """Evaluate every seed of a trained state; write ``eval.json`` and ``bins.npz`` into ``out``."""
-    config = trainer.config
-    episodes = episodes or config.eval_episodes
-    spec = default_spec(trainer, num_bins)
-    names = list(trainer.env.sensors.names)
-    evaluate = make_evaluate(trainer.env, trainer.policy, episodes, mode, bins=spec)
-    per_seed, bins = [], {b: [] for b in ("observed", "true")}
-    t0 = time.perf_counter()
-    for s in range(config.seeds):
-        actor = jax.tree.map(lambda x: x[s], state.params["actor"])
-        key = evaluation_key(config.seed, s)
-        result = evaluate(actor, key, trainer.hyper.env_params)
-        per_seed.append(summarize(result.stats, names, mode, seed=s))
-        bins["observed"].append(binning.means(result.observed_bins))
-        bins["true"].append(binning.means(result.true_bins))
-    means = np.array([r["task_return_mean"] for r in per_seed])
-    summary = {
-        "env": config.env,
-        "scenario": config.scenario,
-        "algo": config.algo,
-        "episodes": episodes,
-        "policy_mode": mode,
-        "task_return_mean": float(means.mean()),
-        "task_return_std_over_seeds": float(means.std()),
-        "observation_fraction": float(np.mean([r["observation_fraction"] for r in per_seed])),
-        "seeds": per_seed,
-    }
-    out = pathlib.Path(out)
-    (out / "eval.json").write_text(json.dumps(summary, indent=2))
-    arrays = {f"{basis}_{k}": np.stack([m[k] for m in ms]) for basis, ms in bins.items() for k in ms[0]}
-    meta = {"env": config.env, "scenario": config.scenario, "sensors": names, "policy_mode": mode, "episodes": episodes,
-            "edges": [spec.edges(i).tolist() for i in range(spec.n)], "pairs": [list(p) for p in spec.pairs]}
-    np.savez_compressed(out / "bins.npz", meta=np.array(json.dumps(meta)), **arrays)
-    spread = (f"+- {summary['task_return_std_over_seeds']:.2f} over seeds" if config.seeds > 1
-              else f"(std {per_seed[0]['task_return_std']:.2f} over episodes)")
-    log(
-        f"evaluation ({episodes} episodes x {config.seeds} seed(s), {mode}, {time.perf_counter() - t0:.1f} s): "
-        f"task return {summary['task_return_mean']:.2f} {spread}, "
-        f"observation fraction {summary['observation_fraction']:.3f}"
-    )
-    return summary
+from obsjax.agents.acting import POLICY_MODES
+from obsjax.runs import evaluate_run, load_run
 
 
 def main(argv=None) -> int:
-    from obsjax.train import load_run
-
-    parser = argparse.ArgumentParser(prog="python -m obsjax.evaluate", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m obsjax.evaluate",
+                                     description=__doc__.split("\n\n")[0].removeprefix("Command line: "))
     parser.add_argument("run_dir", help="a run folder written by python -m obsjax.train")
     parser.add_argument("--episodes", type=int, help="episodes per seed (default: the run's eval_episodes)")
     parser.add_argument("--mode", choices=POLICY_MODES, default="stochastic",

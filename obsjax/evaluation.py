@@ -1,8 +1,15 @@
 """N-episode evaluation, jit-compiled and vmapped: every episode runs in its own env, in one call.
 
-Each of the ``num_episodes`` environments plays exactly one episode (no auto-reset): the scan runs
-for the time limit and a finished episode's statistics stop accumulating. Memory is a few numbers
-per episode, whatever the episode count.
+Each of the ``num_episodes`` environments plays exactly one episode: the scan runs for the time
+limit and a finished episode's statistics stop accumulating. Memory is a few numbers per episode,
+whatever the episode count. Steps go through the same ``agents.acting.act_and_step`` as training,
+without auto-reset where the env's ``step`` is gymnax's own, and with it (the finished episode
+masked out) where a wrapper does work in ``step``.
+
+Any gymnax-API env with a Tuple (control, decision) action space evaluates: a ``CostlyObservation``
+reports its ``info`` (task reward, beta, sampled, true observation) and its sensor readings; for
+another env the reward is the task reward, every reading is fresh and exact, and the readings are
+the observation components.
 
 Policy mode: ``stochastic`` samples actions, as stable-baselines' ``model.predict`` does by default
 (``deterministic=False``), which is how the paper's agents acted; ``deterministic`` takes each
@@ -18,9 +25,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from obsjax import binning
+from obsjax.agents.acting import POLICY_MODES, act_and_step, policy_actor, steps_itself
 from obsjax.binning import BinSpec
 
-POLICY_MODES = ("stochastic", "deterministic")
+__all__ = ["POLICY_MODES", "EpisodeStats", "Evaluation", "StepRecord", "make_evaluate", "summarize"]
 
 
 class StepRecord(NamedTuple):
@@ -48,6 +56,18 @@ class Evaluation(NamedTuple):
     record: Any  # StepRecord, or None
 
 
+def _horizon(env, max_steps: int | None) -> int:
+    """The scan length: ``max_steps``, else the time limit in the env's default params (or the inner env's)."""
+    if max_steps is not None:
+        return int(max_steps)
+    params = env.default_params
+    for candidate in (params, getattr(params, "env_params", None)):
+        limit = getattr(candidate, "max_steps_in_episode", None)
+        if limit is not None:
+            return int(limit)
+    raise ValueError(f"{type(env).__name__}'s params have no max_steps_in_episode: pass max_steps")
+
+
 def make_evaluate(
     env,
     policy,
@@ -68,16 +88,18 @@ def make_evaluate(
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
 
-    # the scan length is static: the default params' time limit unless given
-    horizon = int(max_steps or env.default_params.env_params.max_steps_in_episode)
+    horizon = _horizon(env, max_steps)  # static
+    sensors = getattr(env, "sensors", None)
+    read = sensors.read if sensors is not None else (lambda obs: obs)
+    auto_reset = not steps_itself(env)
 
     def evaluate(actor_params, key, env_params):
         k_reset, k_run = jax.random.split(key)
         obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_reset, num_episodes), env_params)
-        n = env.n
+        n = sensors.n if sensors is not None else obs.shape[-1]
         zeros = jnp.zeros(num_episodes)
-        read = env.sensors.read
         empty = binning.zeros(bins, n) if bins is not None else None
+        act = policy_actor(policy, actor_params, mode)
         init = (
             state,
             obs,
@@ -92,29 +114,27 @@ def make_evaluate(
             state, obs, pcarry, alive, acc, true_obs, (b_obs, b_true) = carry
             x_obs, x_true = read(obs), read(true_obs)
             k_act, k_env = jax.random.split(key)
-            pcarry, dist_params = policy.actor(actor_params, pcarry, obs)
-            if mode == "deterministic":
-                action = policy.dist.mode(dist_params)
-            else:
-                action = policy.dist.sample(k_act, dist_params)
-            obs, state, reward, term, info = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))(
-                jax.random.split(k_env, num_episodes), state, policy.action_clip(action), env_params
-            )
-            trunc = jax.vmap(env.is_truncated, in_axes=(0, None))(state, env_params)
+            pcarry, _, step = act_and_step(env, env_params, act, pcarry, obs, state, k_act,
+                                           jax.random.split(k_env, num_episodes), auto_reset=auto_reset)
+            obs, state, reward, term, trunc, info = step
+            task_reward = info.get("task_reward", reward)
+            sampled = info.get("sampled", jnp.ones((num_episodes, n), bool))
+            beta = info.get("beta", jnp.zeros((num_episodes, n)))
             a = alive.astype(jnp.float32)
             acc = EpisodeStats(
-                task_return=acc.task_return + a * info["task_reward"],
+                task_return=acc.task_return + a * task_reward,
                 shaped_return=acc.shaped_return + a * reward,
                 length=acc.length + a,
-                sampled=acc.sampled + a[:, None] * info["sampled"],
-                beta_sum=acc.beta_sum + a[:, None] * info["beta"],
+                sampled=acc.sampled + a[:, None] * sampled,
+                beta_sum=acc.beta_sum + a[:, None] * beta,
             )
-            skipped = 1.0 - info["sampled"].astype(jnp.float32)
+            skipped = 1.0 - sampled.astype(jnp.float32)
             if bins is not None:
-                b_obs = binning.accumulate(b_obs, bins, x_obs, info["beta"], skipped, a)
-                b_true = binning.accumulate(b_true, bins, x_true, info["beta"], skipped, a)
-            rec = StepRecord(x_obs, x_true, info["beta"], skipped, alive) if record else None
-            carry = (state, obs, pcarry, alive & ~(term | trunc), acc, info["true_obs"], (b_obs, b_true))
+                b_obs = binning.accumulate(b_obs, bins, x_obs, beta, skipped, a)
+                b_true = binning.accumulate(b_true, bins, x_true, beta, skipped, a)
+            rec = StepRecord(x_obs, x_true, beta, skipped, alive) if record else None
+            next_true = info.get("true_obs", obs)
+            carry = (state, obs, pcarry, alive & ~(term | trunc), acc, next_true, (b_obs, b_true))
             return carry, rec
 
         (_, _, _, _, acc, _, (b_obs, b_true)), rec = jax.lax.scan(body, init, jax.random.split(k_run, horizon))

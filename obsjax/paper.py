@@ -21,6 +21,7 @@ TABLE1: dict[tuple[str, str], float] = {
 }
 
 CELLS: tuple[tuple[str, str], ...] = tuple(TABLE1)
+TABLE1_COLUMNS: tuple[str, ...] = ("none", "A", "B")  # the scenarios of Table 1's columns, in order
 
 BUDGET: dict[str, int] = {
     "CartPole-v1": 300_000,

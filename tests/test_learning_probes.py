@@ -11,12 +11,13 @@ from obsjax.observation import CostlyObservation
 from tests.probe_envs import HoldProbe, SignProbe, StaticProbe
 
 # Fast settings for probes: a larger trust region (and PPO step) than the defaults, so a few dozen updates suffice.
-FAST = dict(num_envs=16, timesteps_per_batch=256, vf_minibatch=64, ppo_minibatch=64, max_kl=0.02, ppo_lr=1e-3, gamma=0.9)
+FAST = dict(num_envs=16, timesteps_per_batch=256, gamma=0.9)
+FAST_ALGO = {"trpo": dict(vf_minibatch=64, max_kl=0.02), "ppo": dict(minibatch=64, lr=1e-3)}
 
 
 def _train(env, algo, updates, **kw):
-    config = TrainConfig(algo=algo, total_timesteps=256 * updates, **{**FAST, **kw})
-    trainer = make_trainer(config, env=env, env_params=env.default_params)
+    config = TrainConfig.create(algo=algo, total_timesteps=256 * updates, **{**FAST, **FAST_ALGO[algo], **kw})
+    trainer = make_trainer(config, env, env.default_params)
     state, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(0))
     return jax.tree.map(np.asarray, metrics)
 
@@ -28,7 +29,7 @@ def test_learns_to_read_the_sign(algo):
     assert m.task_return[0] < 7.0  # random: 5
     assert m.task_return[-1] > 9.0  # optimal: 10
     if algo == "trpo":  # every accepted step respects the trust region's tolerance
-        assert m.accepted.mean() > 0.5 and np.all(m.kl[m.accepted] <= 1.5 * FAST["max_kl"])
+        assert m.accepted.mean() > 0.5 and np.all(m.kl[m.accepted] <= 1.5 * FAST_ALGO["trpo"]["max_kl"])
 
 
 @pytest.mark.parametrize("algo", ["trpo", "ppo"])

@@ -8,7 +8,7 @@ import struct
 
 import pytest
 
-from obsjax import reproduce, sweep
+from obsjax import frontier, reproduce, sweep
 
 
 def _png_size(path):
@@ -65,7 +65,7 @@ def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
     assert sorted({p["kappa"] for p in learned}) == [0.0, 0.04]
     # the random-skip baseline is set to the learned rates
     rates = sorted({round(1 - p["observation_fraction"], 3) for p in learned})
-    groups = sweep._group(learned, "observation_fraction")
+    groups = frontier._group(learned, "observation_fraction")
     assert sorted({p["schedule"] for p in points if p["family"] == "random-skip"}) == sorted(
         {round(1 - g["observation_fraction"], 3) for g in groups})
     assert rates  # (per-seed rates differ; the baseline uses the mean over seeds)
@@ -87,48 +87,47 @@ def test_sweep_rejects_bad_input_before_writing(tmp_path):
 def test_pareto_front_keeps_only_undominated_points():
     # B: less observation (lower x) is cheaper
     xs, ys = [0.2, 0.5, 0.6, 0.9, 1.0], [100, 300, 250, 400, 390]
-    assert sorted(sweep.pareto(xs, ys, cheaper_is_higher_x=False)) == [0, 1, 3]
+    assert sorted(frontier.pareto(xs, ys, cheaper_is_higher_x=False)) == [0, 1, 3]
     # A: a higher beta is cheaper
     xs, ys = [0.1, 0.3, 0.5, 0.7], [480, 470, 475, 200]
-    assert sorted(sweep.pareto(xs, ys, cheaper_is_higher_x=True)) == [0, 2, 3]
+    assert sorted(frontier.pareto(xs, ys, cheaper_is_higher_x=True)) == [0, 2, 3]
 
 
 def test_baseline_settings_match_the_learned_points():
     learned = [{"kappa": k, "schedule": None, "observation_fraction": f, "mean_beta_all": b, "task_return_mean": 1.0}
                for k, f, b in [(0.0, 1.0, 0.1), (0.0, 1.0, 0.3), (0.1, 0.25, 0.5), (0.1, 0.35, 0.7)]]
-    assert sweep.baseline_settings("random-skip", learned) == [{"kappa": 0.0, "schedule": 0.0},
+    assert frontier.baseline_settings("random-skip", learned) == [{"kappa": 0.0, "schedule": 0.0},
                                                               {"kappa": 0.0, "schedule": 0.7}]
-    assert [s["schedule"] for s in sweep.baseline_settings("periodic", learned)] == [1.0, 2.0, 3.0, 4.0]
+    assert [s["schedule"] for s in frontier.baseline_settings("periodic", learned)] == [1.0, 2.0, 3.0, 4.0]
     learned[2]["observation_fraction"] = learned[3]["observation_fraction"] = 0.1
-    assert [s["schedule"] for s in sweep.baseline_settings("periodic", learned)] == [1.0, 2.0, 3.0, 4.0, 10.0]
-    assert [s["schedule"] for s in sweep.baseline_settings("fixed-beta", learned)] == [0.2, 0.6]
+    assert [s["schedule"] for s in frontier.baseline_settings("periodic", learned)] == [1.0, 2.0, 3.0, 4.0, 10.0]
+    assert [s["schedule"] for s in frontier.baseline_settings("fixed-beta", learned)] == [0.2, 0.6]
 
 
 def test_sweep_family_resumes_exactly_after_an_interruption(tmp_path, monkeypatch):
     import jax
     import numpy as np
 
-    from obsjax import checkpoint
     from obsjax.agents import TrainConfig
 
     config = TrainConfig(env="CartPole-v1", scenario="B", seeds=2, total_timesteps=2048, chunk_updates=1).validate()
     settings = [{"kappa": 0.0, "schedule": None}, {"kappa": 0.04, "schedule": None}]
-    whole = sweep.train_family(sweep.Family("learned", config, settings), tmp_path / "whole", log=lambda s: None)
+    whole = frontier.train_family(frontier.Family("learned", config, settings), tmp_path / "whole", log=lambda s: None)
 
-    real_save, calls = checkpoint.save, []
+    real_save, calls = frontier.save_checkpoint, []
 
     def save_then_stop(path, state):
         real_save(path, state)
         calls.append(path)
         raise KeyboardInterrupt  # as if Ctrl-C came right after the first chunk's checkpoint
 
-    monkeypatch.setattr(sweep.checkpoint, "save", save_then_stop)
+    monkeypatch.setattr(frontier, "save_checkpoint", save_then_stop)
     with pytest.raises(KeyboardInterrupt):
-        sweep.train_family(sweep.Family("learned", config, settings), tmp_path / "cut", log=lambda s: None)
-    monkeypatch.setattr(sweep.checkpoint, "save", real_save)
+        frontier.train_family(frontier.Family("learned", config, settings), tmp_path / "cut", log=lambda s: None)
+    monkeypatch.setattr(frontier, "save_checkpoint", real_save)
     assert len(calls) == 1
     lines = []
-    resumed = sweep.train_family(sweep.Family("learned", config, settings), tmp_path / "cut", log=lines.append)
+    resumed = frontier.train_family(frontier.Family("learned", config, settings), tmp_path / "cut", log=lines.append)
     assert int(np.asarray(resumed.update)[0]) == 2
     assert "[learned] resuming at update 1/2" in lines  # it continued; it did not start again
     assert [line for line in lines if "| task return" in line][0].startswith("[learned] update 2/2")
@@ -136,4 +135,4 @@ def test_sweep_family_resumes_exactly_after_an_interruption(tmp_path, monkeypatc
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     # a family with other settings is refused in that folder
     with pytest.raises(ValueError, match="other settings"):
-        sweep.train_family(sweep.Family("learned", config, settings[:1]), tmp_path / "cut", log=lambda s: None)
+        frontier.train_family(frontier.Family("learned", config, settings[:1]), tmp_path / "cut", log=lambda s: None)

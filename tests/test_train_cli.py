@@ -14,13 +14,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from obsjax import runs
 from obsjax import train as cli
-from obsjax.agents import TrainConfig, make_trainer
+from obsjax.agents import TrainConfig
+from obsjax.experiment import build_trainer
 
-TINY = [
-    "--env", "CartPole-v1", "--num-envs", "4", "--timesteps-per-batch", "64", "--vf-minibatch", "32",
-    "--ppo-minibatch", "32", "--eval-episodes", "8", "--chunk-updates", "2",
-]
+COMMON = ["--env", "CartPole-v1", "--num-envs", "4", "--timesteps-per-batch", "64", "--eval-episodes", "8",
+          "--chunk-updates", "2"]
+TINY = [*COMMON, "--vf-minibatch", "32"]
+TINY_PPO = [*COMMON, "--algo", "ppo", "--minibatch", "32"]
 VOLATILE = {"env_steps_per_s", "wall_s"}
 
 
@@ -69,7 +71,7 @@ def test_same_seed_same_metrics_and_resume_continues_exactly(tmp_path):
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        cli.train_run(config, b, log=log)
+        runs.train_run(config, b, log=log)
     assert len(_rows(b)) == 2 and not (b / "eval.json").exists()
     assert cli.main(["--resume", str(b)]) == 0
     assert _rows(a) == _rows(b)
@@ -113,10 +115,10 @@ def test_config_file_and_refusal_to_overwrite(tmp_path, capsys):
 
 def test_non_finite_parameters_stop_training_and_keep_the_last_checkpoint(tmp_path, capsys):
     out = tmp_path / "run"
-    assert cli.main([*TINY, "--algo", "ppo", "--scenario", "none", "--total-timesteps", "128", "--out", str(out)]) == 0
+    assert cli.main([*TINY_PPO, "--scenario", "none", "--total-timesteps", "128", "--out", str(out)]) == 0
     good = (out / "checkpoint.msgpack").read_bytes()
     config = json.loads((out / "config.json").read_text())
-    config.update(total_timesteps=512, ppo_lr=1e38, max_grad_norm=1e38)  # an update that must overflow
+    config.update(total_timesteps=512, lr=1e38, max_grad_norm=1e38)  # an update that must overflow
     (out / "config.json").write_text(json.dumps(config))
     assert cli.main(["--resume", str(out)]) == 1
     assert "non-finite" in capsys.readouterr().err
@@ -132,9 +134,9 @@ def test_kappa_grid_times_seeds_in_one_compiled_call_equals_separate_runs():
     """
     # cg_damping 0.1, not the paper's 2.35e-5: with almost no damping CG amplifies the last-bit
     # differences between differently batched programs into visibly different steps
-    config = TrainConfig(env="Pendulum-v0", scenario="A", total_timesteps=192, num_envs=4,
-                         timesteps_per_batch=64, vf_minibatch=32, cg_damping=0.1)
-    trainer = make_trainer(config)
+    config = TrainConfig.create(env="Pendulum-v0", scenario="A", total_timesteps=192, num_envs=4,
+                                timesteps_per_batch=64, vf_minibatch=32, cg_damping=0.1)
+    trainer = build_trainer(config)
     kappas = jnp.array([0.0, 1.0, 20.0])
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
     hyper = trainer.hyper
@@ -162,11 +164,12 @@ def test_kappa_grid_times_seeds_in_one_compiled_call_equals_separate_runs():
 SHARD_SCRIPT = """
 import json, pathlib, sys
 import jax
+from obsjax import runs
 from obsjax import train as cli
 args = cli.build_parser().parse_args(sys.argv[2:])
 config = cli.resolve_config(args)
 out = pathlib.Path(sys.argv[1])
-cli.train_run(config, out, log=lambda s: None)
+runs.train_run(config, out, log=lambda s: None)
 print(json.dumps({"devices": len(jax.local_devices())}))
 """
 
@@ -176,7 +179,7 @@ def test_seeds_sharded_over_two_devices_equal_the_single_device_run(tmp_path):
     args = [*TINY, "--env", "Pendulum-v0", "--scenario", "A", "--total-timesteps", "128", "--seeds", "2", "--cg-damping", "0.1"]
     outs = {1: tmp_path / "d1", 2: tmp_path / "d2"}
     assert len(jax.local_devices()) == 1  # this process: the single-device run
-    cli.train_run(cli.resolve_config(cli.build_parser().parse_args(args)), outs[1], log=lambda s: None)
+    runs.train_run(cli.resolve_config(cli.build_parser().parse_args(args)), outs[1], log=lambda s: None)
     flags = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"  # keeps conftest's
     env = {**os.environ, "XLA_FLAGS": flags.strip(), "JAX_PLATFORMS": "cpu"}
     log = tmp_path / "d2.log"

@@ -1,9 +1,16 @@
 """Training configuration: one frozen dataclass, the single source of defaults and help text.
 
+``TrainConfig`` describes a training run: the environment and observation scenario (by name), the
+batch layout and budget, the discounting, and ``algo_config``, the chosen algorithm's own
+``Config`` (``agents/trpo.py``, ``agents/ppo.py``; looked up in ``agents/registry.py``). Its flat
+form (``to_dict``, ``from_dict``, config files, command-line flags) lists the algorithm's settings
+beside the others, so ``config.replace(max_kl=1e-3)`` and ``--max-kl 1e-3`` both reach
+``config.algo_config.max_kl``.
+
 Static settings (sizes, loop counts, names) shape the compiled program. The coefficients a sweep
-varies (gamma, lambda, max_kl, damping, entropy and learning rates, and the env's kappa and Q) are
-copied into ``Hyper``, a pytree of traced leaves, so ``jax.vmap`` over a grid of them trains the
-whole grid in one compiled call.
+varies (gamma, lambda, the algorithm's traced settings, and the env's kappa and Q) are copied into
+``Hyper``, a pytree of traced leaves, so ``jax.vmap`` over a grid of them trains the whole grid in
+one compiled call.
 
 Defaults are the paper's Table 3 (TRPO, hill-a stable-baselines semantics) with its 1024-step batch
 from one environment. ``PRESETS["large-batch"]`` spreads a bigger batch over thousands of envs.
@@ -13,62 +20,51 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import jax.numpy as jnp
 from flax import struct
 
-ALGOS = ("trpo", "ppo")
+from obsjax.agents.algorithm import check_settings, setting, traced
+from obsjax.agents.registry import ALGORITHMS, ALGOS, SETTING_OWNER, get_algorithm
 
-
-def _f(default, help: str, **kw):
-    return field(default=default, metadata={"help": help, **kw})
+# names of PPO settings before each algorithm owned its config: still read from old config files
+RENAMED = {"ppo_lr": "lr", "ppo_epochs": "epochs", "ppo_minibatch": "minibatch", "ppo_ent_coef": "ent_coef",
+           "ppo_vf_coef": "vf_coef"}
 
 
 @dataclass(frozen=True)
 class TrainConfig:
-    env: str = _f("CartPole-v1", "environment id")
-    scenario: str = _f("B", "observation scenario")
-    algo: str = _f("trpo", "training algorithm")
-    total_timesteps: int = _f(1_000_000, "env-steps per seed (rounded down to whole batches)")
-    num_envs: int = _f(1, "parallel environments per seed (the paper: 1)")
-    timesteps_per_batch: int = _f(1024, "env-steps per update, over all envs (Table 3: 1024)")
-    seeds: int = _f(1, "independent seeds, trained together in one vmapped call")
-    seed: int = _f(0, "base seed; seed i uses fold_in(PRNGKey(seed), i)")
-    kappa: float | None = _f(None, "observation cost weight (default: the paper's Table 2 value)")
-    Q: tuple[float, ...] | None = _f(None, "noise scale per sensor (default: the paper's, A.2)")
-    schedule: float | None = _f(
+    env: str = setting("CartPole-v1", "environment id")
+    scenario: str = setting("B", "observation scenario")
+    algo: str = setting("trpo", "training algorithm")
+    total_timesteps: int = setting(1_000_000, "env-steps per seed (rounded down to whole batches)", low=1)
+    num_envs: int = setting(1, "parallel environments per seed (the paper: 1)", low=1)
+    timesteps_per_batch: int = setting(1024, "env-steps per update, over all envs (Table 3: 1024)", low=1)
+    seeds: int = setting(1, "independent seeds, trained together in one vmapped call", low=1)
+    seed: int = setting(0, "base seed; seed i uses fold_in(PRNGKey(seed), i)")
+    kappa: float | None = setting(None, "observation cost weight (default: the paper's Table 2 value)", low=0)
+    Q: tuple[float, ...] | None = setting(None, "noise scale per sensor (default: the paper's, A.2)")
+    schedule: float | None = setting(
         None, "fixed schedules only: skip probability (random-skip), period k (periodic), beta (fixed-beta)"
     )
-    noise: str = _f("uniform", "Scenario A noise model: uniform (the paper) or gaussian")
-    hidden: tuple[int, ...] = _f((64, 64), "hidden layer sizes of the actor and of the critic")
-    gamma: float = _f(0.98, "discount factor (Table 3: 0.98)")
-    lam: float = _f(0.9, "GAE lambda (Table 3: 0.9)")
-    truncation_as_termination: bool = _f(
+    noise: str = setting("uniform", "noise model of noisy readings: uniform (the paper) or gaussian")
+    hidden: tuple[int, ...] = setting((64, 64), "hidden layer sizes of the actor and of the critic")
+    gamma: float = setting(0.98, "discount factor (Table 3: 0.98)", low=0, high=1)
+    lam: float = setting(0.9, "GAE lambda (Table 3: 0.9)", low=0, high=1)
+    truncation_as_termination: bool = setting(
         False, "treat time-limit truncation as termination, as stable-baselines did (default: bootstrap)"
     )
-    # TRPO (Table 3)
-    max_kl: float = _f(0.000193, "TRPO: KL threshold (Table 3: 0.000193)")
-    cg_damping: float = _f(2.35e-5, "TRPO: Fisher damping (Table 3: 2.35e-5)")
-    cg_iters: int = _f(10, "TRPO: conjugate-gradient iterations")
-    entcoeff: float = _f(0.01118, "TRPO: entropy weight (Table 3: 0.01118)")
-    vf_iters: int = _f(10, "TRPO: value-function epochs per update (Table 3: 10)")
-    vf_stepsize: float = _f(0.00428, "TRPO: value-function Adam step size (Table 3: 0.00428)")
-    vf_minibatch: int = _f(128, "TRPO: value-function minibatch size (stable-baselines: 128)")
-    fvp_subsample: int = _f(5, "TRPO: Fisher-vector products use every k-th sample (stable-baselines: 5)")
-    linesearch_tries: int = _f(10, "TRPO: backtracking line-search tries (stable-baselines: 10)")
-    # PPO (stable-baselines3 defaults)
-    ppo_lr: float = _f(3e-4, "PPO: Adam learning rate")
-    ppo_epochs: int = _f(10, "PPO: epochs per update")
-    ppo_minibatch: int = _f(64, "PPO: minibatch size")
-    clip_eps: float = _f(0.2, "PPO: clipping range")
-    ppo_ent_coef: float = _f(0.0, "PPO: entropy coefficient")
-    ppo_vf_coef: float = _f(0.5, "PPO: value-loss coefficient")
-    max_grad_norm: float = _f(0.5, "PPO: global gradient-norm clip")
-    # running
-    chunk_updates: int = _f(10, "updates per compiled chunk (progress, metrics and checkpoints between chunks)")
-    eval_episodes: int = _f(1000, "evaluation episodes after training (the paper: 1000)")
+    chunk_updates: int = setting(10, "updates per compiled chunk (progress, metrics and checkpoints between chunks)",
+                                 low=1)
+    eval_episodes: int = setting(1000, "evaluation episodes after training (the paper: 1000)", low=1)
+    # the chosen algorithm's settings (``get_algorithm(algo).Config``); None means its defaults
+    algo_config: Any = None
+
+    def __post_init__(self):
+        if self.algo_config is None and self.algo in ALGORITHMS:
+            object.__setattr__(self, "algo_config", get_algorithm(self.algo).Config())
 
     # ---------------------------------------------------------------- derived
     @property
@@ -80,6 +76,16 @@ class TrainConfig:
     def num_updates(self) -> int:
         return self.total_timesteps // self.timesteps_per_batch
 
+    def __getattr__(self, name: str) -> Any:
+        # the algorithm's settings read as the config's own: config.max_kl is config.algo_config.max_kl
+        if name in SETTING_OWNER and name != "algo_config":
+            algo_config = self.__dict__.get("algo_config")
+            if algo_config is not None and hasattr(algo_config, name):
+                return getattr(algo_config, name)
+            raise AttributeError(f"{name!r} is a setting of {SETTING_OWNER[name]}, and this config's algo is "
+                                 f"{self.__dict__.get('algo')!r}")
+        raise AttributeError(name)
+
     def validate(self) -> TrainConfig:
         """Raise ``ValueError`` naming the valid choices on any bad setting. Returns self."""
         from obsjax.envs import ENV_IDS
@@ -90,15 +96,13 @@ class TrainConfig:
             raise ValueError(f"unknown env {self.env!r}; valid: {', '.join(ENV_IDS)}")
         if self.scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {self.scenario!r}; valid: {', '.join(SCENARIOS)}")
-        if self.algo not in ALGOS:
-            raise ValueError(f"unknown algo {self.algo!r}; valid: {', '.join(ALGOS)}")
+        algorithm = get_algorithm(self.algo)
+        if not isinstance(self.algo_config, algorithm.Config):
+            raise ValueError(f"algo_config must be a {self.algo} config, got {type(self.algo_config).__name__}")
         if self.noise not in NOISE_MODELS:
             raise ValueError(f"unknown noise {self.noise!r}; valid: {', '.join(NOISE_MODELS)}")
-        for name in ("total_timesteps", "num_envs", "timesteps_per_batch", "seeds", "cg_iters", "vf_iters",
-                     "vf_minibatch", "fvp_subsample", "linesearch_tries", "ppo_epochs", "ppo_minibatch",
-                     "chunk_updates", "eval_episodes"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        check_settings(self)
+        check_settings(self.algo_config)
         if self.timesteps_per_batch % self.num_envs:
             raise ValueError(
                 f"timesteps_per_batch ({self.timesteps_per_batch}) must be divisible by num_envs ({self.num_envs})"
@@ -107,22 +111,9 @@ class TrainConfig:
             raise ValueError(
                 f"total_timesteps ({self.total_timesteps}) must be at least one batch ({self.timesteps_per_batch})"
             )
-        minibatch = self.vf_minibatch if self.algo == "trpo" else self.ppo_minibatch
-        if minibatch > self.timesteps_per_batch:
-            raise ValueError(f"the minibatch ({minibatch}) is larger than the batch ({self.timesteps_per_batch})")
+        algorithm.check(self.algo_config, self.timesteps_per_batch)
         if not self.hidden or any(h < 1 for h in self.hidden):
             raise ValueError(f"hidden sizes must be positive, got {self.hidden}")
-        for name in ("gamma", "lam"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} must lie in [0, 1], got {getattr(self, name)}")
-        for name in ("max_kl", "vf_stepsize", "ppo_lr", "clip_eps"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("cg_damping", "entcoeff", "ppo_ent_coef", "ppo_vf_coef", "max_grad_norm"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if self.kappa is not None and self.kappa < 0:
-            raise ValueError(f"kappa must be >= 0, got {self.kappa}")
         if self.schedule is not None:
             from obsjax.observation.scenarios import get_scenario
 
@@ -130,19 +121,54 @@ class TrainConfig:
         return self
 
     def replace(self, **changes: Any) -> TrainConfig:
-        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+        """A copy with some fields changed; the algorithm's settings may be given by name too.
+
+        Changing ``algo`` starts from the new algorithm's defaults."""
+        own = {f.name for f in dataclasses.fields(self)}
+        unknown = set(changes) - own - set(SETTING_OWNER)
         if unknown:
-            raise ValueError(f"unknown config fields {sorted(unknown)}; valid: {sorted(f.name for f in dataclasses.fields(self))}")
-        return dataclasses.replace(self, **changes)
+            valid = sorted(own | set(SETTING_OWNER))
+            raise ValueError(f"unknown config fields {sorted(unknown)}; valid: {valid}")
+        algo = changes.get("algo", self.algo)
+        algo_config = changes.get("algo_config")
+        if algo_config is None:
+            algo_config = self.algo_config if algo == self.algo else None
+        settings = {k: v for k, v in changes.items() if k not in own}
+        foreign = sorted(k for k in settings if SETTING_OWNER[k] != algo)
+        if foreign:
+            owners = ", ".join(f"{k} ({SETTING_OWNER[k]})" for k in foreign)
+            raise ValueError(f"settings of another algorithm: {owners}; this config's algo is {algo!r}")
+        if algo in ALGORITHMS:
+            algo_config = (algo_config if algo_config is not None else get_algorithm(algo).Config()).replace(**settings)
+        fields = {k: v for k, v in changes.items() if k in own and k != "algo_config"}
+        return dataclasses.replace(self, **fields, algo_config=algo_config)
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The flat form: every field, and the algorithm's settings in place of ``algo_config``."""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "algo_config"}
+        d.update({f.name: getattr(self.algo_config, f.name) for f in dataclasses.fields(self.algo_config)})
+        return d
+
+    @classmethod
+    def create(cls, **settings: Any) -> TrainConfig:
+        """A config from any fields and the algorithm's settings by name (as rejax's ``create``):
+        ``TrainConfig.create(algo="ppo", lr=1e-3)``."""
+        return cls().replace(**settings)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
-        d = dict(d)
+        """From the flat form. Settings of another algorithm are accepted only at their defaults (so
+        config files written before each algorithm owned its config still load); old PPO names
+        (``ppo_lr``, ...) are read as the new ones."""
+        d = {RENAMED.get(k, k): v for k, v in d.items()}
+        algo = d.get("algo", cls.algo)
+        if algo in ALGORITHMS:
+            for k in [k for k in d if k in SETTING_OWNER and SETTING_OWNER[k] != algo]:
+                other = ALGORITHMS[SETTING_OWNER[k]].Config()
+                if d[k] == getattr(other, k):
+                    del d[k]
         for key in ("Q", "hidden"):
-            if d.get(key) is not None:
+            if isinstance(d.get(key), list):
                 d[key] = tuple(d[key])
         return cls().replace(**d)
 
@@ -158,15 +184,23 @@ PRESETS: dict[str, dict[str, Any]] = {
     # Thousands of envs (beyond the paper): 2048 x 16 = 32768 env-steps per update, 32 times the
     # paper's. Minibatches grow with the batch, and the value function / PPO take fewer epochs
     # (3 and 4), since each epoch already sees 32 times the data: an update is ~24 optimiser steps.
+    # Each algorithm's settings are listed under its name.
     "large-batch": {
         "num_envs": 2048,
         "timesteps_per_batch": 32768,
-        "vf_minibatch": 4096,
-        "vf_iters": 3,
-        "ppo_minibatch": 4096,
-        "ppo_epochs": 4,
+        "trpo": {"vf_minibatch": 4096, "vf_iters": 3},
+        "ppo": {"minibatch": 4096, "epochs": 4},
     },
 }
+
+
+def apply_preset(config: TrainConfig, name: str) -> TrainConfig:
+    """``config`` with the batch-layout preset ``name`` (and that preset's settings for its algorithm)."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; valid: {', '.join(PRESETS)}")
+    preset = PRESETS[name]
+    common = {k: v for k, v in preset.items() if k not in ALGORITHMS}
+    return config.replace(**common, **preset.get(config.algo, {}))
 
 
 @struct.dataclass
@@ -175,29 +209,17 @@ class Hyper:
 
     gamma: jnp.ndarray
     lam: jnp.ndarray
-    max_kl: jnp.ndarray
-    cg_damping: jnp.ndarray
-    entcoeff: jnp.ndarray
-    vf_stepsize: jnp.ndarray
-    ppo_lr: jnp.ndarray
-    clip_eps: jnp.ndarray
-    ppo_ent_coef: jnp.ndarray
-    ppo_vf_coef: jnp.ndarray
+    algo: Any  # the algorithm's Config with its traced settings as arrays
     env_params: Any  # the wrapped env's ObsParams: kappa, Q, ...
 
 
 def hyper_from_config(config: TrainConfig, env_params) -> Hyper:
-    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     return Hyper(
-        gamma=f32(config.gamma),
-        lam=f32(config.lam),
-        max_kl=f32(config.max_kl),
-        cg_damping=f32(config.cg_damping),
-        entcoeff=f32(config.entcoeff),
-        vf_stepsize=f32(config.vf_stepsize),
-        ppo_lr=f32(config.ppo_lr),
-        clip_eps=f32(config.clip_eps),
-        ppo_ent_coef=f32(config.ppo_ent_coef),
-        ppo_vf_coef=f32(config.ppo_vf_coef),
+        gamma=jnp.asarray(config.gamma, jnp.float32),
+        lam=jnp.asarray(config.lam, jnp.float32),
+        algo=traced(config.algo_config),
         env_params=env_params,
     )
+
+
+__all__ = ["ALGOS", "PRESETS", "Hyper", "TrainConfig", "apply_preset", "hyper_from_config"]

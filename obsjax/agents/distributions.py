@@ -179,23 +179,39 @@ class ActionDist(NamedTuple):
         return self.control.kl(p[0], q[0]) + self.decision.kl(p[1], q[1])
 
 
-def part_for_space(space, scenario_name: str | None = None) -> Part:
-    """The distribution part for a gymnax space: Discrete -> categorical (Bernoulli for Scenario B's
-    skip bit), Box (d,) -> diagonal Gaussian (empty for shape (0,)), MultiBinary -> Bernoullis."""
+FAMILIES = ("categorical", "bernoulli", "gaussian")
+
+
+def part_for_space(space, family: str | None = None) -> Part:
+    """The distribution part for a gymnax space.
+
+    By default the space decides: Discrete -> categorical, Box (d,) -> diagonal Gaussian (empty for
+    shape (0,)), MultiBinary -> Bernoullis. ``family`` (one of ``FAMILIES``) asks for another
+    family the space admits: ``"bernoulli"`` for a ``Discrete(2)`` bit (Scenario B's skip decision
+    declares it, since a bit is a Bernoulli and not a two-way softmax of two free logits).
+    """
     from gymnax.environments import spaces
 
     from obsjax.observation.spaces import MultiBinary
 
+    if family is not None and family not in FAMILIES:
+        raise ValueError(f"unknown distribution family {family!r}; valid: {', '.join(FAMILIES)}")
     if isinstance(space, MultiBinary):
-        return bernoulli(space.shape)
-    if isinstance(space, spaces.Discrete):
-        if scenario_name == "B" and space.n == 2:
+        inferred, part = "bernoulli", lambda: bernoulli(space.shape)
+    elif isinstance(space, spaces.Discrete):
+        if family == "bernoulli" and space.n == 2:
             return bernoulli(())
-        return categorical(space.n)
-    if isinstance(space, spaces.Box):
+        inferred, part = "categorical", lambda: categorical(space.n)
+    elif isinstance(space, spaces.Box):
         if len(space.shape) == 0:
             raise ValueError("scalar Box action spaces are not supported; use shape (1,)")
         if len(space.shape) != 1:
             raise ValueError(f"only flat Box action spaces are supported, got shape {space.shape}")
-        return empty() if space.shape[0] == 0 else diag_gaussian(space.shape[0])
-    raise ValueError(f"no distribution for action space {space!r}; supported: Discrete, Box (d,), MultiBinary")
+        if space.shape[0] == 0:
+            return empty()
+        inferred, part = "gaussian", lambda: diag_gaussian(space.shape[0])
+    else:
+        raise ValueError(f"no distribution for action space {space!r}; supported: Discrete, Box (d,), MultiBinary")
+    if family is not None and family != inferred:
+        raise ValueError(f"a {family} distribution does not fit the action space {space!r} (it takes {inferred})")
+    return part()

@@ -1,4 +1,4 @@
-"""Policies: separate actor and critic MLPs and a factored action distribution.
+"""Policies: separate actor and critic MLPs and a factored (control x decision) action distribution.
 
 The actor maps an observation to the parameters of ``ActionDist`` (control x decision); Gaussian
 parts have a state-independent log std, initialised to 0. The critic maps it to a value.
@@ -37,15 +37,19 @@ def _box_clip(space):
     return lambda a: a
 
 
-def make_policy(env, env_params, hidden: Sequence[int] = (64, 64)) -> Policy:
-    """The policy for a ``CostlyObservation`` env (or any env with a Tuple (control, decision) space).
+def make_policy(env, env_params, hidden: Sequence[int] = (64, 64), decision_family: str | None = None) -> Policy:
+    """The policy for any env with a Tuple (control, decision) action space (``CostlyObservation``).
+
+    Each part's distribution follows its space (``distributions.part_for_space``). The decision's
+    family can be asked for: ``decision_family``, else the env's own ``decision_family`` attribute
+    where it declares one (``CostlyObservation`` passes on its scenario's), else the space decides.
 
     Box parts of a sampled action are clipped to their space's bounds before they reach the env,
     as stable-baselines clips Box actions; the unclipped sample is what log-probs are taken of.
     """
     control_space, decision_space = env.action_space(env_params).spaces
-    scenario = getattr(getattr(env, "scenario", None), "name", None)
-    dist = ActionDist(part_for_space(control_space), part_for_space(decision_space, scenario))
+    family = decision_family if decision_family is not None else getattr(env, "decision_family", None)
+    dist = ActionDist(part_for_space(control_space), part_for_space(decision_space, family))
     obs_dim = int(env.observation_space(env_params).shape[0])
     actor_net = MLP(tuple(hidden), max(dist.num_outputs, 1), 0.01)
     critic_net = MLP(tuple(hidden), 1, 1.0)

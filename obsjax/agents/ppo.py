@@ -7,7 +7,8 @@ the minibatch:
 
 Defaults (as stable-baselines3's PPO): lr 3e-4, 10 epochs, minibatches of 64, eps 0.2, ent_coef 0,
 vf_coef 0.5, gradient norm clipped at 0.5, Adam eps 1e-5. Actor and critic are separate networks
-updated by one optimiser over both.
+updated by one optimiser over both. ``Config`` holds the settings; ``ALGORITHM`` is what
+``agents/registry.py`` lists.
 """
 
 from __future__ import annotations
@@ -17,6 +18,22 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import optax
+from flax import struct
+
+from obsjax.agents.algorithm import Algorithm, UpdateStats, setting, shuffled_minibatches
+
+
+@struct.dataclass
+class Config:
+    """PPO's settings (stable-baselines3's defaults); traced ones can be vmapped over."""
+
+    lr: float = setting(3e-4, "PPO: Adam learning rate", traced=True, low=0, low_open=True)
+    epochs: int = setting(10, "PPO: epochs per update", low=1)
+    minibatch: int = setting(64, "PPO: minibatch size", low=1)
+    clip_eps: float = setting(0.2, "PPO: clipping range", traced=True, low=0, low_open=True)
+    ent_coef: float = setting(0.0, "PPO: entropy coefficient", traced=True, low=0)
+    vf_coef: float = setting(0.5, "PPO: value-loss coefficient", traced=True, low=0)
+    max_grad_norm: float = setting(0.5, "PPO: global gradient-norm clip", low=0)
 
 
 class PPOStats(NamedTuple):
@@ -30,11 +47,11 @@ def optimizer(max_grad_norm: float):
     return optax.chain(optax.clip_by_global_norm(max_grad_norm), optax.scale_by_adam(eps=1e-5))
 
 
-def ppo_step(policy, params, opt_state, batch, key, hp, *, epochs: int, minibatch: int, max_grad_norm: float):
+def ppo_step(policy, params, opt_state, batch, key, hp: Config, *, epochs: int, minibatch: int, max_grad_norm: float):
+    """``epochs`` of clipped-PPO minibatch steps (``hp``: the traced ``Config``). Returns ``(params, opt_state, PPOStats)``."""
     dist = policy.dist
     tx = optimizer(max_grad_norm)
     size = batch.targets.shape[0]
-    num_mb = size // minibatch
 
     def loss_fn(params, mb):
         p = policy.actor(params["actor"], (), mb.obs)[1]
@@ -44,21 +61,21 @@ def ppo_step(policy, params, opt_state, batch, key, hp, *, epochs: int, minibatc
         pg = -jnp.mean(jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - hp.clip_eps, 1 + hp.clip_eps) * adv))
         v_loss = jnp.mean((policy.critic(params["critic"], mb.obs) - mb.targets) ** 2)
         entropy = jnp.mean(dist.entropy(p))
-        loss = pg + hp.ppo_vf_coef * v_loss - hp.ppo_ent_coef * entropy
+        loss = pg + hp.vf_coef * v_loss - hp.ent_coef * entropy
         approx_kl = jnp.mean((ratio - 1) - (logp - mb.log_prob))
         clipped = jnp.mean((jnp.abs(ratio - 1) > hp.clip_eps).astype(jnp.float32))
         return loss, PPOStats(approx_kl, entropy, v_loss, clipped)
 
     def epoch(carry, key):
         params, opt_state = carry
-        idx = jax.random.permutation(key, size)[: num_mb * minibatch].reshape(num_mb, minibatch)
+        idx = shuffled_minibatches(key, size, minibatch)
 
         def mb_step(carry, i):
             params, opt_state = carry
             mb = jax.tree.map(lambda x: x[i], batch)
             (_, stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, mb)
             updates, opt_state = tx.update(grads, opt_state)
-            params = jax.tree.map(lambda p, u: p - hp.ppo_lr * u, params, updates)
+            params = jax.tree.map(lambda p, u: p - hp.lr * u, params, updates)
             return (params, opt_state), stats
 
         (params, opt_state), stats = jax.lax.scan(mb_step, (params, opt_state), idx)
@@ -66,3 +83,23 @@ def ppo_step(policy, params, opt_state, batch, key, hp, *, epochs: int, minibatc
 
     (params, opt_state), stats = jax.lax.scan(epoch, (params, opt_state), jax.random.split(key, epochs))
     return params, opt_state, jax.tree.map(lambda x: x[-1], stats)
+
+
+def init(params, config: Config):
+    """Adam over both networks, behind the gradient-norm clip."""
+    return optimizer(config.max_grad_norm).init(params)
+
+
+def update(policy, params, opt_state, batch, key, config: Config):
+    """One PPO update. Returns ``(params, opt_state, UpdateStats)``."""
+    params, opt_state, stats = ppo_step(policy, params, opt_state, batch, key, config, epochs=config.epochs,
+                                        minibatch=config.minibatch, max_grad_norm=config.max_grad_norm)
+    return params, opt_state, UpdateStats(stats.kl, stats.entropy, stats.value_loss, jnp.asarray(True))
+
+
+def check(config: Config, batch_size: int) -> None:
+    if config.minibatch > batch_size:
+        raise ValueError(f"the minibatch ({config.minibatch}) is larger than the batch ({batch_size})")
+
+
+ALGORITHM = Algorithm("ppo", Config, init, update, check)

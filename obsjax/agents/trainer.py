@@ -1,15 +1,19 @@
 """``make_train(config) -> train(key)``: a whole training run as one pure, jittable function.
 
-``make_trainer`` does the Python work (the env, the policy, sizes) and returns pure functions:
+``make_trainer(config, env, env_params)`` does the Python work (the policy, the algorithm from the
+registry, sizes) and returns pure functions:
 
 - ``init(key, hyper) -> TrainState``;
-- ``update(state, hyper) -> (state, Metrics)``: collect a batch, GAE, one TRPO or PPO update;
+- ``update(state, hyper) -> (state, Metrics)``: collect a batch, GAE, one update of the algorithm;
 - ``run(state, hyper, n) -> (state, Metrics[n])``: ``n`` updates as a ``lax.scan`` (one jit);
 - ``train(key, hyper=None) -> (state, Metrics[num_updates])``: all of it.
 
 Every function is written for one seed; ``jax.vmap`` over keys (and over ``Hyper`` leaves such as
-``hyper.env_params.kappa``) trains many in one compiled call. The CLI runs ``run`` in chunks so it
-can show progress and write checkpoints between them.
+``hyper.env_params.kappa``) trains many in one compiled call. ``obsjax.runs`` runs ``run`` in
+chunks so it can show progress and write checkpoints between them.
+
+The trainer knows the environment only through the gymnax API and its Tuple (control, decision)
+action space: any such env trains. Building the env a config names is ``obsjax.experiment``'s job.
 """
 
 from __future__ import annotations
@@ -20,11 +24,12 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from obsjax.agents import ppo, trpo
+from obsjax.agents.acting import RunnerState, collect, init_runner
+from obsjax.agents.algorithm import Batch
 from obsjax.agents.config import Hyper, TrainConfig, hyper_from_config
 from obsjax.agents.gae import gae
 from obsjax.agents.policy import Policy, make_policy
-from obsjax.agents.rollout import RunnerState, collect, init_runner
+from obsjax.agents.registry import get_algorithm
 
 EPISODE_WINDOW = 100  # episode statistics are means over the last 100 episodes, as stable-baselines logs
 
@@ -60,14 +65,6 @@ class Metrics(NamedTuple):
     params_finite: jax.Array  # all parameters finite after the update
 
 
-class Batch(NamedTuple):
-    obs: jax.Array
-    actions: Any
-    log_prob: jax.Array
-    advantages: jax.Array
-    targets: jax.Array
-
-
 class Trainer(NamedTuple):
     config: TrainConfig
     env: Any
@@ -77,26 +74,6 @@ class Trainer(NamedTuple):
     update: Any
     run: Any
     train: Any
-
-
-def make_env(config: TrainConfig):
-    """The wrapped environment of a config, with the paper's presets unless kappa or Q are given."""
-    import obsjax
-    from obsjax.observation import scenarios as sc
-
-    scenario: Any = config.scenario
-    if config.scenario == "A":
-        scenario = sc.continuous(noise=config.noise)
-    elif config.scenario == "fixed-beta":
-        scenario = sc.fixed_beta(0.5 if config.schedule is None else config.schedule, noise=config.noise)
-    elif config.schedule is not None:
-        scenario = sc.get_scenario(config.scenario, config.schedule)
-    overrides = {}
-    if config.kappa is not None:
-        overrides["kappa"] = config.kappa
-    if config.Q is not None:
-        overrides["Q"] = config.Q
-    return obsjax.make(config.env, scenario, **overrides)
 
 
 def _ring_insert(buffer, count, values, done):
@@ -117,16 +94,17 @@ def _window_mean(buffer, count):
     return jnp.where(n > 0, jnp.sum(jnp.where(mask, buffer, 0.0)) / jnp.maximum(n, 1), jnp.nan)
 
 
-def make_trainer(config: TrainConfig, env=None, env_params=None) -> Trainer:
-    """Build the pure training functions for ``config`` (validated first; nothing is compiled yet).
+def make_trainer(config: TrainConfig, env, env_params, decision_family: str | None = None) -> Trainer:
+    """Build the pure training functions for ``config`` on ``env`` (validated first; nothing is compiled yet).
 
-    ``env``/``env_params`` may be given to train on any ``CostlyObservation``-wrapped env; by default
-    they come from ``config.env`` and ``config.scenario`` with the paper's presets.
+    ``env`` is any gymnax-API env with a Tuple (control, decision) action space, such as a
+    ``CostlyObservation``; ``config``'s env and scenario names are not read here
+    (``obsjax.experiment.build_trainer(config)`` builds the env they name). ``decision_family``
+    picks the decision's distribution (``make_policy``).
     """
     config.validate()
-    if env is None:
-        env, env_params = make_env(config)
-    policy = make_policy(env, env_params, config.hidden)
+    algorithm = get_algorithm(config.algo)
+    policy = make_policy(env, env_params, config.hidden, decision_family)
     default_hyper = hyper_from_config(config, env_params)
     num_envs, num_steps = config.num_envs, config.num_steps
 
@@ -134,10 +112,7 @@ def make_trainer(config: TrainConfig, env=None, env_params=None) -> Trainer:
         hyper = default_hyper if hyper is None else hyper
         k_params, k_env, key = jax.random.split(key, 3)
         params = policy.init(k_params)
-        if config.algo == "trpo":
-            opt_state = trpo.init_value_optimizer(params["critic"])
-        else:
-            opt_state = ppo.optimizer(config.max_grad_norm).init(params)
+        opt_state = algorithm.init(params, config.algo_config)
         zeros = jnp.zeros(EPISODE_WINDOW, jnp.float32)
         return TrainState(
             params=params,
@@ -174,23 +149,7 @@ def make_trainer(config: TrainConfig, env=None, env_params=None) -> Trainer:
         key, k_collect, k_update = jax.random.split(state.key, 3)
         runner, traj = collect(policy, env, state.params["actor"], state.runner, k_collect, hyper.env_params, num_steps)
         batch = make_batch(state.params, traj, hyper)
-        if config.algo == "trpo":
-            actor, ls, entropy = trpo.policy_step(
-                policy, state.params["actor"], batch, hyper,
-                cg_iters=config.cg_iters, fvp_subsample=config.fvp_subsample, tries=config.linesearch_tries,
-            )
-            critic, opt_state, v_loss = trpo.value_step(
-                policy, state.params["critic"], state.opt_state, batch, k_update, hyper.vf_stepsize,
-                epochs=config.vf_iters, minibatch=config.vf_minibatch,
-            )
-            params = {"actor": actor, "critic": critic}
-            kl, accepted = ls.kl, ls.accepted
-        else:
-            params, opt_state, stats = ppo.ppo_step(
-                policy, state.params, state.opt_state, batch, k_update, hyper,
-                epochs=config.ppo_epochs, minibatch=config.ppo_minibatch, max_grad_norm=config.max_grad_norm,
-            )
-            kl, entropy, v_loss, accepted = stats.kl, stats.entropy, stats.value_loss, jnp.asarray(True)
+        params, opt_state, stats = algorithm.update(policy, state.params, state.opt_state, batch, k_update, hyper.algo)
         done = traj.terminated | traj.truncated
         count = state.episodes
         recent_task = _ring_insert(state.recent_task_return, count, traj.ep_task_return, done)
@@ -218,10 +177,10 @@ def make_trainer(config: TrainConfig, env=None, env_params=None) -> Trainer:
             episodes=jnp.sum(done),
             obs_fraction=jnp.mean(traj.sampled.astype(jnp.float32)),
             mean_beta=jnp.mean(traj.beta, axis=(0, 1)),
-            kl=kl,
-            entropy=entropy,
-            value_loss=v_loss,
-            accepted=accepted,
+            kl=stats.kl,
+            entropy=stats.entropy,
+            value_loss=stats.value_loss,
+            accepted=stats.accepted,
             params_finite=finite,
         )
         return new_state, metrics
@@ -235,6 +194,6 @@ def make_trainer(config: TrainConfig, env=None, env_params=None) -> Trainer:
     return Trainer(config, env, policy, default_hyper, init, update, run, train)
 
 
-def make_train(config: TrainConfig):
+def make_train(config: TrainConfig, env, env_params, decision_family: str | None = None):
     """``train(key, hyper=None) -> (TrainState, Metrics)``, pure and jittable (see module docs)."""
-    return make_trainer(config).train
+    return make_trainer(config, env, env_params, decision_family).train

@@ -15,6 +15,9 @@ The line search is a fixed-length evaluation of all tries followed by choosing t
 acceptable one (no divergent ``while_loop``), so it vmaps over seeds. The value function is then
 fitted by Adam over shuffled minibatches of ``vf_minibatch`` (partial minibatch dropped) for
 ``vf_iters`` epochs, to targets computed from the values before the update.
+
+``Config`` holds the hyperparameters (defaults: the paper's Table 3 and stable-baselines' fixed
+choices); ``ALGORITHM`` is what ``agents/registry.py`` lists.
 """
 
 from __future__ import annotations
@@ -24,7 +27,26 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import optax
+from flax import struct
 from jax.flatten_util import ravel_pytree
+
+from obsjax.agents.algorithm import Algorithm, UpdateStats, setting, shuffled_minibatches
+
+
+@struct.dataclass
+class Config:
+    """TRPO's settings; traced ones can be vmapped over (see ``agents.algorithm``)."""
+
+    max_kl: float = setting(0.000193, "TRPO: KL threshold (Table 3: 0.000193)", traced=True, low=0, low_open=True)
+    cg_damping: float = setting(2.35e-5, "TRPO: Fisher damping (Table 3: 2.35e-5)", traced=True, low=0)
+    cg_iters: int = setting(10, "TRPO: conjugate-gradient iterations", low=1)
+    entcoeff: float = setting(0.01118, "TRPO: entropy weight (Table 3: 0.01118)", traced=True, low=0)
+    vf_iters: int = setting(10, "TRPO: value-function epochs per update (Table 3: 10)", low=1)
+    vf_stepsize: float = setting(0.00428, "TRPO: value-function Adam step size (Table 3: 0.00428)", traced=True,
+                                 low=0, low_open=True)
+    vf_minibatch: int = setting(128, "TRPO: value-function minibatch size (stable-baselines: 128)", low=1)
+    fvp_subsample: int = setting(5, "TRPO: Fisher-vector products use every k-th sample (stable-baselines: 5)", low=1)
+    linesearch_tries: int = setting(10, "TRPO: backtracking line-search tries (stable-baselines: 10)", low=1)
 
 
 def conjugate_gradient(f_Ax, b: jax.Array, iters: int = 10, residual_tol: float = 1e-10) -> jax.Array:
@@ -93,8 +115,8 @@ def standardize(x: jax.Array) -> jax.Array:
     return (x - x.mean()) / (x.std() + 1e-8)
 
 
-def policy_step(policy, actor_params, batch, hp, *, cg_iters: int, fvp_subsample: int, tries: int):
-    """The TRPO policy update. Returns ``(new actor params, LineSearchResult, entropy)``."""
+def policy_step(policy, actor_params, batch, hp: Config, *, cg_iters: int, fvp_subsample: int, tries: int):
+    """The TRPO policy update (``hp``: the traced ``Config``). Returns ``(new actor params, LineSearchResult, entropy)``."""
     dist = policy.dist
     theta0, unravel = ravel_pytree(actor_params)
     adv = standardize(batch.advantages)
@@ -139,14 +161,13 @@ def value_step(policy, critic_params, opt_state, batch, key, lr, *, epochs: int,
     """Fit V to ``batch.targets``: Adam (stable-baselines' MpiAdam settings) over shuffled minibatches."""
     tx = optax.scale_by_adam(b1=0.9, b2=0.999, eps=1e-8)
     size = batch.targets.shape[0]
-    num_mb = size // minibatch
 
     def loss_fn(params, obs, target):
         return jnp.mean((policy.critic(params, obs) - target) ** 2)
 
     def epoch(carry, key):
         params, opt_state = carry
-        idx = jax.random.permutation(key, size)[: num_mb * minibatch].reshape(num_mb, minibatch)
+        idx = shuffled_minibatches(key, size, minibatch)
 
         def mb(carry, i):
             params, opt_state = carry
@@ -164,3 +185,30 @@ def value_step(policy, critic_params, opt_state, batch, key, lr, *, epochs: int,
 
 def init_value_optimizer(critic_params):
     return optax.scale_by_adam(b1=0.9, b2=0.999, eps=1e-8).init(critic_params)
+
+
+def init(params, config: Config):
+    """TRPO's optimiser state: the value function's Adam (the policy step needs none)."""
+    return init_value_optimizer(params["critic"])
+
+
+def update(policy, params, opt_state, batch, key, config: Config):
+    """One TRPO update: the policy step, then the value fit. Returns ``(params, opt_state, UpdateStats)``."""
+    actor, ls, entropy = policy_step(
+        policy, params["actor"], batch, config,
+        cg_iters=config.cg_iters, fvp_subsample=config.fvp_subsample, tries=config.linesearch_tries,
+    )
+    critic, opt_state, v_loss = value_step(
+        policy, params["critic"], opt_state, batch, key, config.vf_stepsize,
+        epochs=config.vf_iters, minibatch=config.vf_minibatch,
+    )
+    return {"actor": actor, "critic": critic}, opt_state, UpdateStats(ls.kl, entropy, v_loss, ls.accepted)
+
+
+def check(config: Config, batch_size: int) -> None:
+    if config.vf_minibatch > batch_size:
+        raise ValueError(f"the value-function minibatch vf_minibatch ({config.vf_minibatch}) is larger than the batch "
+                         f"({batch_size})")
+
+
+ALGORITHM = Algorithm("trpo", Config, init, update, check)

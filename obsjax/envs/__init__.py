@@ -3,7 +3,7 @@
 from obsjax.envs.cartpole import CartPole
 from obsjax.envs.mountain_car import MountainCarContinuous, MountainCarVertical, height
 from obsjax.envs.pendulum import Pendulum, angle_normalize
-from obsjax.envs.registry import ENV_IDS, check_env_id, make_env
+from obsjax.envs.registry import ENV_IDS, check_env_id, create
 
 __all__ = [
     "ENV_IDS",
@@ -13,6 +13,6 @@ __all__ = [
     "Pendulum",
     "angle_normalize",
     "check_env_id",
+    "create",
     "height",
-    "make_env",
 ]

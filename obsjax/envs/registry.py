@@ -1,4 +1,6 @@
-"""Environment ids and ``make``: the one place that maps an id to an environment."""
+"""Environment ids: the one place that maps an id to an environment (``create``).
+
+``obsjax.make`` is the public way to get one, plain or wrapped in a scenario."""
 
 from __future__ import annotations
 
@@ -28,7 +30,7 @@ def check_env_id(env_id: str) -> str:
     return env_id
 
 
-def make_env(env_id: str):
+def create(env_id: str):
     """Return ``(env, default_params)`` for a registered obsjax environment."""
     env = _FACTORIES[check_env_id(env_id)]()
     return env, env.default_params

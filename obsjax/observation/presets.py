@@ -28,10 +28,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from obsjax import envs
+from obsjax.observation.scenarios import Scenario, get_scenario
 from obsjax.observation.sensors import Sensors, pendulum_angle
+from obsjax.observation.wrapper import CostlyObservation
 
 
 @dataclass(frozen=True)
@@ -48,12 +52,12 @@ class Preset:
         lo, hi = np.asarray(self.sensor_ranges, np.float64).T
         return (np.asarray(self.q_fraction) * (hi - lo)).astype(np.float32)
 
-    def kappa(self, scenario: str) -> float:
-        """The paper's cost weight for ``scenario``: kappa_A for A (and the fixed-beta baseline),
-        kappa_B for the skip-type scenarios."""
-        if scenario == "none":
-            return 0.0
-        return self.kappa_A if scenario in ("A", "fixed-beta") else self.kappa_B
+    def kappa(self, scenario: str | Scenario) -> float:
+        """The paper's cost weight for ``scenario`` (a name or a ``Scenario``): the one its
+        ``cost_weight`` declares (kappa_A for A and fixed-beta, kappa_B for the skip-type
+        scenarios), 0 for a scenario without cost."""
+        weight = get_scenario(scenario).cost_weight
+        return 0.0 if weight is None else float(getattr(self, weight))
 
 
 _TWELVE_DEG = 12 * 2 * math.pi / 360
@@ -77,3 +81,26 @@ PRESETS: dict[str, Preset] = {
         0.04,
     ),
 }
+
+
+OVERRIDES = ("Q", "kappa", "lambda_", "sensors", "env_params")
+
+
+def wrap(env_id: str, scenario: str | Scenario, **overrides: Any):
+    """``(CostlyObservation, params)``: ``env_id`` in ``scenario`` with the paper's preset for the env.
+
+    Any of ``Q``, ``kappa``, ``lambda_``, ``sensors``, ``env_params`` in ``overrides`` replaces the
+    preset's value. ``obsjax.make(env_id, scenario)`` is the public spelling.
+    """
+    env, env_params = envs.create(env_id)
+    scenario = get_scenario(scenario)
+    unknown = set(overrides) - set(OVERRIDES)
+    if unknown:
+        raise ValueError(f"unknown overrides {sorted(unknown)}; valid: {sorted(OVERRIDES)}")
+    preset = PRESETS.get(env_id)
+    settings: dict[str, Any] = {"env_params": env_params}
+    if preset is not None:
+        settings.update(Q=preset.Q, kappa=preset.kappa(scenario), sensors=preset.sensors() if preset.sensors else None)
+    settings.update(overrides)
+    wrapped = CostlyObservation(env, scenario, **settings)
+    return wrapped, wrapped.default_params

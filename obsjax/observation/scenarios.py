@@ -31,12 +31,26 @@ vmaps like kappa does.
 
 The skip convention follows the paper's decision variable beta in {0, 1}, where 1 means no
 sample. Scenario B is the two-level case ``levels(betas=(beta_F, inf), weights=(1, 0))``.
+
+Besides its dynamics, each scenario declares what the rest of the library needs to know about it,
+so that no other module compares a scenario's name to a string:
+
+- ``decision_family``: the distribution a policy should use for the decision (``"gaussian"``,
+  ``"bernoulli"``, ``"categorical"``, or ``None`` for no decision);
+- ``cost_weight``: which of a preset's cost weights applies (``"kappa_A"``, ``"kappa_B"`` or ``None``);
+- ``shows``: what the figures draw over the observation space (``"beta"``: the noise level, or
+  ``"skip"``: the skip frequency), and ``per_sensor``: one curve per sensor, or one for all;
+- ``frontier_axis``: the sweep's x-axis (``"mean_beta"`` or ``"observation_fraction"``), and
+  ``baselines``: the fixed schedules a sweep of it compares against;
+- for a fixed schedule, ``matched_schedules``: its settings that match a learned agent's
+  (observation fraction, mean beta).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import jax
@@ -57,7 +71,10 @@ class Acquisition(NamedTuple):
     cost: jax.Array
 
 
-class Scenario(NamedTuple):
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Scenario:
+    """A scenario's dynamics and its declared semantics (see the module docs). Build it by keyword."""
+
     name: str
     decision_space: Callable[[int], gspaces.Space]
     decision_shape: Callable[[int], tuple[int, ...]]
@@ -65,13 +82,52 @@ class Scenario(NamedTuple):
     # (key, decision, obs, held_obs, params, sensors, t) -> Acquisition; t: the env's step count
     # in the episode after this step (1 on the first step), for schedules that depend on it
     acquire: Callable[..., Acquisition]
+    # the distribution family of the decision, for a policy (None: there is no decision)
+    decision_family: str | None
+    # which cost weight of a preset applies: "kappa_A", "kappa_B", or None (no cost)
+    cost_weight: str | None
+    # what the figures draw: "beta" (noise level) or "skip" (skip frequency); one curve per sensor?
+    shows: str = "skip"
+    per_sensor: bool = False
+    # the sweep's x-axis and the fixed schedules it compares against (empty: not swept)
+    frontier_axis: str = "observation_fraction"
+    baselines: tuple[str, ...] = ()
+    # fixed schedules only: the settings matching learned agents' [(observation fraction, mean beta)]
+    matched_schedules: Callable[[list[tuple[float, float]]], list[float]] | None = None
     # extra params this scenario reads, as NumPy arrays: {"level_beta": ..., "level_weight": ...,
     # "schedule": ...}
-    param_defaults: dict[str, np.ndarray]
+    param_defaults: dict[str, np.ndarray] = field(default_factory=dict)
     # whether ``acquire`` draws random numbers; if not, the wrapper spends no key split on it
     uses_key: bool = True
     # whether ``acquire`` reads ``t``: the wrapped env's state must then count steps (``time``)
     needs_step_count: bool = False
+
+    def __post_init__(self):
+        checks = {
+            "decision_family": (self.decision_family, DECISION_FAMILIES),
+            "cost_weight": (self.cost_weight, COST_WEIGHTS),
+            "shows": (self.shows, SHOWS),
+            "frontier_axis": (self.frontier_axis, FRONTIER_AXES),
+        }
+        for what, (value, valid) in checks.items():
+            if value not in valid:
+                raise ValueError(f"scenario {self.name!r}: unknown {what} {value!r}; valid: {', '.join(map(str, valid))}")
+
+    @property
+    def is_schedule(self) -> bool:
+        """A fixed schedule: the agent decides nothing, and the setting is the traced param ``schedule``."""
+        return self.matched_schedules is not None
+
+    @property
+    def chooses_accuracy(self) -> bool:
+        """Whether observation accuracy varies at all (by a decision or a schedule): what figures can show."""
+        return self.decision_family is not None or self.is_schedule
+
+
+DECISION_FAMILIES = (None, "gaussian", "bernoulli", "categorical")
+COST_WEIGHTS = (None, "kappa_A", "kappa_B")
+SHOWS = ("beta", "skip")
+FRONTIER_AXES = ("observation_fraction", "mean_beta")
 
 
 LEARNED = ("none", "A", "B", "levels", "component-skip")
@@ -116,7 +172,8 @@ def none() -> Scenario:
         n = sensors.n
         return Acquisition(obs, jnp.zeros(n), jnp.ones(n, bool), jnp.zeros((), jnp.float32))
 
-    return Scenario("none", _no_decision, lambda n: (0,), jnp.float32, acquire, {}, False)
+    return Scenario(name="none", decision_space=_no_decision, decision_shape=lambda n: (0,), decision_dtype=jnp.float32,
+                    acquire=acquire, decision_family=None, cost_weight=None, uses_key=False)
 
 
 def continuous(
@@ -140,12 +197,17 @@ def continuous(
         return Acquisition(seen, beta, jnp.ones(sensors.n, bool), cost.cost(beta, params))
 
     return Scenario(
-        "A",
-        lambda n: gspaces.Box(lo, hi, (n,), jnp.float32),
-        lambda n: (n,),
-        jnp.float32,
-        acquire,
-        {},
+        name="A",
+        decision_space=lambda n: gspaces.Box(lo, hi, (n,), jnp.float32),
+        decision_shape=lambda n: (n,),
+        decision_dtype=jnp.float32,
+        acquire=acquire,
+        decision_family="gaussian",
+        cost_weight="kappa_A",
+        shows="beta",
+        per_sensor=True,
+        frontier_axis="mean_beta",
+        baselines=("fixed-beta",),
     )
 
 
@@ -161,7 +223,9 @@ def skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> Scenario:
     def acquire(key, decision, obs, held, params, sensors, t):
         return _take_or_hold(decision == 0, reading(key, obs, params, sensors), held, beta_f, params, sensors)
 
-    return Scenario("B", lambda n: gspaces.Discrete(2), lambda n: (), jnp.int32, acquire, {}, beta_f > 0)
+    return Scenario(name="B", decision_space=lambda n: gspaces.Discrete(2), decision_shape=lambda n: (),
+                    decision_dtype=jnp.int32, acquire=acquire, decision_family="bernoulli", cost_weight="kappa_B",
+                    baselines=("random-skip", "periodic"), uses_key=beta_f > 0)
 
 
 DEFAULT_LEVELS = ((0.0, 0.5, math.inf), (1.0, 0.5, 0.0))
@@ -202,12 +266,14 @@ def levels(
         return Acquisition(seen, beta, jnp.full(sensors.n, ~no_sample), cost)
 
     return Scenario(
-        "levels",
-        lambda n: gspaces.Discrete(num_levels),
-        lambda n: (),
-        jnp.int32,
-        acquire,
-        {"level_beta": betas_np, "level_weight": weights_np},
+        name="levels",
+        decision_space=lambda n: gspaces.Discrete(num_levels),
+        decision_shape=lambda n: (),
+        decision_dtype=jnp.int32,
+        acquire=acquire,
+        decision_family="categorical",
+        cost_weight="kappa_B",
+        param_defaults={"level_beta": betas_np, "level_weight": weights_np},
     )
 
 
@@ -228,7 +294,9 @@ def component_skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> 
         cost = params.kappa * jnp.mean(take.astype(jnp.float32))
         return Acquisition(seen, beta, take, cost)
 
-    return Scenario("component-skip", MultiBinary, lambda n: (n,), jnp.int32, acquire, {}, beta_f > 0)
+    return Scenario(name="component-skip", decision_space=MultiBinary, decision_shape=lambda n: (n,),
+                    decision_dtype=jnp.int32, acquire=acquire, decision_family="bernoulli", cost_weight="kappa_B",
+                    per_sensor=True, uses_key=beta_f > 0)
 
 
 def _schedule_value(name: str, value: float, low: float, high: float) -> np.ndarray:
@@ -236,6 +304,25 @@ def _schedule_value(name: str, value: float, low: float, high: float) -> np.ndar
     if not low <= value <= high:
         raise ValueError(f"{name} must lie in [{low}, {high}], got {value}")
     return np.asarray(value, np.float32)
+
+
+PERIODS = (1, 2, 3, 4)  # the periodic baseline is always matched at these k too, to show where it breaks
+
+
+def _match_skip_probability(learned: list[tuple[float, float]]) -> list[float]:
+    """random-skip at each learned observation fraction f: skip with probability 1 - f."""
+    return [float(min(max(v, 0.0), 1.0)) for v in sorted({round(1.0 - f, 3) for f, _ in learned})]
+
+
+def _match_period(learned: list[tuple[float, float]]) -> list[float]:
+    """periodic at each learned fraction f: a sample every k = round(1 / f) steps, and k = 1-4 besides."""
+    periods = {max(int(round(1.0 / max(f, 1e-3))), 1) for f, _ in learned} | set(PERIODS)
+    return [float(k) for k in sorted(periods)]
+
+
+def _match_beta(learned: list[tuple[float, float]]) -> list[float]:
+    """fixed-beta at each learned mean beta."""
+    return [float(min(max(v, 0.0), 1.0)) for v in sorted({round(b, 3) for _, b in learned})]
 
 
 def random_skip(p_skip: float = 0.5) -> Scenario:
@@ -246,7 +333,9 @@ def random_skip(p_skip: float = 0.5) -> Scenario:
     def acquire(key, decision, obs, held, params, sensors, t):
         return _take_or_hold(jax.random.uniform(key) >= params.schedule, obs, held, 0.0, params, sensors)
 
-    return Scenario("random-skip", _no_decision, lambda n: (0,), jnp.float32, acquire, {"schedule": default})
+    return Scenario(name="random-skip", decision_space=_no_decision, decision_shape=lambda n: (0,),
+                    decision_dtype=jnp.float32, acquire=acquire, decision_family=None, cost_weight="kappa_B",
+                    matched_schedules=_match_skip_probability, param_defaults={"schedule": default})
 
 
 def periodic(every: float = 2) -> Scenario:
@@ -259,8 +348,10 @@ def periodic(every: float = 2) -> Scenario:
         k = jnp.maximum(jnp.round(params.schedule), 1.0).astype(jnp.int32)
         return _take_or_hold(jnp.mod(jnp.asarray(t, jnp.int32), k) == 0, obs, held, 0.0, params, sensors)
 
-    return Scenario("periodic", _no_decision, lambda n: (0,), jnp.float32, acquire, {"schedule": default},
-                    uses_key=False, needs_step_count=True)
+    return Scenario(name="periodic", decision_space=_no_decision, decision_shape=lambda n: (0,),
+                    decision_dtype=jnp.float32, acquire=acquire, decision_family=None, cost_weight="kappa_B",
+                    matched_schedules=_match_period, param_defaults={"schedule": default}, uses_key=False,
+                    needs_step_count=True)
 
 
 def fixed_beta(beta: float = 0.5, noise: str | NoiseModel = "uniform", cost: str | CostModel = "inaccuracy-bonus") -> Scenario:
@@ -274,10 +365,13 @@ def fixed_beta(beta: float = 0.5, noise: str | NoiseModel = "uniform", cost: str
         seen = _fresh(key, obs, b, params, sensors, noise)
         return Acquisition(seen, b, jnp.ones(sensors.n, bool), cost.cost(b, params))
 
-    return Scenario("fixed-beta", _no_decision, lambda n: (0,), jnp.float32, acquire, {"schedule": default})
+    return Scenario(name="fixed-beta", decision_space=_no_decision, decision_shape=lambda n: (0,),
+                    decision_dtype=jnp.float32, acquire=acquire, decision_family=None, cost_weight="kappa_A",
+                    shows="beta", per_sensor=True, frontier_axis="mean_beta", matched_schedules=_match_beta,
+                    param_defaults={"schedule": default})
 
 
-_BY_NAME: dict[str, Callable[[], Scenario]] = {
+_BY_NAME: dict[str, Callable[..., Scenario]] = {
     "none": none,
     "A": continuous,
     "B": skip,
@@ -287,6 +381,10 @@ _BY_NAME: dict[str, Callable[[], Scenario]] = {
     "periodic": periodic,
     "fixed-beta": fixed_beta,
 }
+# the keyword of each factory that a fixed schedule's setting (``schedule``) goes to
+_SCHEDULE_ARG = {"random-skip": "p_skip", "periodic": "every", "fixed-beta": "beta"}
+# the factories that take a noise model
+_TAKES_NOISE = ("A", "B", "levels", "component-skip", "fixed-beta")
 
 
 def check_scenario_name(name: str) -> str:
@@ -295,16 +393,28 @@ def check_scenario_name(name: str) -> str:
     return name
 
 
-def get_scenario(scenario: str | Scenario, schedule: float | None = None) -> Scenario:
+def get_scenario(scenario: str | Scenario, schedule: float | None = None, noise: str | None = None) -> Scenario:
     """A scenario by name (one of ``SCENARIOS``, with its defaults), or the scenario itself.
 
-    ``schedule`` sets a fixed schedule's p_skip, period or beta (only for ``SCHEDULES``)."""
-    if schedule is not None:
-        if scenario not in SCHEDULES:
-            raise ValueError(f"schedule applies only to the fixed schedules {', '.join(SCHEDULES)}, not {scenario!r}")
-        return _BY_NAME[scenario](schedule)
+    ``schedule`` sets a fixed schedule's p_skip, period or beta (only for ``SCHEDULES``); ``noise``
+    names the noise model of the scenarios that read with noise (A, B, levels, component-skip,
+    fixed-beta; ignored by the others, which read exactly)."""
     if isinstance(scenario, Scenario):
+        if schedule is not None or noise is not None:
+            raise ValueError("schedule and noise apply to a scenario given by name, not to a Scenario object")
         return scenario
     if not isinstance(scenario, str):
         raise ValueError(f"scenario must be a name or a Scenario, got {scenario!r}; valid names: {', '.join(SCENARIOS)}")
-    return _BY_NAME[check_scenario_name(scenario)]()
+    check_scenario_name(scenario)
+    kwargs: dict[str, Any] = {}
+    if schedule is not None:
+        if scenario not in _SCHEDULE_ARG:
+            raise ValueError(f"schedule applies only to the fixed schedules {', '.join(SCHEDULES)}, not {scenario!r}")
+        kwargs[_SCHEDULE_ARG[scenario]] = schedule
+    if noise is not None and scenario in _TAKES_NOISE:
+        kwargs["noise"] = noise
+    return _BY_NAME[scenario](**kwargs)
+
+
+# scenarios whose frontier ``python -m obsjax.sweep`` draws (those that declare baselines)
+SWEEPABLE = tuple(name for name in SCENARIOS if _BY_NAME[name]().baselines)

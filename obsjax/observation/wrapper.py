@@ -66,6 +66,30 @@ def _nonneg_scalar(name: str, value: Any) -> np.ndarray:
     return arr
 
 
+def _check_inner(env: Any) -> None:
+    """Refuse an inner environment whose work would be skipped.
+
+    ``CostlyObservation`` steps the environment it wraps through ``step_env`` and ``reset_env``
+    (gymnax's ``Environment.step`` then auto-resets the whole wrapped env once). An inner object that
+    does its own work in ``step`` or ``reset`` (a gymnax wrapper such as ``LogWrapper`` or
+    ``StickyActionWrapper``, or an env overriding ``step``) would silently be bypassed, so it is
+    refused; such a wrapper belongs outside ``CostlyObservation``.
+    """
+    if not isinstance(env, environment.Environment):
+        raise ValueError(
+            f"CostlyObservation wraps a gymnax Environment, got {type(env).__name__}; a gymnax wrapper "
+            "(LogWrapper, StickyActionWrapper, ...) does its work in step/reset, which CostlyObservation "
+            "would bypass: put the wrapper outside, e.g. LogWrapper(CostlyObservation(env, ...))"
+        )
+    for method in ("step", "reset"):
+        if getattr(type(env), method) is not getattr(environment.Environment, method):
+            raise ValueError(
+                f"{type(env).__name__} overrides {method}(), whose work CostlyObservation would bypass (it steps "
+                "the inner env through step_env/reset_env); move that work into step_env/reset_env, or wrap "
+                "CostlyObservation instead"
+            )
+
+
 class CostlyObservation(environment.Environment):
     """Wrap ``env`` so that every observation is chosen, and paid for, by the agent.
 
@@ -79,7 +103,8 @@ class CostlyObservation(environment.Environment):
         env_params: the wrapped environment's params; defaults to its ``default_params``.
 
     Raises ``ValueError`` at construction on an unknown scenario, a negative or non-finite kappa,
-    lambda or Q, or a Q whose length is not the number of sensors.
+    lambda or Q, a Q whose length is not the number of sensors, or an inner env whose ``step`` or
+    ``reset`` does work that wrapping would bypass (a gymnax wrapper: put it outside instead).
     """
 
     def __init__(
@@ -94,6 +119,7 @@ class CostlyObservation(environment.Environment):
         env_params: Any = None,
     ):
         super().__init__()
+        _check_inner(env)
         self._env = env
         self.scenario = get_scenario(scenario)
         self._env_params = env.default_params if env_params is None else env_params
@@ -205,6 +231,11 @@ class CostlyObservation(environment.Environment):
     @property
     def name(self) -> str:
         return f"{self._env.name}/{self.scenario.name}"
+
+    @property
+    def decision_family(self) -> str | None:
+        """The distribution family a policy should use for the decision (the scenario declares it)."""
+        return self.scenario.decision_family
 
     @property
     def num_actions(self) -> int:

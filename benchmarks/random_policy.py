@@ -1,8 +1,9 @@
-"""Random-policy rollouts: a jit-compiled, vmapped demo of any environment, wrapped or not.
+"""Random-policy rollouts: the stepping benchmark's workload, for any environment, wrapped or not.
 
-``python -m obsjax.rollout`` steps thousands of environments with uniformly random actions and
-reports throughput (compile time apart), episode returns and how often observations were taken.
-It is the main job until training lands, and what ``benchmarks/env_throughput.py`` times.
+``make_random_rollout`` steps thousands of environments with uniformly random actions through
+``obsjax.agents.acting.act_and_step`` (the same step training and evaluation take), and
+``timed`` times a jitted function with compile time apart; ``benchmarks/env_throughput.py`` uses
+both. ``python -m benchmarks.random_policy`` is a one-line demo of an env's throughput.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+
+from obsjax.agents.acting import act_and_step
 
 
 class RolloutStats(NamedTuple):
@@ -52,28 +55,30 @@ def make_random_rollout(env, params, num_envs: int, num_steps: int) -> Callable[
         raise ValueError(f"num_envs and num_steps must be >= 1, got {num_envs} and {num_steps}")
     space = env.action_space(params)
     reset = jax.vmap(env.reset, in_axes=(0, None))
-    step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+
+    def act(carry, obs, key):
+        return carry, batch_sample(space, key, num_envs), None
 
     def rollout(key: jax.Array) -> RolloutStats:
         key, sub = jax.random.split(key)
-        _, state = reset(jax.random.split(sub, num_envs), params)
+        obs, state = reset(jax.random.split(sub, num_envs), params)
 
         def body(carry, key):
-            state, ep_ret, done_eps, ret_sum, sampled = carry
+            state, obs, ep_ret, done_eps, ret_sum, sampled = carry
             k_act, k_step = jax.random.split(key)
-            actions = batch_sample(space, k_act, num_envs)
-            _, state, reward, term, trunc, info = step(jax.random.split(k_step, num_envs), state, actions, params)
+            _, _, step = act_and_step(env, params, act, (), obs, state, k_act, jax.random.split(k_step, num_envs))
+            obs, state, reward, term, trunc, info = step
             r = info.get("task_reward", reward)
             fresh = info["sampled"].mean(axis=-1) if "sampled" in info else jnp.ones(num_envs)
             ep_ret = ep_ret + r
             done = jnp.logical_or(term, trunc)
             ret_sum = ret_sum + jnp.sum(jnp.where(done, ep_ret, 0.0))
-            carry = (state, jnp.where(done, 0.0, ep_ret), done_eps + done.sum(), ret_sum, sampled + fresh.sum())
+            carry = (state, obs, jnp.where(done, 0.0, ep_ret), done_eps + done.sum(), ret_sum, sampled + fresh.sum())
             return carry, None
 
         zeros = jnp.zeros(num_envs)
-        init = (state, zeros, jnp.zeros((), jnp.int32), jnp.zeros(()), jnp.zeros(()))
-        (_, _, episodes, ret_sum, sampled), _ = jax.lax.scan(body, init, jax.random.split(key, num_steps))
+        init = (state, obs, zeros, jnp.zeros((), jnp.int32), jnp.zeros(()), jnp.zeros(()))
+        (_, _, _, episodes, ret_sum, sampled), _ = jax.lax.scan(body, init, jax.random.split(key, num_steps))
         total = num_envs * num_steps
         return RolloutStats(jnp.asarray(total), episodes, ret_sum, sampled / total)
 
@@ -97,7 +102,7 @@ def timed(fn: Callable[[jax.Array], Any], key: jax.Array, repeats: int = 1) -> t
 def main(argv: list[str] | None = None) -> None:
     import obsjax
 
-    parser = argparse.ArgumentParser(prog="python -m obsjax.rollout", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.random_policy", description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="MountainCarContinuous-v0", help=f"one of: {', '.join(obsjax.ENV_IDS)}")
     parser.add_argument(
         "--scenario", default="A", help=f"observation scenario, one of: {', '.join(obsjax.SCENARIOS)} (default A)"

@@ -1,0 +1,159 @@
+"""Acting: one act-and-step function for a batch of environments, and training's ``collect``.
+
+``act_and_step`` is the only place where a policy meets an environment (brax's ``acting.py`` is
+the model). The policy is a function ``act(carry, obs, key) -> (carry, env_action, record)``, so
+training (``policy_actor``: sampled actions and their log-probs), evaluation (sampled or modal
+actions) and a random-action rollout share it; the environment is any gymnax-API env, stepped
+with gymnax's auto-reset (``env.step``) or without it (``env.step_env``, for one episode per env).
+
+``collect`` runs ``num_steps`` steps of ``num_envs`` environments with the current policy and
+returns the time-major ``Trajectory`` (T, N, ...). Values are computed afterwards in one batched
+critic call on the observations and on each step's ``final_observation`` (the observation its
+transition ended in, before any auto-reset), which GAE bootstraps from on truncation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+POLICY_MODES = ("stochastic", "deterministic")
+
+# act(carry, obs (N, ...), key) -> (carry, the action sent to the envs, what the caller records)
+Act = Callable[[Any, jax.Array, jax.Array], tuple[Any, Any, Any]]
+
+
+class EnvStep(NamedTuple):
+    """A batch's step: gymnax's outputs, with ``truncated`` also when stepping without auto-reset."""
+
+    obs: jax.Array
+    env_state: Any
+    reward: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+    info: dict
+
+
+def policy_actor(policy, actor_params, mode: str = "stochastic") -> Act:
+    """``act`` for a ``Policy``: a sample of its distribution (or each part's mode, ``deterministic``).
+
+    The env gets the action clipped to its Box bounds (``policy.action_clip``); the record is the
+    unclipped action and its log-prob, which training learns from.
+    """
+    if mode not in POLICY_MODES:
+        raise ValueError(f"unknown policy mode {mode!r}; valid: {', '.join(POLICY_MODES)}")
+
+    def act(carry, obs, key):
+        carry, dist_params = policy.actor(actor_params, carry, obs)
+        action = policy.dist.mode(dist_params) if mode == "deterministic" else policy.dist.sample(key, dist_params)
+        return carry, policy.action_clip(action), (action, policy.dist.log_prob(dist_params, action))
+
+    return act
+
+
+def steps_itself(env) -> bool:
+    """Whether ``env.step`` is gymnax's own (step_env, then auto-reset), so that stepping through
+    ``step_env`` skips nothing; a gymnax wrapper (``LogWrapper``) does work in ``step``."""
+    from gymnax.environments import environment
+
+    return isinstance(env, environment.Environment) and type(env).step is environment.Environment.step
+
+
+def act_and_step(env, env_params, act: Act, carry, obs, env_state, k_act, env_keys, auto_reset: bool = True):
+    """One step of a batch of envs: the policy acts on ``obs`` with ``k_act``, each env steps with its key.
+
+    With ``auto_reset`` (training) the envs step through ``env.step`` and start a new episode when
+    one ends; without it through ``env.step_env`` with ``env.is_truncated``, so an episode's end is
+    seen and nothing resets. Returns ``(carry, record, EnvStep)``.
+    """
+    carry, action, record = act(carry, obs, k_act)
+    if auto_reset:
+        out = jax.vmap(env.step, in_axes=(0, 0, 0, None))(env_keys, env_state, action, env_params)
+        return carry, record, EnvStep(*out)
+    obs, env_state, reward, term, info = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))(
+        env_keys, env_state, action, env_params
+    )
+    trunc = jax.vmap(env.is_truncated, in_axes=(0, None))(env_state, env_params)
+    return carry, record, EnvStep(obs, env_state, reward, term, trunc, info)
+
+
+@struct.dataclass
+class RunnerState:
+    env_state: Any
+    obs: jax.Array  # (N, obs_dim): what the agent sees now
+    carry: Any  # the policy's recurrent carry (empty for MLPs)
+    ep_task_return: jax.Array  # (N,) running sums of the episode in progress
+    ep_shaped_return: jax.Array
+    ep_length: jax.Array
+
+
+class Trajectory(NamedTuple):
+    obs: jax.Array
+    actions: Any
+    log_prob: jax.Array
+    reward: jax.Array  # shaped reward r~
+    task_reward: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+    final_obs: jax.Array
+    beta: jax.Array
+    sampled: jax.Array
+    # at episode ends (done), the finished episode's task/shaped return and length; else 0
+    ep_task_return: jax.Array
+    ep_shaped_return: jax.Array
+    ep_length: jax.Array
+
+
+def init_runner(policy, env, env_params, key, num_envs: int) -> RunnerState:
+    obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(key, num_envs), env_params)
+    zeros = jnp.zeros(num_envs, jnp.float32)
+    return RunnerState(env_state, obs, policy.initial_carry(num_envs), zeros, zeros, jnp.zeros(num_envs, jnp.int32))
+
+
+def collect(policy, env, actor_params, runner: RunnerState, key, env_params, num_steps: int):
+    """Step the envs ``num_steps`` times with sampled actions. Returns ``(runner, trajectory)``."""
+    num_envs = runner.obs.shape[0]
+    act = policy_actor(policy, actor_params)
+
+    def body(runner: RunnerState, keys):
+        carry, (action, log_prob), step = act_and_step(
+            env, env_params, act, runner.carry, runner.obs, runner.env_state, keys[0], keys[1:]
+        )
+        obs, env_state, reward, term, trunc, info = step
+        done = term | trunc
+        task = runner.ep_task_return + info["task_reward"]
+        shaped = runner.ep_shaped_return + reward
+        length = runner.ep_length + 1
+        out = Trajectory(
+            obs=runner.obs,
+            actions=action,
+            log_prob=log_prob,
+            reward=reward,
+            task_reward=info["task_reward"],
+            terminated=term,
+            truncated=trunc,
+            final_obs=info["final_observation"],
+            beta=info["beta"],
+            sampled=info["sampled"],
+            ep_task_return=jnp.where(done, task, 0.0),
+            ep_shaped_return=jnp.where(done, shaped, 0.0),
+            ep_length=jnp.where(done, length, 0),
+        )
+        runner = RunnerState(
+            env_state=env_state,
+            obs=obs,
+            carry=policy.reset_carry(carry, done),
+            ep_task_return=jnp.where(done, 0.0, task),
+            ep_shaped_return=jnp.where(done, 0.0, shaped),
+            ep_length=jnp.where(done, 0, length),
+        )
+        return runner, out
+
+    # every key of the batch in one vectorised draw, outside the sequential loop: per step, one
+    # for the policy and one per environment
+    keys = jax.random.split(key, (num_steps, 1 + num_envs))
+    return jax.lax.scan(body, runner, keys)

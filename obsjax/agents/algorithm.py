@@ -1,0 +1,104 @@
+"""What an algorithm is: its config, ``init`` and ``update``, and the pieces algorithms share.
+
+An algorithm module (``trpo.py``, ``ppo.py``) defines
+
+- ``Config``: a ``flax.struct`` dataclass of its hyperparameters, each declared once with
+  ``setting(default, help, traced=...)``. A *traced* setting is a pytree leaf: it reaches the
+  compiled program as an array, so ``jax.vmap`` over a grid of it trains the whole grid in one
+  call. A *static* one (sizes, loop counts) is part of the pytree's structure and shapes the
+  program. Settings declare their valid range too (``low``, ``high``), checked in one place;
+- ``init(params, config) -> opt_state``;
+- ``update(policy, params, opt_state, batch, key, config) -> (params, opt_state, UpdateStats)``,
+  where ``config``'s traced leaves are arrays;
+
+and one ``Algorithm`` value naming them, which ``agents/registry.py`` lists. Adding an algorithm
+is one new module and one registry line; the trainer and the command line find everything else
+(flags, help, validation) in the registered ``Config``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+def setting(default: Any, help: str, *, traced: bool = False, low: float | None = None,
+            high: float | None = None, low_open: bool = False) -> Any:
+    """A config field: its default, help text, whether it is traced, and its valid range.
+
+    ``low``/``high`` bound the value (``low_open``: strictly above ``low``); numbers must also be
+    finite. Used by the algorithm configs and by ``TrainConfig``.
+    """
+    metadata = {"help": help, "low": low, "high": high, "low_open": low_open}
+    return struct.field(pytree_node=traced, default=default, metadata=metadata)
+
+
+def check_range(name: str, value: Any, f: dataclasses.Field) -> None:
+    """Raise ``ValueError`` unless ``value`` is a finite number within ``f``'s declared range."""
+    low, high, low_open = f.metadata.get("low"), f.metadata.get("high"), f.metadata.get("low_open", False)
+    if (low is None and high is None) or value is None:  # no range declared, or an optional setting left unset
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    if low is not None and (value <= low if low_open else value < low):
+        raise ValueError(f"{name} must be {'>' if low_open else '>='} {low:g}, got {value}")
+    if high is not None and value > high:
+        raise ValueError(f"{name} must be <= {high:g}, got {value}")
+
+
+def check_settings(config: Any) -> None:
+    """Check every declared range of a config dataclass (see ``setting``)."""
+    for f in dataclasses.fields(config):
+        check_range(f.name, getattr(config, f.name), f)
+
+
+def is_traced(f: dataclasses.Field) -> bool:
+    return bool(f.metadata.get("pytree_node", True))
+
+
+def traced(config: Any) -> Any:
+    """``config`` with every traced setting as a float32 array (static ones stay Python values)."""
+    return jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), config)
+
+
+class Batch(NamedTuple):
+    """One update's data, flattened time-major (index t * num_envs + n)."""
+
+    obs: jax.Array
+    actions: Any
+    log_prob: jax.Array
+    advantages: jax.Array
+    targets: jax.Array
+
+
+class UpdateStats(NamedTuple):
+    """What every algorithm reports of an update."""
+
+    kl: jax.Array  # mean KL(old || new) of the policy step
+    entropy: jax.Array
+    value_loss: jax.Array
+    accepted: jax.Array  # TRPO: the line search took a step; PPO: always
+
+
+class Algorithm(NamedTuple):
+    name: str
+    Config: type  # its config dataclass; ``Config()`` are the defaults
+    init: Callable[[Any, Any], Any]  # (params, config) -> opt_state
+    update: Callable[..., tuple[Any, Any, UpdateStats]]  # (policy, params, opt_state, batch, key, config)
+    # (config, batch_size) -> None; raises ValueError on settings that do not fit the batch
+    check: Callable[[Any, int], None] = lambda config, batch_size: None
+
+
+def shuffled_minibatches(key: jax.Array, size: int, minibatch: int) -> jax.Array:
+    """Indices of one epoch: a random permutation of ``size`` cut into (size // minibatch, minibatch);
+    the partial last minibatch is dropped."""
+    num_mb = size // minibatch
+    return jax.random.permutation(key, size)[: num_mb * minibatch].reshape(num_mb, minibatch)

@@ -1,0 +1,301 @@
+"""The cost/benefit frontier of observing, beyond the paper's one kappa (the library of ``python -m obsjax.sweep``).
+
+The paper picks one kappa per environment by hand. This trains a grid of kappa values x seeds in
+one compiled, vmapped call, evaluates every trained agent, and plots task return against what it
+observed: the observation fraction for Scenario B, the mean beta for Scenario A. The agents
+trained at the paper's kappa are marked on that frontier.
+
+Baselines, on the same axes, show what *learning* to observe buys. Each is an agent trained with
+the same algorithm and budget whose observations follow a fixed schedule instead of a decision
+(``obsjax.observation.SCHEDULES``), set to match the learned points. The scenario declares its
+axis (``Scenario.frontier_axis``) and its baselines (``Scenario.baselines``); each schedule
+declares how it matches a learned point (``Scenario.matched_schedules``):
+
+- ``random-skip`` (B): skip each step with probability 1 - f, f the learned observation fraction
+  at each kappa (mean over seeds);
+- ``periodic`` (B): an exact sample every k-th step, k = round(1 / f), and k = 1-4 besides;
+- ``fixed-beta`` (A): every sensor at the learned mean beta at each kappa.
+
+Baselines are trained with kappa = 0: their cost does not depend on anything they choose, so it
+would only add noise to their returns. Every family (learned and each baseline) is one compiled
+call over its grid x seeds. Output in ``--out``:
+
+    sweep.json     every trained point: family, kappa, schedule, seed, task return, observation
+                   fraction, mean beta (1000 evaluation episodes each by default)
+    sweep.md       the same as a table, mean +- std over seeds
+    frontier.png   the plot
+    <family>/      checkpoint.msgpack and grid.json of each family (a rerun resumes or skips)
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from obsjax.agents.config import TrainConfig
+from obsjax.evaluation import make_evaluate, summarize
+from obsjax.experiment import build_trainer
+from obsjax.observation import PRESETS
+from obsjax.observation.scenarios import get_scenario
+from obsjax.paper import TABLE1
+from obsjax.runs import atomic_write, evaluation_key, load_checkpoint, run_in_chunks, save_checkpoint, save_figure, seed_keys, write_json
+
+KAPPA_MULTIPLES = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)  # x the paper's kappa: the default grid
+QUICK_KAPPA_MULTIPLES = (0.0, 0.5, 1.0, 4.0)
+PAPER_RETURN = TABLE1  # task return at the paper's kappa, drawn as a reference line
+# each axis a scenario may declare: the points' key, its label, and whether a higher value observes less
+AXES = {
+    "mean_beta": ("mean_beta_all", "mean noise level beta (over sensors and steps)", True),
+    "observation_fraction": ("observation_fraction", "observation fraction (fresh samples / steps)", False),
+}
+
+
+def default_kappas(env: str, scenario: str, multiples=KAPPA_MULTIPLES) -> list[float]:
+    paper = PRESETS[env].kappa(scenario)
+    return [paper * m for m in multiples]
+
+
+def _stack(trees):
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
+
+
+class Family:
+    """One scenario trained over a grid of settings x seeds as a single vmapped batch."""
+
+    def __init__(self, name: str, config: TrainConfig, settings: list[dict[str, float]]):
+        self.name, self.config, self.settings = name, config, settings
+        self.trainer = build_trainer(config)
+        base = self.trainer.hyper
+        hypers, keys = [], []
+        for s in settings:
+            params = base.env_params.replace(
+                kappa=jnp.asarray(s["kappa"], jnp.float32),
+                schedule=(jnp.asarray(s["schedule"], jnp.float32) if s.get("schedule") is not None
+                          else base.env_params.schedule),
+            )
+            for k in seed_keys(config):
+                hypers.append(base.replace(env_params=params))
+                keys.append(k)
+        self.hyper = _stack(hypers)  # (points x seeds, ...)
+        self.keys = jnp.stack(keys)
+        self.size = len(keys)
+
+    def describe(self) -> dict:
+        return {"family": self.name, "config": self.config.to_dict(), "settings": self.settings}
+
+    def check_folder(self, folder: pathlib.Path) -> None:
+        """Refuse a folder whose grid.json records other settings than this family's."""
+        grid = folder / "grid.json"
+        saved = json.loads(grid.read_text()) if grid.exists() else None
+        if saved != json.loads(json.dumps(self.describe())):  # (through JSON: tuples become lists)
+            raise ValueError(f"{folder} holds a sweep with other settings; use another --out or delete it")
+
+    def initial_state(self):
+        return jax.jit(jax.vmap(self.trainer.init))(self.keys, self.hyper)
+
+
+def train_family(family: Family, folder: pathlib.Path, log=print):
+    """Train (or resume) every point of ``family`` in ``folder``; returns the final batched state."""
+    folder.mkdir(parents=True, exist_ok=True)
+    grid_path, ckpt_path = folder / "grid.json", folder / "checkpoint.msgpack"
+    state = family.initial_state()
+    if ckpt_path.exists():
+        family.check_folder(folder)
+        state = load_checkpoint(ckpt_path, state)
+    else:
+        write_json(grid_path, family.describe())
+    config = family.config
+    done, total = int(np.asarray(state.update)[0]), config.num_updates
+    if done:
+        log(f"[{family.name}] resuming at update {done}/{total}")
+    run = jax.vmap(family.trainer.run, in_axes=(0, 0, None))
+
+    def on_compile(n, s):
+        log(f"[{family.name}] compiled {n} updates x {family.size} agents in {s:.1f} s")
+
+    for c in run_in_chunks(run, state, family.hyper, total, config.chunk_updates, ckpt_path, "agents", on_compile):
+        state, metrics = c.state, c.metrics
+        save_checkpoint(ckpt_path, state)
+        ret = np.asarray(metrics.task_return[:, -1]).reshape(len(family.settings), -1)
+        per_point = " ".join("nan" if not np.isfinite(r).any() else f"{np.nanmean(r):.0f}" for r in ret)
+        log(f"[{family.name}] update {c.done}/{total} | {family.size * config.timesteps_per_batch * c.n / c.seconds:,.0f} env-steps/s "
+            f"| task return per setting [{per_point}] | obs fraction {float(np.mean(metrics.obs_fraction[:, -1])):.2f}")
+    return state
+
+
+def evaluate_family(family: Family, state, episodes: int, mode: str) -> list[dict]:
+    """Evaluate every agent of the family on ``episodes`` episodes, in one vmapped call."""
+    trainer = family.trainer
+    evaluate = make_evaluate(trainer.env, trainer.policy, episodes, mode)
+    keys = jnp.stack([evaluation_key(family.config.seed, i) for i in range(family.size)])
+    stats = jax.jit(jax.vmap(evaluate))(state.params["actor"], keys, family.hyper.env_params)
+    names = list(trainer.env.sensors.names)
+    points = []
+    for i in range(family.size):
+        setting = family.settings[i // family.config.seeds]
+        row = summarize(jax.tree.map(lambda x: x[i], stats), names, mode, seed=i % family.config.seeds)
+        mean_beta = float(np.mean(list(row["mean_beta"].values())))
+        points.append({"family": family.name, "scenario": family.config.scenario, **setting, **row,
+                       "mean_beta_all": mean_beta})
+    return points
+
+
+def run_family(family: Family, out: pathlib.Path, episodes: int, mode: str, log=print) -> list[dict]:
+    folder = out / family.name
+    result = folder / "points.json"
+    if result.exists():
+        family.check_folder(folder)
+        log(f"[{family.name}] finished earlier: skipped")
+        return json.loads(result.read_text())
+    log(f"[{family.name}] training {len(family.settings)} settings x {family.config.seeds} seeds "
+        f"= {family.size} agents, {family.config.num_updates} updates each, in one compiled call")
+    t0 = time.perf_counter()
+    state = train_family(family, folder, log)
+    log(f"[{family.name}] trained in {time.perf_counter() - t0:.0f} s; evaluating {episodes} episodes per agent")
+    t0 = time.perf_counter()
+    points = evaluate_family(family, state, episodes, mode)
+    log(f"[{family.name}] evaluated in {time.perf_counter() - t0:.1f} s")
+    write_json(result, points)
+    return points
+
+
+def _group(points: list[dict], key: str) -> list[dict]:
+    """Mean +- std over seeds for each setting of one family, in grid order."""
+    groups: dict[tuple, list[dict]] = {}
+    for p in points:
+        groups.setdefault((p["kappa"], p.get("schedule")), []).append(p)
+    out = []
+    for (kappa, schedule), ps in groups.items():
+        ret = np.array([p["task_return_mean"] for p in ps])
+        x = np.array([p[key] for p in ps])
+        out.append({"kappa": kappa, "schedule": schedule, "return": float(ret.mean()), "return_std": float(ret.std()),
+                    "x": float(x.mean()), "x_std": float(x.std()), "seeds": len(ps),
+                    "observation_fraction": float(np.mean([p["observation_fraction"] for p in ps])),
+                    "mean_beta": float(np.mean([p["mean_beta_all"] for p in ps]))})
+    return out
+
+
+def axis(scenario: str) -> tuple[str, str, bool]:
+    """The frontier's x-axis of ``scenario`` (it declares it): points' key, label, whether higher observes less."""
+    return AXES[get_scenario(scenario).frontier_axis]
+
+
+def pareto(xs, ys, cheaper_is_higher_x: bool) -> list[int]:
+    """Indices of the non-dominated points: none observes less and earns at least as much.
+
+    For B observing less is a lower fraction; for A it is a higher beta."""
+    order = sorted(range(len(xs)), key=lambda i: (-xs[i], -ys[i]) if cheaper_is_higher_x else (xs[i], -ys[i]))
+    front, best = [], -np.inf
+    for i in order:
+        if ys[i] > best:
+            front.append(i)
+            best = ys[i]
+    return front
+
+
+def plot_frontier(points: list[dict], env: str, scenario: str, paper_kappa: float, target: pathlib.Path) -> pathlib.Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    key, xlabel, higher_is_cheaper = axis(scenario)
+    fig, ax = plt.subplots(figsize=(7.5, 5.0), constrained_layout=True)
+    learned = [p for p in points if p["family"] == "learned"]
+    groups = _group(learned, key)
+    ax.scatter([p[key] for p in learned], [p["task_return_mean"] for p in learned], s=10, color="C0", alpha=0.3,
+               label="learned: each seed")
+    xs, ys = [g["x"] for g in groups], [g["return"] for g in groups]
+    ax.errorbar(xs, ys, xerr=[g["x_std"] for g in groups], yerr=[g["return_std"] for g in groups], fmt="o", color="C0",
+                capsize=3, label="learned: mean +- std over seeds, one per kappa")
+    for g in groups:
+        ax.annotate(f"{g['kappa']:.3g}", (g["x"], g["return"]), textcoords="offset points", xytext=(5, 4), fontsize=7,
+                    color="C0")
+    front = pareto(xs, ys, cheaper_is_higher_x=higher_is_cheaper)
+    front_sorted = sorted(front, key=lambda i: xs[i])
+    ax.plot([xs[i] for i in front_sorted], [ys[i] for i in front_sorted], "-", color="C0", lw=1.5,
+            label="learned: Pareto frontier")
+    at_paper = [g for g in groups if np.isclose(g["kappa"], paper_kappa)]
+    if at_paper:
+        g = at_paper[0]
+        ax.plot([g["x"]], [g["return"]], marker="*", ms=18, color="gold", mec="k", ls="none",
+                label=f"at the paper's kappa ({paper_kappa:g})")
+    paper = PAPER_RETURN.get((env, scenario))
+    if paper is not None:
+        ax.axhline(paper, color="gray", ls="--", lw=1, label=f"the paper's Table 1 return ({paper})")
+    styles = {"random-skip": ("C3", "s", "random skipping at the learned rate"),
+              "periodic": ("C2", "^", "periodic: a sample every k steps"),
+              "fixed-beta": ("C3", "s", "fixed beta for every sensor, at the learned mean")}
+    for name, (color, marker, label) in styles.items():
+        fam = [p for p in points if p["family"] == name]
+        if not fam:
+            continue
+        gs = sorted(_group(fam, key), key=lambda g: g["x"])
+        ax.errorbar([g["x"] for g in gs], [g["return"] for g in gs], yerr=[g["return_std"] for g in gs], fmt=marker + "--",
+                    color=color, capsize=3, alpha=0.85, label=f"baseline: {label}")
+    ax.set_xlabel(xlabel + ("  (right: observes less)" if higher_is_cheaper else "  (left: observes less)"))
+    ax.set_ylabel("task return (1000-episode mean)" if points and points[0]["episodes"] == 1000 else "task return")
+    ax.set_title(f"{env}, scenario {scenario}: what observing buys (kappa values labelled)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    save_figure(fig, target, dpi=110)
+    plt.close(fig)
+    return target
+
+
+def markdown(points: list[dict], env: str, scenario: str, meta: dict) -> str:
+    lines = [f"{env}, scenario {scenario}: {meta['seeds']} seeds x {meta['total_timesteps']:,} env-steps per agent, "
+             f"{meta['episodes']} evaluation episodes ({meta['mode']} policy). Machine: {meta['machine']}.", "",
+             "| family | kappa | schedule | task return | observation fraction | mean beta | seeds |",
+             "|---|---|---|---|---|---|---|"]
+    key = axis(scenario)[0]
+    for family in dict.fromkeys(p["family"] for p in points):
+        for g in _group([p for p in points if p["family"] == family], key):
+            sched = "-" if g["schedule"] is None else f"{g['schedule']:.3g}"
+            lines.append(f"| {family} | {g['kappa']:.3g} | {sched} | {g['return']:.1f} +- {g['return_std']:.1f} | "
+                         f"{g['observation_fraction']:.3f} | {g['mean_beta']:.3f} | {g['seeds']} |")
+    return "\n".join(lines) + "\n"
+
+
+def baseline_settings(name: str, learned: list[dict]) -> list[dict]:
+    """The baseline's schedule at each learned kappa's observation rate (or mean beta), as the
+    schedule ``name`` declares it (``Scenario.matched_schedules``); baselines train at kappa 0."""
+    scenario = get_scenario(name)
+    if not scenario.is_schedule:
+        raise ValueError(f"{name!r} is not a fixed schedule; baselines are schedules")
+    groups = _group(learned, "observation_fraction")
+    values = scenario.matched_schedules([(g["observation_fraction"], g["mean_beta"]) for g in groups])
+    return [{"kappa": 0.0, "schedule": v} for v in values]
+
+
+def sweep(config: TrainConfig, kappas, out: pathlib.Path, baselines=None, episodes: int = 1000,
+          mode: str = "stochastic", log=print) -> dict:
+    """Train and evaluate the learned family over ``kappas`` and each baseline; write the outputs."""
+    from obsjax.machine import summary as machine
+
+    out.mkdir(parents=True, exist_ok=True)
+    baselines = get_scenario(config.scenario).baselines if baselines is None else tuple(baselines)
+    t0 = time.perf_counter()
+    learned = [{"kappa": float(k), "schedule": None} for k in kappas]
+    points = run_family(Family("learned", config, learned), out, episodes, mode, log)
+    learned_points = list(points)
+    for name in baselines:
+        settings = baseline_settings(name, learned_points)
+        base_config = config.replace(scenario=name, schedule=settings[0]["schedule"], kappa=0.0)
+        points += run_family(Family(name, base_config, settings), out, episodes, mode, log)
+    meta = {"env": config.env, "scenario": config.scenario, "seeds": config.seeds, "total_timesteps": config.total_timesteps,
+            "episodes": episodes, "mode": mode, "machine": machine(), "paper_kappa": PRESETS[config.env].kappa(config.scenario),
+            "paper_return": PAPER_RETURN.get((config.env, config.scenario)), "config": config.to_dict()}
+    result = {"meta": meta, "points": points}
+    write_json(out / "sweep.json", result)
+    atomic_write(out / "sweep.md", markdown(points, config.env, config.scenario, meta))
+    figure = plot_frontier(points, config.env, config.scenario, meta["paper_kappa"], out / "frontier.png")
+    log(markdown(points, config.env, config.scenario, meta))
+    log(f"wrote {out / 'sweep.json'}, {out / 'sweep.md'}, {figure} ({time.perf_counter() - t0:.0f} s)")
+    return result

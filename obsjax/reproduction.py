@@ -1,0 +1,237 @@
+"""The paper's experiments in one call (the library of ``python -m obsjax.reproduce --out DIR``).
+
+Trains every cell of Table 1 (3 environments x {original, A, B}) and A.4's vertical-position
+Mountain Car in Scenario A with the paper's TRPO settings (Table 3) and kappas (Table 2), several
+seeds a cell trained together in one vmapped call, evaluates each seed on 1000 episodes, and
+writes
+
+    DIR/results.md     our Table 1 beside the paper's, with the observation fraction (B) and mean
+                       beta (A) beside each cell, and the figures
+    DIR/results.json   every number: per-seed returns, fractions, betas, budgets, machine
+    DIR/figures/       the paper's Figures 1-10 (``figNN_<env>_<scenario>_<1d|2d>.png``), binned by
+                       what the agent observed as the paper does; ``figures/true/`` binned by
+                       the true state
+    DIR/cells/<env>_<scenario>/   each cell's run folder (``python -m obsjax.train``'s layout)
+
+A rerun with the same ``--out`` skips finished cells and resumes an interrupted one from its
+checkpoint. ``--quick`` is a fast look (2 seeds, 30k env-steps, 100 episodes: a few minutes, far
+from converged); the default is the full budget (``obsjax.paper.BUDGET``, 5 seeds, 1000 episodes).
+
+Figures show one seed per cell: the one with the highest evaluation task return (the paper shows
+one trained agent per figure; with Mountain Car's seed-fragile exploration a seed that never
+reached the goal would show nothing). The seed is named in each title.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import shutil
+import time
+
+import numpy as np
+
+from obsjax.agents.config import TrainConfig
+from obsjax.figures import plot_run
+from obsjax.machine import summary as machine
+from obsjax.observation.scenarios import get_scenario
+from obsjax.paper import BUDGET, CELLS, FIGURES, SCENARIO_TITLES, TABLE1, TABLE1_COLUMNS
+from obsjax.runs import CHECKPOINT, EVAL, METRICS, atomic_write, read_run_config, train_run, write_json
+
+QUICK = {"seeds": 2, "total_timesteps": 30_000, "episodes": 100}
+FULL = {"seeds": 5, "episodes": 1000}
+
+
+def cell_name(env: str, scenario: str) -> str:
+    return f"{env}_{scenario}"
+
+
+def parse_cells(specs: list[str] | None) -> list[tuple[str, str]]:
+    """``env:scenario`` strings (or ``env`` for all its cells) -> cells of the paper, checked."""
+    if not specs:
+        return list(CELLS)
+    chosen = []
+    for spec in specs:
+        env, _, scenario = spec.partition(":")
+        matches = [c for c in CELLS if c[0] == env and (not scenario or c[1] == scenario)]
+        if not matches:
+            valid = ", ".join(f"{e}:{s}" for e, s in CELLS)
+            raise ValueError(f"{spec!r} is not a cell of the paper's Table 1; valid: {valid}")
+        chosen += [c for c in matches if c not in chosen]
+    return chosen
+
+
+def cell_config(env: str, scenario: str, seeds: int, total_timesteps: int, episodes: int, seed: int = 0) -> TrainConfig:
+    """The paper's settings for one cell: TRPO with Table 3's hyperparameters, Table 2's kappa."""
+    return TrainConfig(env=env, scenario=scenario, seeds=seeds, seed=seed, total_timesteps=total_timesteps,
+                       eval_episodes=episodes, chunk_updates=25).validate()
+
+
+def run_cell(config: TrainConfig, folder: pathlib.Path, log=print) -> dict:
+    """Train and evaluate one cell into ``folder`` unless it is finished; returns its eval summary."""
+    done = folder / EVAL
+    finished = done.exists() and (folder / "bins.npz").exists()
+    resume = (folder / CHECKPOINT).exists()
+    if (finished or resume) and read_run_config(folder) != config:
+        raise ValueError(f"{folder} holds a run with other settings; use another --out or delete the folder")
+    if finished:
+        log("   finished earlier: skipped")
+        return json.loads(done.read_text())
+    if resume:
+        log("   resuming from its checkpoint")
+    return train_run(config, folder, resume=resume, log=lambda s: log("   " + s))
+
+
+def _train_wall_s(folder: pathlib.Path) -> float | None:
+    """Training seconds of a run folder (its metrics.csv's last wall_s, compile included)."""
+    import csv
+
+    path = folder / METRICS
+    if not path.exists():
+        return None
+    with open(path, newline="") as f:
+        walls = [float(r["wall_s"]) for r in csv.DictReader(f)]
+    return max(walls) if walls else None
+
+
+def cell_summary(env: str, scenario: str, result: dict, folder: pathlib.Path | None = None) -> dict:
+    seeds = result["seeds"]
+    per_seed = [s["task_return_mean"] for s in seeds]
+    paper = TABLE1[(env, scenario)]
+    sensors = list(seeds[0]["mean_beta"])
+    return {
+        "env": env,
+        "scenario": scenario,
+        "paper": paper,
+        "task_return_mean": float(np.mean(per_seed)),
+        "task_return_std_over_seeds": float(np.std(per_seed)),
+        "task_return_per_seed": per_seed,
+        "seeds_at_least_paper": int(sum(round(v) >= paper for v in per_seed)),
+        "best_seed": int(np.argmax(per_seed)),
+        "observation_fraction": float(np.mean([s["observation_fraction"] for s in seeds])),
+        "observation_fraction_per_seed": [s["observation_fraction"] for s in seeds],
+        "mean_beta": {k: float(np.mean([s["mean_beta"][k] for s in seeds])) for k in sensors},
+        "shaped_return_mean": float(np.mean([s["shaped_return_mean"] for s in seeds])),
+        "episode_length_mean": float(np.mean([s["episode_length_mean"] for s in seeds])),
+        "episodes": result["episodes"],
+        "policy_mode": result["policy_mode"],
+        "train_wall_s": _train_wall_s(folder) if folder is not None else None,
+    }
+
+
+def draw_figures(cells: dict, out: pathlib.Path) -> dict[int, list[str]]:
+    """The paper's Figures 1-10 from the finished cells' binned statistics; returns figure -> paths."""
+    written: dict[int, list[str]] = {}
+    figures = out / "figures"
+    for number, panels in FIGURES.items():
+        for env, scenario, kind in panels:
+            summary = cells.get((env, scenario))
+            if summary is None:
+                continue
+            folder = out / "cells" / cell_name(env, scenario)
+            seed, n = summary["best_seed"], len(summary["task_return_per_seed"])
+            note = f"best of {n} by task return {summary['task_return_per_seed'][seed]:.1f}" if n > 1 else ""
+            paths = plot_run(folder, seed=seed, out=folder / "figures", note=note)
+            for path in paths:
+                basis, k = path.stem.split("_")
+                if k != kind:
+                    continue
+                target_dir = figures if basis == "observed" else figures / "true"
+                target_dir.mkdir(parents=True, exist_ok=True)
+                target = target_dir / f"fig{number:02d}_{env}_{scenario}_{kind}.png"
+                shutil.copyfile(path, target)
+                if basis == "observed":
+                    written.setdefault(number, []).append(str(target.relative_to(out)))
+    return written
+
+
+def _fmt_cell(c: dict | None) -> str:
+    if c is None:
+        return "-"
+    return f"{c['task_return_mean']:.1f} +- {c['task_return_std_over_seeds']:.1f}"
+
+
+def _fmt_observation(c: dict | None) -> str:
+    """What the cell's scenario chooses: its mean beta per sensor, or its observation fraction."""
+    if c is None:
+        return "-"
+    scenario = get_scenario(c["scenario"])
+    if not scenario.chooses_accuracy:
+        return "-"
+    if scenario.shows == "beta":
+        return "beta " + ", ".join(f"{k} {v:.2f}" for k, v in c["mean_beta"].items())
+    return f"fraction {c['observation_fraction']:.2f}"
+
+
+def markdown(cells: dict, figures: dict[int, list[str]], meta: dict) -> str:
+    lines = [
+        "# Reproduction of *Learning to observe with reinforcement learning*",
+        "",
+        f"TRPO with the paper's Table 3 settings (1024-step batches from one environment) and Table 2's kappas; "
+        f"{meta['seeds']} seeds per cell, {meta['episodes']} evaluation episodes per seed ({meta['policy_mode']} policy). "
+        f"Env-steps per seed: {', '.join(f'{e} {b:,}' for e, b in meta['budget'].items())}. "
+        f"Machine: {meta['machine']}. This invocation took {meta['wall_s']:.0f} s (cells finished earlier were skipped); "
+        "each cell's training time is in the per-cell table.",
+        "",
+        "## Table 1: average task return (ours: mean +- std over seeds; the paper: one number)",
+        "",
+        "| environment | original (ours) | original (paper) | A (ours) | A (paper) | A: mean beta | B (ours) | B (paper) | B: observation fraction |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    envs = list(dict.fromkeys(e for e, _ in CELLS))
+    for env in envs:
+        row = [env]
+        for scenario in TABLE1_COLUMNS:
+            c = cells.get((env, scenario))
+            paper = TABLE1.get((env, scenario))
+            row += [_fmt_cell(c), "-" if paper is None else f"{paper:g}"]
+            if get_scenario(scenario).chooses_accuracy:
+                row.append(_fmt_observation(c))
+        lines.append("| " + " | ".join(row) + " |")
+    lines += ["", "Per cell:", "",
+              "| env | scenario | ours | paper | seeds >= paper | per seed | observation | shaped return | episode length | train s (all seeds) |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for (env, scenario), c in cells.items():
+        lines.append(
+            f"| {env} | {SCENARIO_TITLES[scenario]} | {_fmt_cell(c)} | {c['paper']:g} | {c['seeds_at_least_paper']}/"
+            f"{len(c['task_return_per_seed'])} | {', '.join(f'{v:.1f}' for v in c['task_return_per_seed'])} | "
+            f"{_fmt_observation(c)} | {c['shaped_return_mean']:.1f} | {c['episode_length_mean']:.0f} | "
+            + ("-" if c["train_wall_s"] is None else f"{c['train_wall_s']:.0f}") + " |")
+    lines += ["", "## Figures 1-10", "",
+              "Binned by what the agent observed, as in the paper (the same binned by the true state: `figures/true/`). "
+              "Never-visited bins are pink. Each figure shows the cell's best seed by task return."]
+    for number in sorted(figures):
+        lines += ["", f"### Figure {number}", ""]
+        lines += [f"![Figure {number}: {pathlib.Path(p).stem}]({p})" for p in figures[number]]
+    return "\n".join(lines) + "\n"
+
+
+def reproduce(out: pathlib.Path, cells: list[tuple[str, str]], seeds: int, episodes: int,
+              total_timesteps: int | None = None, seed: int = 0, log=print) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    configs = {c: cell_config(*c, seeds, total_timesteps or BUDGET[c[0]], episodes, seed) for c in cells}
+    total_steps = sum(cfg.num_updates * cfg.timesteps_per_batch * seeds for cfg in configs.values())
+    done_steps = 0
+    summaries: dict = {}
+    for i, ((env, scenario), config) in enumerate(configs.items(), 1):
+        elapsed = time.perf_counter() - t0
+        log(f"[{i}/{len(configs)}] {env} / {SCENARIO_TITLES[scenario]}: {seeds} seeds x {config.num_updates * config.timesteps_per_batch:,} "
+            f"env-steps (elapsed {elapsed:.0f} s, {100 * done_steps / total_steps:.0f}% of all env-steps done)")
+        result = run_cell(config, out / "cells" / cell_name(env, scenario), log)
+        summaries[(env, scenario)] = cell_summary(env, scenario, result, out / "cells" / cell_name(env, scenario))
+        done_steps += config.num_updates * config.timesteps_per_batch * seeds
+        c = summaries[(env, scenario)]
+        log(f"   task return {_fmt_cell(c)} (paper {c['paper']:g}); {_fmt_observation(c)}")
+    figures = draw_figures(summaries, out)
+    meta = {
+        "seeds": seeds, "episodes": episodes, "policy_mode": "stochastic", "seed": seed,
+        "budget": {env: configs[(env, sc)].num_updates * configs[(env, sc)].timesteps_per_batch for env, sc in configs},
+        "machine": machine(), "wall_s": time.perf_counter() - t0, "algo": "trpo (Table 3)",
+    }
+    result = {"meta": meta, "cells": list(summaries.values()), "figures": figures}
+    write_json(out / "results.json", result)
+    atomic_write(out / "results.md", markdown(summaries, figures, meta))
+    log(f"wrote {out / 'results.md'}, {out / 'results.json'} and {sum(len(v) for v in figures.values())} figures "
+        f"in {out / 'figures'} ({meta['wall_s']:.0f} s)")
+    return result

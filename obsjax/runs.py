@@ -1,0 +1,363 @@
+"""The run folder as a library: config, checkpoints, metrics, resume, keys, and the chunked training loop.
+
+A run folder, as ``python -m obsjax.train`` writes it:
+
+    config.json         the fully resolved config (with the kappa and Q actually used)
+    metrics.csv         one row per update per seed
+    checkpoint.msgpack  the whole training state after the last finished chunk
+    eval.json           the post-training evaluation (``eval_episodes`` episodes per seed)
+    bins.npz            its binned beta / skip statistics (``obsjax.figures`` draws them)
+
+Every file is written by ``atomic_write`` (a temporary file in the same folder, fsynced, then
+renamed over the target), so a crash leaves the old file or the new one, never half of one; the
+one exception is metrics.csv, which is appended to and rewritten atomically on resume.
+
+``train_run`` trains a config into a folder (or resumes it) in jitted chunks of updates from a thin
+Python loop (``run_in_chunks``, shared with the sweep); ``load_run`` restores one; ``evaluate_run``
+evaluates one. Seed i trains with ``seed_keys(config)[i]`` and is evaluated with
+``evaluation_key(config.seed, i)``, apart from every training key.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import pathlib
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import serialization
+
+from obsjax import binning
+from obsjax.agents.config import TrainConfig
+from obsjax.agents.trainer import Metrics, Trainer
+from obsjax.evaluation import make_evaluate, summarize
+from obsjax.experiment import build_trainer
+from obsjax.observation import PRESETS
+
+CONFIG, METRICS, CHECKPOINT, EVAL, BINS = "config.json", "metrics.csv", "checkpoint.msgpack", "eval.json", "bins.npz"
+
+
+class TrainingDiverged(RuntimeError):
+    """Training produced non-finite parameters; the last good checkpoint was kept."""
+
+
+# ---------------------------------------------------------------------------------------------- files
+def atomic_write(path: str | os.PathLike, data: bytes | str) -> pathlib.Path:
+    """Write ``data`` to ``path`` atomically: a temporary file beside it, flushed, fsynced, renamed over it."""
+    path = pathlib.Path(path)
+    raw = data.encode() if isinstance(data, str) else data
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(raw)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def write_json(path: str | os.PathLike, obj: Any) -> pathlib.Path:
+    return atomic_write(path, json.dumps(obj, indent=2))
+
+
+def save_figure(fig, path: str | os.PathLike, **kwargs) -> pathlib.Path:
+    """A matplotlib figure as a PNG, written atomically."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", **kwargs)
+    return atomic_write(path, buffer.getvalue())
+
+
+def save_checkpoint(path: str | os.PathLike, state: Any) -> None:
+    """A whole training state as msgpack (``flax.serialization``), written atomically."""
+    atomic_write(path, serialization.to_bytes(state))
+
+
+def load_checkpoint(path: str | os.PathLike, template: Any) -> Any:
+    """Restore a checkpoint into ``template``, a state of the same structure (freshly initialised)."""
+    with open(path, "rb") as f:
+        return serialization.from_bytes(template, f.read())
+
+
+# ---------------------------------------------------------------------------------------------- keys
+def seed_keys(config: TrainConfig) -> jax.Array:
+    """Every seed's training key: seed i uses fold_in(PRNGKey(config.seed), i)."""
+    base = jax.random.PRNGKey(config.seed)
+    return jnp.stack([jax.random.fold_in(base, i) for i in range(config.seeds)])
+
+
+def evaluation_key(seed: int, i: int) -> jax.Array:
+    """The evaluation key of agent ``i`` of a run with base ``seed``: apart from every training key."""
+    return jax.random.fold_in(jax.random.PRNGKey(seed + 1_000_003), i)
+
+
+# ---------------------------------------------------------------------------------------------- state
+def initial_states(trainer: Trainer):
+    """Every seed's freshly initialised training state (also the template a checkpoint loads into)."""
+    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
+    return init(seed_keys(trainer.config), trainer.hyper)
+
+
+def _sharding(seeds: int):
+    """Shard the seed axis over local devices when there are several and they divide the seeds."""
+    devices = jax.local_devices()
+    if len(devices) < 2 or seeds % len(devices):
+        return None
+    mesh = jax.sharding.Mesh(np.array(devices), ("seeds",))
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
+
+
+def is_run(run_dir: str | os.PathLike) -> bool:
+    run_dir = pathlib.Path(run_dir)
+    return (run_dir / CHECKPOINT).exists() and (run_dir / CONFIG).exists()
+
+
+def read_run_config(run_dir: str | os.PathLike) -> TrainConfig:
+    """The validated config of a run folder (its config.json, without the resolved extras)."""
+    saved = json.loads((pathlib.Path(run_dir) / CONFIG).read_text())
+    saved.pop("resolved", None)
+    return TrainConfig.from_dict(saved).validate()
+
+
+def load_run(run_dir: str | os.PathLike):
+    """``(config, trainer, state)`` of a run folder, the state restored from its checkpoint."""
+    run_dir = pathlib.Path(run_dir)
+    if not is_run(run_dir):
+        raise FileNotFoundError(f"{run_dir}: no {CONFIG} and {CHECKPOINT} there (not a run folder)")
+    config = read_run_config(run_dir)
+    trainer = build_trainer(config)
+    return config, trainer, load_checkpoint(run_dir / CHECKPOINT, initial_states(trainer))
+
+
+# ---------------------------------------------------------------------------------------------- metrics
+def metrics_rows(metrics: Metrics, sensor_names, steps_per_s: float, chunk_start_s: float, chunk_s: float) -> list[dict]:
+    """Rows of metrics.csv for one chunk; ``wall_s`` is interpolated over the chunk's updates."""
+    m = jax.tree.map(np.asarray, metrics)  # leaves (seeds, updates, ...)
+    rows = []
+    seeds, updates = m.update.shape
+    for u in range(updates):
+        wall_s = chunk_start_s + chunk_s * (u + 1) / updates
+        for s in range(seeds):
+            row = {
+                "seed": s,
+                "update": int(m.update[s, u]),
+                "env_steps": int(m.env_steps[s, u]),
+                "task_return": float(m.task_return[s, u]),
+                "shaped_return": float(m.shaped_return[s, u]),
+                "episode_length": float(m.episode_length[s, u]),
+                "episodes": int(m.episodes[s, u]),
+                "obs_fraction": float(m.obs_fraction[s, u]),
+                **{f"mean_beta_{n}": float(m.mean_beta[s, u, i]) for i, n in enumerate(sensor_names)},
+                "kl": float(m.kl[s, u]),
+                "entropy": float(m.entropy[s, u]),
+                "value_loss": float(m.value_loss[s, u]),
+                "accepted": int(m.accepted[s, u]),
+                "env_steps_per_s": steps_per_s,
+                "wall_s": wall_s,
+            }
+            rows.append(row)
+    return rows
+
+
+class MetricsWriter:
+    """Appends rows to metrics.csv; on resume drops rows past the checkpoint's update."""
+
+    def __init__(self, path: pathlib.Path, keep_until_update: int | None = None):
+        self.path = path
+        if keep_until_update is not None and path.exists():
+            with open(path, newline="") as f:
+                rows = [r for r in csv.DictReader(f) if int(r["update"]) <= keep_until_update]
+            self._rewrite(rows)
+
+    def _rewrite(self, rows):
+        text = io.StringIO()
+        if rows:
+            w = csv.DictWriter(text, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+        atomic_write(self.path, text.getvalue())
+
+    def append(self, rows):
+        new = not self.path.exists() or self.path.stat().st_size == 0
+        with open(self.path, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            if new:
+                w.writeheader()
+            w.writerows(rows)
+
+
+# ---------------------------------------------------------------------------------------------- training
+class Chunk(NamedTuple):
+    state: Any  # the batched training state after the chunk
+    metrics: Metrics  # its per-update metrics, leaves (batch, n, ...)
+    done: int  # updates done after it
+    n: int  # updates in it
+    started: float  # time.perf_counter() when it started
+    seconds: float  # its run time, compile excluded
+
+
+def run_in_chunks(run, state, hyper, total: int, chunk: int, ckpt_path, members: str = "seeds",
+                  on_compile: Callable[[int, float], None] | None = None) -> Iterator[Chunk]:
+    """Run a vmapped ``Trainer.run`` from ``state``'s update count to ``total`` updates, ``chunk`` per call.
+
+    Each chunk length is compiled once (``on_compile(n, seconds)`` is told). Yields a ``Chunk`` after
+    each call, so the caller can save and report between chunks. If any parameter became non-finite,
+    raises ``TrainingDiverged`` (naming the ``members`` of the batch and the updates) instead, so
+    the caller's last checkpoint at ``ckpt_path`` is never overwritten with it.
+    """
+    compiled: dict[int, Any] = {}
+    done = int(np.asarray(state.update)[0])
+    while done < total:
+        n = min(chunk, total - done)
+        if n not in compiled:
+            t0 = time.perf_counter()
+            compiled[n] = jax.jit(run, static_argnums=2).lower(state, hyper, n).compile()
+            if on_compile is not None:
+                on_compile(n, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        new_state, metrics = compiled[n](state, hyper)
+        jax.block_until_ready(new_state)
+        seconds = time.perf_counter() - t0
+        finite = np.asarray(metrics.params_finite)
+        if not finite.all():
+            bad = np.flatnonzero(~finite.all(axis=1)).tolist()
+            raise TrainingDiverged(
+                f"parameters became non-finite ({members} {bad}) in updates {done + 1}-{done + n}; training stopped. "
+                f"The last good checkpoint ({ckpt_path}, update {done}) is intact."
+            )
+        state, done = new_state, done + n
+        yield Chunk(state, metrics, done, n, t0, seconds)
+
+
+def write_config(out: pathlib.Path, config: TrainConfig, trainer: Trainer) -> None:
+    """config.json: the config's flat form, and what it resolved to (kappa, Q, sensors, sizes, devices)."""
+    hyper = trainer.hyper
+    resolved = {
+        **config.to_dict(),
+        "resolved": {
+            "kappa": float(hyper.env_params.kappa),
+            "Q": np.asarray(hyper.env_params.Q).tolist(),
+            "sensors": list(trainer.env.sensors.names),
+            "num_steps_per_env": config.num_steps,
+            "num_updates": config.num_updates,
+            "devices": [str(d) for d in jax.local_devices()],
+            "jax": jax.__version__,
+        },
+    }
+    write_json(out / CONFIG, resolved)
+
+
+def train_run(config: TrainConfig, out: pathlib.Path, resume: bool = False, eval_mode: str = "stochastic",
+              log: Callable[[str], None] = print) -> dict:
+    """Train ``config`` into the run folder ``out`` (or continue it from its checkpoint), then
+    evaluate it. Returns the evaluation summary."""
+    trainer = build_trainer(config)
+    env, hyper = trainer.env, trainer.hyper
+    sensor_names = list(env.sensors.names)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt_path = out / CHECKPOINT
+
+    state = initial_states(trainer)
+    if resume:
+        state = load_checkpoint(ckpt_path, state)
+    sharding = _sharding(config.seeds)
+    if sharding is not None:
+        state = jax.device_put(state, sharding)
+    if resume:
+        log(f"resumed {out} at update {int(np.asarray(state.update)[0])}/{config.num_updates}")
+    else:
+        write_config(out, config, trainer)
+    done = int(np.asarray(state.update)[0])
+    writer = MetricsWriter(out / METRICS, keep_until_update=done if resume else None)
+    if not resume and writer.path.exists():
+        writer.path.unlink()
+
+    run = jax.vmap(trainer.run, in_axes=(0, None, None))
+    batch = config.timesteps_per_batch * config.seeds
+    t_start = time.perf_counter()
+
+    def on_compile(n, s):
+        log(f"compiled a chunk of {n} updates x {config.seeds} seed(s) in {s:.1f} s")
+
+    for c in run_in_chunks(run, state, hyper, config.num_updates, config.chunk_updates, ckpt_path, "seeds", on_compile):
+        state, metrics, done, n, dt = c.state, c.metrics, c.done, c.n, c.seconds
+        writer.append(metrics_rows(metrics, sensor_names, batch * n / dt, c.started - t_start, dt))
+        save_checkpoint(ckpt_path, state)
+        m = jax.tree.map(np.asarray, metrics)
+        ret = np.nanmean(m.task_return[:, -1]) if np.isfinite(m.task_return[:, -1]).any() else float("nan")
+        log(
+            f"update {done:5d}/{config.num_updates} | {batch * n / dt:9,.0f} env-steps/s | "
+            f"task return {ret:9.2f} | obs fraction {m.obs_fraction[:, -1].mean():.3f} | "
+            f"mean beta [{' '.join(f'{b:.3f}' for b in m.mean_beta[:, -1].mean(0))}] | kl {m.kl[:, -1].mean():.2e}"
+        )
+    return evaluate_run(trainer, state, out, eval_mode, log=log)
+
+
+# ---------------------------------------------------------------------------------------------- evaluation
+def default_spec(trainer: Trainer, num_bins: int = 20) -> binning.BinSpec:
+    """Bins over the paper's ranges of each sensor (``PRESETS``), else the finite observation bounds."""
+    preset = PRESETS.get(trainer.config.env)
+    if preset is not None:
+        return binning.make_spec(preset.sensor_ranges, num_bins)
+    space = trainer.env.observation_space(trainer.hyper.env_params)
+    return binning.make_spec(list(zip(np.asarray(space.low), np.asarray(space.high))), num_bins)
+
+
+def evaluate_run(trainer: Trainer, state, out: pathlib.Path, mode: str = "stochastic", episodes: int | None = None,
+                 num_bins: int = 20, log: Callable[[str], None] = print) -> dict:
+    """Evaluate every seed of a trained state; write ``eval.json`` and ``bins.npz`` into ``out``."""
+    config = trainer.config
+    episodes = episodes or config.eval_episodes
+    spec = default_spec(trainer, num_bins)
+    names = list(trainer.env.sensors.names)
+    evaluate = make_evaluate(trainer.env, trainer.policy, episodes, mode, bins=spec)
+    per_seed, bins = [], {b: [] for b in ("observed", "true")}
+    t0 = time.perf_counter()
+    for s in range(config.seeds):
+        actor = jax.tree.map(lambda x: x[s], state.params["actor"])
+        result = evaluate(actor, evaluation_key(config.seed, s), trainer.hyper.env_params)
+        per_seed.append(summarize(result.stats, names, mode, seed=s))
+        bins["observed"].append(binning.means(result.observed_bins))
+        bins["true"].append(binning.means(result.true_bins))
+    means = np.array([r["task_return_mean"] for r in per_seed])
+    summary = {
+        "env": config.env,
+        "scenario": config.scenario,
+        "algo": config.algo,
+        "episodes": episodes,
+        "policy_mode": mode,
+        "task_return_mean": float(means.mean()),
+        "task_return_std_over_seeds": float(means.std()),
+        "observation_fraction": float(np.mean([r["observation_fraction"] for r in per_seed])),
+        "seeds": per_seed,
+    }
+    out = pathlib.Path(out)
+    write_json(out / EVAL, summary)
+    arrays = {f"{basis}_{k}": np.stack([m[k] for m in ms]) for basis, ms in bins.items() for k in ms[0]}
+    scenario = trainer.env.scenario
+    meta = {"env": config.env, "scenario": config.scenario, "sensors": names, "policy_mode": mode, "episodes": episodes,
+            "shows": scenario.shows, "per_sensor": scenario.per_sensor, "chooses_accuracy": scenario.chooses_accuracy,
+            "edges": [spec.edges(i).tolist() for i in range(spec.n)], "pairs": [list(p) for p in spec.pairs]}
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, meta=np.array(json.dumps(meta)), **arrays)
+    atomic_write(out / BINS, buffer.getvalue())
+    spread = (f"+- {summary['task_return_std_over_seeds']:.2f} over seeds" if config.seeds > 1
+              else f"(std {per_seed[0]['task_return_std']:.2f} over episodes)")
+    log(
+        f"evaluation ({episodes} episodes x {config.seeds} seed(s), {mode}, {time.perf_counter() - t0:.1f} s): "
+        f"task return {summary['task_return_mean']:.2f} {spread}, "
+        f"observation fraction {summary['observation_fraction']:.3f}"
+    )
+    return summary
