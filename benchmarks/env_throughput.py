@@ -25,6 +25,7 @@ import pathlib
 import sys
 import time
 import tracemalloc
+from typing import Any
 
 import jax
 import numpy as np
@@ -34,8 +35,8 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 import obsjax  # noqa: E402
 from benchmarks import part  # noqa: E402
 from benchmarks.machine import describe  # noqa: E402
-from obsjax.observation import LEARNED  # noqa: E402
 from benchmarks.random_policy import make_random_rollout, timed  # noqa: E402
+from obsjax.observation import LEARNED  # noqa: E402
 
 GYM_IDS = {"Pendulum-v0": "Pendulum-v1", "MountainCarContinuousVertical-v0": "MountainCarContinuous-v0"}
 SIZES = (1, 64, 1024, 8192, 65536)
@@ -127,7 +128,7 @@ def run(quick: bool = False, envs=None, sizes=None, modes=None, log=print) -> di
         log("gymnasium is not installed: its side of the stepping comparison is skipped (pip install -e '.[bench]')")
     results = {"machine": describe(), "sizes": sizes, "rows": [], "gymnasium": {}}
     for env_id in envs:
-        gym_row = {"loop": None, "vector": {}}
+        gym_row: dict[str, Any] = {"loop": None, "vector": {}}
         if have_gym:
             # alternate: gymnasium's loop, then obsjax sizes each followed by gymnasium's vector env at that size
             gym_row["loop"] = gymnasium_loop_rate(env_id, 2_000 if quick else 50_000)
@@ -139,12 +140,16 @@ def run(quick: bool = False, envs=None, sizes=None, modes=None, log=print) -> di
                 row["rates"][n], row["compile_s"][n], row["peak_bytes"][n] = r["rate"], r["compile_s"], r["peak_bytes"]
                 if have_gym and mode is None:
                     v = gymnasium_vector(env_id, n, total // 20, memory=False)
-                    if v is not None:
-                        v["peak_bytes"] = gymnasium_vector(env_id, n, 10 * n, memory=True)["peak_bytes"]
+                    measured = gymnasium_vector(env_id, n, 10 * n, memory=True) if v is not None else None
+                    if v is not None and measured is not None:
+                        v["peak_bytes"] = measured["peak_bytes"]
                     gym_row["vector"][n] = v
             results["rows"].append(row)
-            log(f"{env_id:34s} {row['mode']:15s} " + " ".join(f"{n}:{row['rates'][n] / 1e6:7.3f}M" for n in sizes)
-                + f"  (compile {np.mean(list(row['compile_s'].values())):.2f} s)")
+            log(
+                f"{env_id:34s} {row['mode']:15s} "
+                + " ".join(f"{n}:{row['rates'][n] / 1e6:7.3f}M" for n in sizes)
+                + f"  (compile {np.mean(list(row['compile_s'].values())):.2f} s)"
+            )
         if have_gym:
             results["gymnasium"][env_id] = gym_row
             vec = gym_row["vector"]
@@ -181,7 +186,9 @@ def markdown(results: dict) -> str:
         f"Machine: {m['cpu']}, {m['cores']} cores, JAX {m['jax']} ({m['backend']}). Env-steps/s with random actions; "
         "obsjax compile time apart.",
         "",
-        "| env | mode | " + " | ".join(f"{n} envs" for n in sizes) + f" | vs unwrapped @{big} | x gymnasium loop @{big} | x gymnasium vector @{big} |",
+        "| env | mode | "
+        + " | ".join(f"{n} envs" for n in sizes)
+        + f" | vs unwrapped @{big} | x gymnasium loop @{big} | x gymnasium vector @{big} |",
         "|---|---|" + "---|" * len(sizes) + "---|---|---|",
     ]
     unwrapped = {r["env"]: r["rates"][big] for r in results["rows"] if r["mode"] == "unwrapped"}
@@ -194,15 +201,26 @@ def markdown(results: dict) -> str:
         vx = ratio(r["rates"][big] / vec["rate"]) if vec else "n/a"
         lines.append(f"| {r['env']} | {r['mode']} | {cells} | {vs_unwrapped:.2f} | {loop} | {vx} |")
     if results["gymnasium"]:
-        lines += ["", "gymnasium, the same envs (original task): env-steps/s and peak memory (MB); obsjax unwrapped beside it.", "",
-                  "| env | loop (1 env) | " + " | ".join(f"vector {n}" for n in sizes) + " | "
-                  + " | ".join(f"MB gym/obsjax @{n}" for n in sizes) + " |",
-                  "|---|---|" + "---|" * (2 * len(sizes))]
+        lines += [
+            "",
+            "gymnasium, the same envs (original task): env-steps/s and peak memory (MB); obsjax unwrapped beside it.",
+            "",
+            "| env | loop (1 env) | "
+            + " | ".join(f"vector {n}" for n in sizes)
+            + " | "
+            + " | ".join(f"MB gym/obsjax @{n}" for n in sizes)
+            + " |",
+            "|---|---|" + "---|" * (2 * len(sizes)),
+        ]
         for env_id, g in results["gymnasium"].items():
             ours = next(r for r in results["rows"] if r["env"] == env_id and r["mode"] == "unwrapped")
             vec = g["vector"]
-            rates = " | ".join("-" if vec.get(n) is None else f"{vec[n]['rate'] / 1e3:,.0f}k ({vec[n]['kind']})" for n in sizes)
-            mem = " | ".join(f"{_mb(vec[n]['peak_bytes']) if vec.get(n) else '-'} / {_mb(ours['peak_bytes'][n])}" for n in sizes)
+            rates = " | ".join(
+                "-" if vec.get(n) is None else f"{vec[n]['rate'] / 1e3:,.0f}k ({vec[n]['kind']})" for n in sizes
+            )
+            mem = " | ".join(
+                f"{_mb(vec[n]['peak_bytes']) if vec.get(n) else '-'} / {_mb(ours['peak_bytes'][n])}" for n in sizes
+            )
             lines.append(f"| {env_id} | {g['loop'] / 1e3:.0f}k | {rates} | {mem} |")
     return "\n".join(lines) + "\n"
 
@@ -238,7 +256,9 @@ def plot(results: dict, target: pathlib.Path) -> pathlib.Path:
         ax.grid(alpha=0.3, which="both")
     axes[0][0].legend(fontsize=6)
     m = results["machine"]
-    fig.suptitle(f"Stepping with random actions: obsjax against gymnasium ({m['cpu']}, {m['cores']} cores)", fontsize=10)
+    fig.suptitle(
+        f"Stepping with random actions: obsjax against gymnasium ({m['cpu']}, {m['cores']} cores)", fontsize=10
+    )
     target.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(target, dpi=100)
     plt.close(fig)
@@ -250,7 +270,9 @@ def write(results: dict, out: pathlib.Path) -> None:
 
 
 def main(argv=None) -> dict:
-    return part.main(argv, __doc__, "CartPole, 1 and 64 envs, two modes: a smoke run", obsjax.ENV_IDS, run, write, markdown)
+    return part.main(
+        argv, __doc__, "CartPole, 1 and 64 envs, two modes: a smoke run", obsjax.ENV_IDS, run, write, markdown
+    )
 
 
 if __name__ == "__main__":

@@ -35,8 +35,12 @@ def main(argv=None):
     print(f"Machine: {machine['cpu']}, {machine['cores']} cores, JAX {machine['jax']}\n")
     print("| env | scenario | episodes | steps scanned | compile s | run s | run s with bins |")
     print("|---|---|---|---|---|---|---|")
-    for env_id, scenario in [("CartPole-v1", "B"), ("Pendulum-v0", "A"), ("MountainCarContinuous-v0", "A"),
-                             ("MountainCarContinuousVertical-v0", "A")]:
+    for env_id, scenario in [
+        ("CartPole-v1", "B"),
+        ("Pendulum-v0", "A"),
+        ("MountainCarContinuous-v0", "A"),
+        ("MountainCarContinuousVertical-v0", "A"),
+    ]:
         env, params = obsjax.make(env_id, scenario)
         policy = make_policy(env, params)
         actor = policy.init(jax.random.PRNGKey(0))["actor"]
@@ -51,8 +55,11 @@ def main(argv=None):
             jax.block_until_ready(compiled(actor, jax.random.PRNGKey(2), params))
             times[label] = (compile_s, time.perf_counter() - t0)
         horizon = int(params.env_params.max_steps_in_episode)
-        print(f"| {env_id} | {scenario} | {args.episodes} | {args.episodes * horizon:,} | {times['plain'][0]:.1f} | "
-              f"{times['plain'][1]:.3f} | {times['bins'][1]:.3f} |", flush=True)
+        print(
+            f"| {env_id} | {scenario} | {args.episodes} | {args.episodes * horizon:,} | {times['plain'][0]:.1f} | "
+            f"{times['plain'][1]:.3f} | {times['bins'][1]:.3f} |",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -28,9 +28,9 @@ import numpy as np
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 from benchmarks.machine import describe  # noqa: E402
+from obsjax import reproduction  # noqa: E402
 from obsjax.agents import TrainConfig, apply_preset  # noqa: E402
 from obsjax.paper import BUDGET, TABLE1  # noqa: E402
-from obsjax import reproduction  # noqa: E402
 
 PAPER = TABLE1  # Table 1 (and A.4 for the vertical-position Mountain Car)
 
@@ -41,8 +41,17 @@ def cell_dir(out: pathlib.Path, env: str, scenario: str, preset: str) -> pathlib
 
 def run_cell(out, env, scenario, preset, seeds, budget, eval_episodes, log):
     folder = cell_dir(out, env, scenario, preset)
-    config = apply_preset(TrainConfig(env=env, scenario=scenario, seeds=seeds, total_timesteps=budget,
-                                      eval_episodes=eval_episodes, chunk_updates=25), preset).validate()
+    config = apply_preset(
+        TrainConfig(
+            env=env,
+            scenario=scenario,
+            seeds=seeds,
+            total_timesteps=budget,
+            eval_episodes=eval_episodes,
+            chunk_updates=25,
+        ),
+        preset,
+    ).validate()
     log(f"[cell] {folder.name}: {seeds} seeds x {budget:,} env-steps")
     reproduction.run_cell(config, folder, log)  # skips a finished cell, resumes an interrupted one
     return folder
@@ -61,12 +70,18 @@ def summarize_cell(folder: pathlib.Path, env: str, scenario: str) -> dict:
     per_seed = [s["task_return_mean"] for s in result["seeds"]]
     wall = max(float(r["wall_s"]) for r in rows)
     return {
-        "env": env, "scenario": scenario, "paper": target, "per_seed": per_seed,
-        "mean": float(np.mean(per_seed)), "std": float(np.std(per_seed)),
+        "env": env,
+        "scenario": scenario,
+        "paper": target,
+        "per_seed": per_seed,
+        "mean": float(np.mean(per_seed)),
+        "std": float(np.std(per_seed)),
         # the paper reports whole numbers: a seed "reaches" 94 from 93.5 on
         "at_least_paper": int(sum(v >= target - 0.5 for v in per_seed)) if target is not None else None,
         "observation_fraction": result["observation_fraction"],
-        "mean_beta": {k: float(np.mean([s["mean_beta"][k] for s in result["seeds"]])) for k in result["seeds"][0]["mean_beta"]},
+        "mean_beta": {
+            k: float(np.mean([s["mean_beta"][k] for s in result["seeds"]])) for k in result["seeds"][0]["mean_beta"]
+        },
         "env_steps_to_paper": [needed.get(s) for s in range(len(per_seed))],
         "train_wall_s": wall,
         "env_steps_per_seed": int(rows[-1]["env_steps"]),
@@ -78,7 +93,8 @@ def markdown(summary: list[dict], machine: dict) -> str:
         f"Machine: {machine['cpu']}, {machine['cores']} cores, JAX {machine['jax']}. TRPO, Table 3 settings; "
         "task return over 1000 evaluation episodes per seed (stochastic policy), mean +- std over seeds.",
         "",
-        "| env | scenario | batch | env-steps/seed | ours | paper | seeds >= paper | per seed | obs fraction | mean beta | env-steps to paper (per seed) | train wall s |",
+        "| env | scenario | batch | env-steps/seed | ours | paper | seeds >= paper | per seed | obs fraction | mean "
+        "beta | env-steps to paper (per seed) | train wall s |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in summary:
@@ -86,8 +102,10 @@ def markdown(summary: list[dict], machine: dict) -> str:
         frac = f"{c['observation_fraction']:.2f}" if c["scenario"] != "A" else "1"
         steps = ", ".join("-" if v is None else f"{v // 1000}k" for v in c["env_steps_to_paper"])
         lines.append(
-            f"| {c['env']} | {c['scenario']} | {c.get('preset', 'paper')} | {c['env_steps_per_seed'] // 1000}k | {c['mean']:.1f} +- {c['std']:.1f} | {c['paper']} | "
-            f"{c['at_least_paper']}/{len(c['per_seed'])} | {', '.join(f'{v:.0f}' for v in c['per_seed'])} | {frac} | {beta} | {steps} | {c['train_wall_s']:.0f} |"
+            f"| {c['env']} | {c['scenario']} | {c.get('preset', 'paper')} | {c['env_steps_per_seed'] // 1000}k | "
+            f"{c['mean']:.1f} +- {c['std']:.1f} | {c['paper']} | "
+            f"{c['at_least_paper']}/{len(c['per_seed'])} | {', '.join(f'{v:.0f}' for v in c['per_seed'])} | {frac} | "
+            f"{beta} | {steps} | {c['train_wall_s']:.0f} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -134,7 +152,9 @@ def main(argv=None):
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--cells", nargs="*", help="env:scenario pairs (default: all of Table 1 and A.4)")
     parser.add_argument("--presets", action="store_true", help="also CartPole none with the large-batch preset")
-    parser.add_argument("--total-timesteps", type=int, help="env-steps per seed for every cell (default: per env, BUDGET)")
+    parser.add_argument(
+        "--total-timesteps", type=int, help="env-steps per seed for every cell (default: per env, BUDGET)"
+    )
     args = parser.parse_args(argv)
     out = pathlib.Path(args.out)
     cells = [tuple(c.split(":")) for c in args.cells] if args.cells else list(PAPER)

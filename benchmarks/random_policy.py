@@ -49,7 +49,7 @@ def batch_sample(space, key: jax.Array, n: int) -> Any:
     return jax.vmap(space.sample)(jax.random.split(key, n))
 
 
-def make_random_rollout(env, params, num_envs: int, num_steps: int) -> Callable[[jax.Array], RolloutStats]:
+def make_random_rollout(env, params, num_envs: int, num_steps: int) -> Any:
     """A jitted ``rollout(key) -> RolloutStats``: ``num_envs`` envs, ``num_steps`` random steps each."""
     if num_envs < 1 or num_steps < 1:
         raise ValueError(f"num_envs and num_steps must be >= 1, got {num_envs} and {num_steps}")
@@ -120,12 +120,20 @@ def main(argv: list[str] | None = None) -> None:
 
     env, params = obsjax.make(args.env, args.scenario)
     print(f"{env.name}: {args.num_envs} envs x {args.steps} steps, uniformly random actions")
-    print(f"  sensors {list(env.sensors.names)}, Q {[round(float(q), 4) for q in params.Q]}, kappa {float(params.kappa):g}")
-    stats, compile_s, run_s = timed(make_random_rollout(env, params, args.num_envs, args.steps), jax.random.PRNGKey(args.seed))
+    print(
+        f"  sensors {list(env.sensors.names)}, Q {[round(float(q), 4) for q in params.Q]}, kappa "
+        f"{float(params.kappa):g}"
+    )
+    stats, compile_s, run_s = timed(
+        make_random_rollout(env, params, args.num_envs, args.steps), jax.random.PRNGKey(args.seed)
+    )
     episodes = int(stats.episodes)
     mean_ret = float(stats.task_return_sum) / max(episodes, 1)
     print(f"  compile {compile_s:.2f} s, run {run_s:.3f} s: {int(stats.steps) / run_s:,.0f} env-steps/s")
-    print(f"  {episodes} episodes finished, mean task return {mean_ret:.2f}, fresh readings {float(stats.sampled_fraction):.1%}")
+    print(
+        f"  {episodes} episodes finished, mean task return {mean_ret:.2f}, fresh readings "
+        f"{float(stats.sampled_fraction):.1%}"
+    )
 
 
 if __name__ == "__main__":

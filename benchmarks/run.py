@@ -34,8 +34,12 @@ from benchmarks.machine import describe  # noqa: E402
 from benchmarks.train_speed import matmul_gflops  # noqa: E402
 
 SECTIONS = ("stepping", "training", "limit")
-GOALS = {"stepping_x_gym_loop_8192": 100, "training_x_sb3_1_seed": 50, "training_x_sb3_16_seeds": 200,
-         "evaluation_x_evaluate_policy": 100}
+GOALS = {
+    "stepping_x_gym_loop_8192": 100,
+    "training_x_sb3_1_seed": 50,
+    "training_x_sb3_16_seeds": 200,
+    "evaluation_x_evaluate_policy": 100,
+}
 
 
 def goals(results: dict) -> list[dict]:
@@ -47,24 +51,50 @@ def goals(results: dict) -> list[dict]:
         for r in st["rows"]:
             g = st["gymnasium"].get(r["env"])
             if g and g["loop"] and r["mode"] == "B":
-                rows.append({"goal": f"stepping {r['env']} (B) @{big} envs vs gymnasium loop", "target": GOALS["stepping_x_gym_loop_8192"],
-                             "value": r["rates"][big] / g["loop"]})
+                rows.append(
+                    {
+                        "goal": f"stepping {r['env']} (B) @{big} envs vs gymnasium loop",
+                        "target": GOALS["stepping_x_gym_loop_8192"],
+                        "value": r["rates"][big] / g["loop"],
+                    }
+                )
     tr = results.get("training")
     if tr:
         for r in tr["rows"]:
             if r["baseline"] is None:
                 continue
-            rows.append({"goal": f"training {r['env']} {r['algo']} 1 seed vs baseline", "target": GOALS["training_x_sb3_1_seed"],
-                         "value": r["speedup_1_seed"]})
+            rows.append(
+                {
+                    "goal": f"training {r['env']} {r['algo']} 1 seed vs baseline",
+                    "target": GOALS["training_x_sb3_1_seed"],
+                    "value": r["speedup_1_seed"],
+                }
+            )
             if r["obsjax_many"]["seeds"] > 1:
-                rows.append({"goal": f"training {r['env']} {r['algo']} {r['obsjax_many']['seeds']} seeds vs baseline",
-                             "target": GOALS["training_x_sb3_16_seeds"], "value": r["speedup_many_seeds"]})
-            rows.append({"goal": f"final return {r['env']} {r['algo']} (obsjax 1 seed / baseline)", "target": r["baseline"]["final_return"],
-                         "value": r["obsjax"]["final_return"], "kind": "return"})
+                rows.append(
+                    {
+                        "goal": f"training {r['env']} {r['algo']} {r['obsjax_many']['seeds']} seeds vs baseline",
+                        "target": GOALS["training_x_sb3_16_seeds"],
+                        "value": r["speedup_many_seeds"],
+                    }
+                )
+            rows.append(
+                {
+                    "goal": f"final return {r['env']} {r['algo']} (obsjax 1 seed / baseline)",
+                    "target": r["baseline"]["final_return"],
+                    "value": r["obsjax"]["final_return"],
+                    "kind": "return",
+                }
+            )
         for e in tr["evaluation"]:
             if e["speedup"] is not None:
-                rows.append({"goal": f"evaluation {e['env']} 1000 episodes vs evaluate_policy", "target": GOALS["evaluation_x_evaluate_policy"],
-                             "value": e["speedup"]})
+                rows.append(
+                    {
+                        "goal": f"evaluation {e['env']} 1000 episodes vs evaluate_policy",
+                        "target": GOALS["evaluation_x_evaluate_policy"],
+                        "value": e["speedup"],
+                    }
+                )
     for r in rows:
         r["met"] = bool(r["value"] >= r["target"])
     return rows
@@ -75,39 +105,73 @@ def limit_section(results: dict) -> dict:
     rows = []
     tr = results.get("training")
     for r in (tr or {}).get("rows", []):
-        runs = [("1 seed", r["obsjax"])] + ([(f"{r['obsjax_many']['seeds']} seeds", r["obsjax_many"])] if r["obsjax_many"]["seeds"] > 1 else [])
+        runs = [("1 seed", r["obsjax"])] + (
+            [(f"{r['obsjax_many']['seeds']} seeds", r["obsjax_many"])] if r["obsjax_many"]["seeds"] > 1 else []
+        )
         for label, s in runs:
             gflops = s["flops_per_env_step"] * s["env_steps_per_s"] / 1e9
-            rows.append({"env": r["env"], "algo": r["algo"], "seeds": label, "kflop_per_env_step": s["flops_per_env_step"] / 1e3,
-                         "gflops": gflops, "fraction": gflops / rates["16384x64@64x64"]})
+            rows.append(
+                {
+                    "env": r["env"],
+                    "algo": r["algo"],
+                    "seeds": label,
+                    "kflop_per_env_step": s["flops_per_env_step"] / 1e3,
+                    "gflops": gflops,
+                    "fraction": gflops / rates["16384x64@64x64"],
+                }
+            )
     return {"matmul_gflops": rates, "rows": rows}
 
 
 def markdown(results: dict) -> str:
     m = results["machine"]
-    out = [f"Measured {results['date']} on {m['cpu']}, {m['cores']} cores, JAX {m['jax']} ({m['backend']}); "
-           f"{results['wall_s']:.0f} s in all{' (--quick: smoke budgets, not the numbers to quote)' if results['quick'] else ''}.", ""]
+    out = [
+        f"Measured {results['date']} on {m['cpu']}, {m['cores']} cores, JAX {m['jax']} ({m['backend']}); "
+        f"{results['wall_s']:.0f} s in "
+        f"all{' (--quick: smoke budgets, not the numbers to quote)' if results['quick'] else ''}.",
+        "",
+    ]
     if results.get("goals"):
         out += ["### Goals", "", "| goal | target | measured | met |", "|---|---|---|---|"]
         for g in results["goals"]:
             fmt = (lambda v: f"{v:.1f}") if g.get("kind") == "return" else env_throughput.ratio
-            out.append(f"| {g['goal']} | {'>= ' + fmt(g['target'])} | {fmt(g['value'])} | {'yes' if g['met'] else 'no'} |")
+            out.append(
+                f"| {g['goal']} | {'>= ' + fmt(g['target'])} | {fmt(g['value'])} | {'yes' if g['met'] else 'no'} |"
+            )
         out.append("")
     if results.get("stepping"):
         out += [f"### 1. Stepping{_when(results['stepping'])}", "", env_throughput.markdown(results["stepping"])]
     if results.get("training"):
-        out += [f"### 2-3. Training and evaluation{_when(results['training'])}", "", versus_sb3.markdown(results["training"])]
+        out += [
+            f"### 2-3. Training and evaluation{_when(results['training'])}",
+            "",
+            versus_sb3.markdown(results["training"]),
+        ]
     comp = compile_times(results)
     if comp:
-        out += ["### 4. Compile time (obsjax; stable-baselines compiles nothing)", "", "| what | compile s |", "|---|---|"]
+        out += [
+            "### 4. Compile time (obsjax; stable-baselines compiles nothing)",
+            "",
+            "| what | compile s |",
+            "|---|---|",
+        ]
         out += [f"| {k} | {v:.1f} |" for k, v in comp.items()] + [""]
     lim = results.get("limit")
     if lim:
         rates = ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in lim["matmul_gflops"].items())
-        out += [f"### 5. Distance from the machine's limit{_when(lim)}", "", f"Jitted matmuls in this run: {rates}.", "",
-                "| env | algo | seeds | kFLOP / env-step | achieved GFLOP/s | of the 16384x64 matmul rate |", "|---|---|---|---|---|---|"]
-        out += [f"| {r['env']} | {r['algo']} | {r['seeds']} | {r['kflop_per_env_step']:.0f} | {r['gflops']:.1f} | {r['fraction']:.0%} |"
-                for r in lim["rows"]] + [""]
+        out += [
+            f"### 5. Distance from the machine's limit{_when(lim)}",
+            "",
+            f"Jitted matmuls in this run: {rates}.",
+            "",
+            "| env | algo | seeds | kFLOP / env-step | achieved GFLOP/s | of the 16384x64 matmul rate |",
+            "|---|---|---|---|---|---|",
+        ]
+        out += [
+            f"| {r['env']} | {r['algo']} | {r['seeds']} | {r['kflop_per_env_step']:.0f} | {r['gflops']:.1f} | "
+            f"{r['fraction']:.0%} |"
+            for r in lim["rows"]
+        ] + [""]
     return "\n".join(out)
 
 
@@ -127,7 +191,9 @@ def compile_times(results: dict) -> dict:
         for r in tr["rows"]:
             comp[f"training {r['env']} {r['algo']} 1 seed (whole run, one program)"] = r["obsjax"]["compile_s"]
             if r["obsjax_many"]["seeds"] > 1:
-                comp[f"training {r['env']} {r['algo']} {r['obsjax_many']['seeds']} seeds"] = r["obsjax_many"]["compile_s"]
+                comp[f"training {r['env']} {r['algo']} {r['obsjax_many']['seeds']} seeds"] = r["obsjax_many"][
+                    "compile_s"
+                ]
         for e in tr["evaluation"]:
             comp[f"evaluation {e['env']} {e['obsjax']['episodes']} episodes"] = e["obsjax"]["compile_s"]
     return comp
@@ -135,7 +201,9 @@ def compile_times(results: dict) -> dict:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="smoke budgets: CartPole only, tiny sizes (about a minute)")
+    parser.add_argument(
+        "--quick", action="store_true", help="smoke budgets: CartPole only, tiny sizes (about a minute)"
+    )
     parser.add_argument("--out", default="benchmarks/results", help="folder for the JSON, markdown and plots")
     parser.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS))
     args = parser.parse_args(argv)

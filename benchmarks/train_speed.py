@@ -87,9 +87,16 @@ def measure(env: str, algo: str, layout: str, seeds: int, updates: int) -> dict:
     steps = config.timesteps_per_batch * updates * seeds
     flops = flops_per_env_step(config, trainer) * steps
     return {
-        "env": env, "algo": algo, "layout": layout, "seeds": seeds, "updates": updates,
-        "compile_s": compile_s, "run_s": run_s, "env_steps_per_s": steps / run_s,
-        "flops_per_env_step": flops / steps, "achieved_gflops": flops / run_s / 1e9,
+        "env": env,
+        "algo": algo,
+        "layout": layout,
+        "seeds": seeds,
+        "updates": updates,
+        "compile_s": compile_s,
+        "run_s": run_s,
+        "env_steps_per_s": steps / run_s,
+        "flops_per_env_step": flops / steps,
+        "achieved_gflops": flops / run_s / 1e9,
     }
 
 
@@ -115,22 +122,27 @@ def main(argv=None):
                 print(
                     f"{env:26s} {algo:4s} {layout:11s} seeds={seeds:2d}: {r['env_steps_per_s']:10,.0f} env-steps/s "
                     f"(compile {r['compile_s']:.1f} s; {r['flops_per_env_step'] / 1e3:.0f} kFLOP/step, "
-                    f"{r['achieved_gflops']:.1f} GFLOP/s = {r['fraction_of_matmul_limit']:.0%} of the 16384x64 matmul rate)",
+                    f"{r['achieved_gflops']:.1f} GFLOP/s = {r['fraction_of_matmul_limit']:.0%} of the 16384x64 "
+                    "matmul rate)",
                     flush=True,
                 )
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "train_speed.json").write_text(json.dumps({"machine": machine, "matmul_gflops": limit, "rows": rows}, indent=2))
+    (out / "train_speed.json").write_text(
+        json.dumps({"machine": machine, "matmul_gflops": limit, "rows": rows}, indent=2)
+    )
     lines = [
         f"Machine: {machine['cpu']}, {machine['cores']} cores, JAX {machine['jax']}; matmul limit "
-        + ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in limit.items()) + ".",
+        + ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in limit.items())
+        + ".",
         "",
         "| env | algo | batch | seeds | env-steps/s | compile s | kFLOP/env-step | GFLOP/s | of matmul rate |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['env']} | {r['algo']} | {r['layout']} | {r['seeds']} | {r['env_steps_per_s']:,.0f} | {r['compile_s']:.1f} | "
+            f"| {r['env']} | {r['algo']} | {r['layout']} | {r['seeds']} | {r['env_steps_per_s']:,.0f} | "
+            f"{r['compile_s']:.1f} | "
             f"{r['flops_per_env_step'] / 1e3:.0f} | {r['achieved_gflops']:.1f} | {r['fraction_of_matmul_limit']:.0%} |"
         )
     (out / "train_speed.md").write_text("\n".join(lines) + "\n")

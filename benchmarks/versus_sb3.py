@@ -32,6 +32,7 @@ from __future__ import annotations
 import pathlib
 import sys
 import time
+from typing import Any
 
 import jax
 import numpy as np
@@ -49,10 +50,22 @@ from obsjax.experiment import build_trainer  # noqa: E402
 ENVS = ("CartPole-v1", "Pendulum-v1", "MountainCarContinuous-v0")
 BUDGET = {"CartPole-v1": 100_352, "Pendulum-v1": 200_704, "MountainCarContinuous-v0": 100_352}  # 98 and 196 batches
 SB3_EVAL_EPISODES = {"CartPole-v1": 1000, "Pendulum-v1": 200, "MountainCarContinuous-v0": 100}
-PAPER_TRPO = dict(gamma=0.98, lam=0.9, max_kl=0.000193, cg_damping=2.35e-5, cg_iters=10, vf_iters=10,
-                  vf_stepsize=0.00428, vf_minibatch=128, fvp_subsample=5, linesearch_tries=10, entcoeff=0.0)
-PPO = dict(gamma=0.98, lam=0.9, lr=3e-4, epochs=10, minibatch=64, clip_eps=0.2, ent_coef=0.0, vf_coef=0.5,
-           max_grad_norm=0.5)
+PAPER_TRPO = dict(
+    gamma=0.98,
+    lam=0.9,
+    max_kl=0.000193,
+    cg_damping=2.35e-5,
+    cg_iters=10,
+    vf_iters=10,
+    vf_stepsize=0.00428,
+    vf_minibatch=128,
+    fvp_subsample=5,
+    linesearch_tries=10,
+    entcoeff=0.0,
+)
+PPO = dict(
+    gamma=0.98, lam=0.9, lr=3e-4, epochs=10, minibatch=64, clip_eps=0.2, ent_coef=0.0, vf_coef=0.5, max_grad_norm=0.5
+)
 
 
 def comparison_packages() -> dict:
@@ -70,8 +83,9 @@ def comparison_packages() -> dict:
 # ------------------------------------------------------------------ obsjax
 def obsjax_train(env: str, algo: str, budget: int, seeds: int) -> dict:
     settings = PAPER_TRPO if algo == "trpo" else PPO
-    config = TrainConfig.create(env=env, scenario="none", algo=algo, seeds=seeds, total_timesteps=budget,
-                                **settings).validate()
+    config = TrainConfig.create(
+        env=env, scenario="none", algo=algo, seeds=seeds, total_timesteps=budget, **settings
+    ).validate()
     trainer = build_trainer(config)
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
     train = jax.jit(jax.vmap(trainer.train))
@@ -86,13 +100,20 @@ def obsjax_train(env: str, algo: str, budget: int, seeds: int) -> dict:
     updates = ret.shape[1]
     curve = np.nanmean(np.where(np.isfinite(ret), ret, np.nan), axis=0)
     return {
-        "seeds": seeds, "compile_s": compile_s, "run_s": run_s,
+        "seeds": seeds,
+        "compile_s": compile_s,
+        "run_s": run_s,
         "env_steps_per_s": seeds * int(steps[-1]) / run_s,
         "flops_per_env_step": flops_per_env_step(config, trainer),
-        "final_return": float(curve[-1]), "final_return_per_seed": ret[:, -1].tolist(),
-        "curve": {"env_steps": steps.tolist(), "wall_s": (run_s * (np.arange(updates) + 1) / updates).tolist(),
-                  "task_return": curve.tolist()},
-        "_trainer": trainer, "_state": state,
+        "final_return": float(curve[-1]),
+        "final_return_per_seed": ret[:, -1].tolist(),
+        "curve": {
+            "env_steps": steps.tolist(),
+            "wall_s": (run_s * (np.arange(updates) + 1) / updates).tolist(),
+            "task_return": curve.tolist(),
+        },
+        "_trainer": trainer,
+        "_state": state,
     }
 
 
@@ -108,8 +129,13 @@ def obsjax_evaluate(trainer, state, episodes: int) -> dict:
         t0 = time.perf_counter()
         stats = jax.block_until_ready(compiled(actor, jax.random.fold_in(key, i), trainer.hyper.env_params))
         times.append(time.perf_counter() - t0)
-    return {"episodes": episodes, "compile_s": compile_s, "run_s": times, "return": float(np.mean(stats.task_return)),
-            "episode_length": float(np.mean(stats.length))}
+    return {
+        "episodes": episodes,
+        "compile_s": compile_s,
+        "run_s": times,
+        "return": float(np.mean(stats.task_return)),
+        "episode_length": float(np.mean(stats.length)),
+    }
 
 
 # ------------------------------------------------------------------ stable-baselines
@@ -131,35 +157,72 @@ def sb3_train(env: str, algo: str, budget: int) -> dict:
 
         def _on_rollout_end(self):
             buf = [e["r"] for e in self.model.ep_info_buffer]
-            self.rows.append((self.num_timesteps, time.perf_counter() - self.t0, float(np.mean(buf)) if buf else float("nan")))
+            self.rows.append(
+                (self.num_timesteps, time.perf_counter() - self.t0, float(np.mean(buf)) if buf else float("nan"))
+            )
 
     vec = make_vec_env(env, n_envs=1, seed=0)
-    kwargs = dict(policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=torch.nn.Tanh),
-                  seed=0, device="cpu", verbose=0)
+    kwargs = dict(
+        policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=torch.nn.Tanh),
+        seed=0,
+        device="cpu",
+        verbose=0,
+    )
     if algo == "trpo":
         from sb3_contrib import TRPO
 
         p = PAPER_TRPO
-        model = TRPO("MlpPolicy", vec, learning_rate=p["vf_stepsize"], n_steps=1024, batch_size=p["vf_minibatch"],
-                     gamma=p["gamma"], cg_max_steps=p["cg_iters"], cg_damping=p["cg_damping"],
-                     line_search_shrinking_factor=0.5, line_search_max_iter=p["linesearch_tries"],
-                     n_critic_updates=p["vf_iters"], gae_lambda=p["lam"], normalize_advantage=True,
-                     target_kl=p["max_kl"], sub_sampling_factor=p["fvp_subsample"], **kwargs)
+        model = TRPO(
+            "MlpPolicy",
+            vec,
+            learning_rate=p["vf_stepsize"],
+            n_steps=1024,
+            batch_size=p["vf_minibatch"],
+            gamma=p["gamma"],
+            cg_max_steps=p["cg_iters"],
+            cg_damping=p["cg_damping"],
+            line_search_shrinking_factor=0.5,
+            line_search_max_iter=p["linesearch_tries"],
+            n_critic_updates=p["vf_iters"],
+            gae_lambda=p["lam"],
+            normalize_advantage=True,
+            target_kl=p["max_kl"],
+            sub_sampling_factor=p["fvp_subsample"],
+            **kwargs,
+        )
     else:
         from stable_baselines3 import PPO as SB3PPO
 
         p = PPO
-        model = SB3PPO("MlpPolicy", vec, learning_rate=p["lr"], n_steps=1024, batch_size=p["minibatch"],
-                       n_epochs=p["epochs"], gamma=p["gamma"], gae_lambda=p["lam"], clip_range=p["clip_eps"],
-                       ent_coef=p["ent_coef"], vf_coef=p["vf_coef"], max_grad_norm=p["max_grad_norm"], **kwargs)
+        model = SB3PPO(
+            "MlpPolicy",
+            vec,
+            learning_rate=p["lr"],
+            n_steps=1024,
+            batch_size=p["minibatch"],
+            n_epochs=p["epochs"],
+            gamma=p["gamma"],
+            gae_lambda=p["lam"],
+            clip_range=p["clip_eps"],
+            ent_coef=p["ent_coef"],
+            vf_coef=p["vf_coef"],
+            max_grad_norm=p["max_grad_norm"],
+            **kwargs,
+        )
     curve = Curve()
     t0 = time.perf_counter()
     model.learn(total_timesteps=budget, callback=curve)
     run_s = time.perf_counter() - t0
     steps, wall, ret = (list(x) for x in zip(*curve.rows))
-    return {"seeds": 1, "run_s": run_s, "env_steps_per_s": model.num_timesteps / run_s, "final_return": ret[-1],
-            "curve": {"env_steps": steps, "wall_s": wall, "task_return": ret}, "torch_threads": torch.get_num_threads(),
-            "_model": model}
+    return {
+        "seeds": 1,
+        "run_s": run_s,
+        "env_steps_per_s": model.num_timesteps / run_s,
+        "final_return": ret[-1],
+        "curve": {"env_steps": steps, "wall_s": wall, "task_return": ret},
+        "torch_threads": torch.get_num_threads(),
+        "_model": model,
+    }
 
 
 def sb3_evaluate(model, env: str, episodes: int) -> dict:
@@ -168,10 +231,17 @@ def sb3_evaluate(model, env: str, episodes: int) -> dict:
 
     vec = make_vec_env(env, n_envs=1, seed=123)
     t0 = time.perf_counter()
-    returns, lengths = evaluate_policy(model, vec, n_eval_episodes=episodes, deterministic=False, return_episode_rewards=True)
+    returns, lengths = evaluate_policy(
+        model, vec, n_eval_episodes=episodes, deterministic=False, return_episode_rewards=True
+    )
     run_s = time.perf_counter() - t0
-    return {"episodes": episodes, "run_s": run_s, "run_s_per_1000": run_s * 1000 / episodes,
-            "return": float(np.mean(returns)), "episode_length": float(np.mean(lengths))}
+    return {
+        "episodes": episodes,
+        "run_s": run_s,
+        "run_s_per_1000": run_s * 1000 / episodes,
+        "return": float(np.mean(returns)),
+        "episode_length": float(np.mean(lengths)),
+    }
 
 
 # ------------------------------------------------------------------ the comparison
@@ -181,31 +251,47 @@ def run(quick: bool = False, envs=None, log=print) -> dict:
     have_contrib = have_sb3 and packages["sb3_contrib"] is not None
     missing = [p for p, v in packages.items() if v is None]
     if missing:
-        log(f"comparison packages missing: {', '.join(missing)}; their side is skipped "
-            "(pip install -e '.[bench]' installs them; torch==2.13.0 is the CPU build)")
+        log(
+            f"comparison packages missing: {', '.join(missing)}; their side is skipped "
+            "(pip install -e '.[bench]' installs them; torch==2.13.0 is the CPU build)"
+        )
     envs = list(envs or (["CartPole-v1"] if quick else ENVS))
-    results = {"machine": describe(), "packages": packages, "rows": [], "evaluation": []}
+    results: dict[str, Any] = {"machine": describe(), "packages": packages, "rows": [], "evaluation": []}
     for env in envs:
         budget = 2048 if quick else BUDGET[env]
         for algo in ("trpo", "ppo"):
             baseline_ok = have_contrib if algo == "trpo" else have_sb3
             first = obsjax_train(env, algo, budget, 1)
-            log(f"{env} {algo}: obsjax 1 seed {first['env_steps_per_s']:,.0f} env-steps/s (compile {first['compile_s']:.1f} s), "
-                f"return {first['final_return']:.1f}")
+            log(
+                f"{env} {algo}: obsjax 1 seed {first['env_steps_per_s']:,.0f} env-steps/s (compile "
+                f"{first['compile_s']:.1f} s), "
+                f"return {first['final_return']:.1f}"
+            )
             sb3 = sb3_train(env, algo, budget) if baseline_ok else None
             if sb3:
-                log(f"{env} {algo}: {'sb3-contrib' if algo == 'trpo' else 'stable-baselines3'} "
-                    f"{sb3['env_steps_per_s']:,.0f} env-steps/s, return {sb3['final_return']:.1f}")
+                log(
+                    f"{env} {algo}: {'sb3-contrib' if algo == 'trpo' else 'stable-baselines3'} "
+                    f"{sb3['env_steps_per_s']:,.0f} env-steps/s, return {sb3['final_return']:.1f}"
+                )
             # after the baseline, so the pair brackets it (a smoke run without a baseline skips both)
             second = obsjax_train(env, algo, budget, 1) if sb3 or not quick else first
             many = obsjax_train(env, algo, budget, 16) if not quick else first
-            log(f"{env} {algo}: obsjax {many['seeds']} seeds {many['env_steps_per_s']:,.0f} env-steps/s, "
-                f"return {many['final_return']:.1f}")
+            log(
+                f"{env} {algo}: obsjax {many['seeds']} seeds {many['env_steps_per_s']:,.0f} env-steps/s, "
+                f"return {many['final_return']:.1f}"
+            )
             rate1 = 0.5 * (first["env_steps_per_s"] + second["env_steps_per_s"])
-            row = {"env": env, "algo": algo, "budget": budget, "obsjax": _public(first), "obsjax_again": _public(second),
-                   "obsjax_many": _public(many), "baseline": _public(sb3) if sb3 else None,
-                   "speedup_1_seed": rate1 / sb3["env_steps_per_s"] if sb3 else None,
-                   "speedup_many_seeds": many["env_steps_per_s"] / sb3["env_steps_per_s"] if sb3 else None}
+            row = {
+                "env": env,
+                "algo": algo,
+                "budget": budget,
+                "obsjax": _public(first),
+                "obsjax_again": _public(second),
+                "obsjax_many": _public(many),
+                "baseline": _public(sb3) if sb3 else None,
+                "speedup_1_seed": rate1 / sb3["env_steps_per_s"] if sb3 else None,
+                "speedup_many_seeds": many["env_steps_per_s"] / sb3["env_steps_per_s"] if sb3 else None,
+            }
             results["rows"].append(row)
             if algo == "trpo":
                 n_sb3 = 10 if quick else SB3_EVAL_EPISODES[env]
@@ -214,11 +300,22 @@ def run(quick: bool = False, envs=None, log=print) -> dict:
                 theirs = sb3_evaluate(sb3["_model"], env, n_sb3) if sb3 else None
                 ours_after = obsjax_evaluate(first["_trainer"], first["_state"], n_ours) if sb3 else None
                 ours_s = float(np.mean(ours["run_s"] + (ours_after["run_s"] if ours_after else [])))
-                ev = {"env": env, "obsjax": ours, "obsjax_run_s": ours_s, "baseline": theirs,
-                      "speedup": theirs["run_s_per_1000"] / (ours_s * 1000 / n_ours) if theirs else None}
+                ev = {
+                    "env": env,
+                    "obsjax": ours,
+                    "obsjax_run_s": ours_s,
+                    "baseline": theirs,
+                    "speedup": theirs["run_s_per_1000"] / (ours_s * 1000 / n_ours) if theirs else None,
+                }
                 results["evaluation"].append(ev)
-                log(f"{env} evaluation: obsjax {n_ours} episodes {ours_s:.3f} s (compile {ours['compile_s']:.1f} s)"
-                    + (f"; evaluate_policy {n_sb3} episodes {theirs['run_s']:.1f} s -> {ev['speedup']:,.0f}x" if theirs else ""))
+                log(
+                    f"{env} evaluation: obsjax {n_ours} episodes {ours_s:.3f} s (compile {ours['compile_s']:.1f} s)"
+                    + (
+                        f"; evaluate_policy {n_sb3} episodes {theirs['run_s']:.1f} s -> {ev['speedup']:,.0f}x"
+                        if theirs
+                        else ""
+                    )
+                )
     return results
 
 
@@ -229,32 +326,51 @@ def _public(r: dict | None) -> dict | None:
 def markdown(results: dict) -> str:
     m = results["machine"]
     pk = results["packages"]
-    lines = [f"Machine: {m['cpu']}, {m['cores']} cores; JAX {m['jax']} ({m['backend']}); torch {pk['torch']}, "
-             f"stable-baselines3 {pk['stable_baselines3']}, sb3-contrib {pk['sb3_contrib']}. Original tasks, one env, "
-             "1024-step batches, same hyperparameters and env-step budget on both sides.", "",
-             "| env | algo | env-steps | obsjax 1 seed env-steps/s | obsjax N seeds vmapped: N, env-steps/s | baseline env-steps/s | "
-             "x baseline (1 seed) | x baseline (N seeds) | obsjax compile s | final return obsjax (1 / N seeds) | final return baseline |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"Machine: {m['cpu']}, {m['cores']} cores; JAX {m['jax']} ({m['backend']}); torch {pk['torch']}, "
+        f"stable-baselines3 {pk['stable_baselines3']}, sb3-contrib {pk['sb3_contrib']}. Original tasks, one env, "
+        "1024-step batches, same hyperparameters and env-step budget on both sides.",
+        "",
+        "| env | algo | env-steps | obsjax 1 seed env-steps/s | obsjax N seeds vmapped: N, env-steps/s | baseline "
+        "env-steps/s | "
+        "x baseline (1 seed) | x baseline (N seeds) | obsjax compile s | final return obsjax (1 / N seeds) | final "
+        "return baseline |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in results["rows"]:
         b = r["baseline"]
         one = 0.5 * (r["obsjax"]["env_steps_per_s"] + r["obsjax_again"]["env_steps_per_s"])
         lines.append(
-            f"| {r['env']} | {r['algo']} | {r['budget']:,} | {one:,.0f} | {r['obsjax_many']['seeds']}, {r['obsjax_many']['env_steps_per_s']:,.0f} | "
-            + (f"{b['env_steps_per_s']:,.0f} | {ratio(r['speedup_1_seed'])} | {ratio(r['speedup_many_seeds'])} | " if b else "n/a | n/a | n/a | ")
-            + f"{r['obsjax']['compile_s']:.1f} | {r['obsjax']['final_return']:.1f} / {r['obsjax_many']['final_return']:.1f} | "
-            + (f"{b['final_return']:.1f} |" if b else "n/a |"))
+            f"| {r['env']} | {r['algo']} | {r['budget']:,} | {one:,.0f} | {r['obsjax_many']['seeds']}, "
+            f"{r['obsjax_many']['env_steps_per_s']:,.0f} | "
+            + (
+                f"{b['env_steps_per_s']:,.0f} | {ratio(r['speedup_1_seed'])} | {ratio(r['speedup_many_seeds'])} | "
+                if b
+                else "n/a | n/a | n/a | "
+            )
+            + f"{r['obsjax']['compile_s']:.1f} | {r['obsjax']['final_return']:.1f} / "
+            f"{r['obsjax_many']['final_return']:.1f} | " + (f"{b['final_return']:.1f} |" if b else "n/a |")
+        )
     if results["evaluation"]:
-        lines += ["", "Evaluation of the trained TRPO agents (stochastic policy):", "",
-                  "| env | obsjax episodes | obsjax s | obsjax compile s | evaluate_policy episodes | evaluate_policy s | "
-                  "s per 1000 episodes | x evaluate_policy | return obsjax / sb3 | episode length obsjax / sb3 |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            "Evaluation of the trained TRPO agents (stochastic policy):",
+            "",
+            "| env | obsjax episodes | obsjax s | obsjax compile s | evaluate_policy episodes | evaluate_policy s | "
+            "s per 1000 episodes | x evaluate_policy | return obsjax / sb3 | episode length obsjax / sb3 |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
         for e in results["evaluation"]:
             o, b = e["obsjax"], e["baseline"]
             lines.append(
                 f"| {e['env']} | {o['episodes']} | {e['obsjax_run_s']:.3f} | {o['compile_s']:.1f} | "
-                + (f"{b['episodes']} | {b['run_s']:.1f} | {b['run_s_per_1000']:.1f} | {ratio(e['speedup'])} | "
-                   f"{o['return']:.1f} / {b['return']:.1f} | {o['episode_length']:.0f} / {b['episode_length']:.0f} |"
-                   if b else f"n/a | n/a | n/a | n/a | {o['return']:.1f} / n/a | {o['episode_length']:.0f} / n/a |"))
+                + (
+                    f"{b['episodes']} | {b['run_s']:.1f} | {b['run_s_per_1000']:.1f} | {ratio(e['speedup'])} | "
+                    f"{o['return']:.1f} / {b['return']:.1f} | {o['episode_length']:.0f} / {b['episode_length']:.0f} |"
+                    if b
+                    else f"n/a | n/a | n/a | n/a | {o['return']:.1f} / n/a | {o['episode_length']:.0f} / n/a |"
+                )
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -268,7 +384,10 @@ def plot(results: dict, target: pathlib.Path) -> pathlib.Path:
     fig, axes = plt.subplots(len(rows), 2, figsize=(10, 2.8 * len(rows)), constrained_layout=True, squeeze=False)
     for (ax_s, ax_w), r in zip(axes, rows):
         name = "sb3-contrib TRPO" if r["algo"] == "trpo" else "stable-baselines3 PPO"
-        series = [("obsjax, 1 seed", r["obsjax"], "C0"), (f"obsjax, {r['obsjax_many']['seeds']} seeds vmapped (mean)", r["obsjax_many"], "C1")]
+        series = [
+            ("obsjax, 1 seed", r["obsjax"], "C0"),
+            (f"obsjax, {r['obsjax_many']['seeds']} seeds vmapped (mean)", r["obsjax_many"], "C1"),
+        ]
         if r["baseline"]:
             series.append((name, r["baseline"], "C3"))
         for label, s, color in series:

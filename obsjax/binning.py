@@ -64,7 +64,9 @@ class Bins(NamedTuple):
 def zeros(spec: BinSpec, n_sensors: int) -> Bins:
     n, B, P = spec.n, spec.num_bins, len(spec.pairs)
     z = lambda *shape: jnp.zeros(shape, jnp.float32)  # noqa: E731
-    return Bins(z(n, B), z(n, B, n_sensors), z(n, B, n_sensors), z(P, B, B), z(P, B, B, n_sensors), z(P, B, B, n_sensors))
+    return Bins(
+        z(n, B), z(n, B, n_sensors), z(n, B, n_sensors), z(P, B, B), z(P, B, B, n_sensors), z(P, B, B, n_sensors)
+    )
 
 
 def bin_index(spec: BinSpec, x: jax.Array) -> jax.Array:

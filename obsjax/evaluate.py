@@ -22,12 +22,17 @@ from obsjax.runs import evaluate_run, load_run
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m obsjax.evaluate",
-                                     description=__doc__.split("\n\n")[0].removeprefix("Command line: "))
+    parser = argparse.ArgumentParser(
+        prog="python -m obsjax.evaluate", description=__doc__.split("\n\n")[0].removeprefix("Command line: ")
+    )
     parser.add_argument("run_dir", help="a run folder written by python -m obsjax.train")
     parser.add_argument("--episodes", type=int, help="episodes per seed (default: the run's eval_episodes)")
-    parser.add_argument("--mode", choices=POLICY_MODES, default="stochastic",
-                        help="stochastic (stable-baselines' predict default, the paper's) or deterministic")
+    parser.add_argument(
+        "--mode",
+        choices=POLICY_MODES,
+        default="stochastic",
+        help="stochastic (stable-baselines' predict default, the paper's) or deterministic",
+    )
     parser.add_argument("--bins", type=int, default=20, help="bins per observation variable")
     args = parser.parse_args(argv)
     if args.episodes is not None and args.episodes < 1:
@@ -38,8 +43,15 @@ def main(argv=None) -> int:
         _, trainer, state = load_run(args.run_dir)
     except (FileNotFoundError, ValueError) as error:
         parser.error(str(error))
-    evaluate_run(trainer, state, pathlib.Path(args.run_dir), args.mode, args.episodes, args.bins,
-                 log=lambda s: print(s, flush=True))
+    evaluate_run(
+        trainer,
+        state,
+        pathlib.Path(args.run_dir),
+        args.mode,
+        args.episodes,
+        args.bins,
+        log=lambda s: print(s, flush=True),
+    )
     return 0
 
 

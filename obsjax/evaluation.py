@@ -114,8 +114,17 @@ def make_evaluate(
             state, obs, pcarry, alive, acc, true_obs, (b_obs, b_true) = carry
             x_obs, x_true = read(obs), read(true_obs)
             k_act, k_env = jax.random.split(key)
-            pcarry, _, step = act_and_step(env, env_params, act, pcarry, obs, state, k_act,
-                                           jax.random.split(k_env, num_episodes), auto_reset=auto_reset)
+            pcarry, _, step = act_and_step(
+                env,
+                env_params,
+                act,
+                pcarry,
+                obs,
+                state,
+                k_act,
+                jax.random.split(k_env, num_episodes),
+                auto_reset=auto_reset,
+            )
             obs, state, reward, term, trunc, info = step
             task_reward = info.get("task_reward", reward)
             sampled = info.get("sampled", jnp.ones((num_episodes, n), bool))

@@ -15,6 +15,7 @@ from obsjax.agents.trainer import Trainer, make_trainer
 from obsjax.observation.presets import wrap
 from obsjax.observation.scenarios import get_scenario
 
+
 def build_env(config: TrainConfig):
     """The wrapped environment of ``config``: its env id and scenario (with the config's noise model
     and schedule), the paper's presets unless ``kappa`` or ``Q`` are set. Returns ``(env, params)``."""

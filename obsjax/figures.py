@@ -22,8 +22,16 @@ import numpy as np
 from obsjax.observation.scenarios import get_scenario
 from obsjax.runs import BINS, save_figure
 
-UNITS = {"theta": "rad", "theta_dot": "rad/s", "x": "m", "x_dot": "m/s", "velocity": "per step", "position": "",
-         "height": "", "sign": ""}
+UNITS = {
+    "theta": "rad",
+    "theta_dot": "rad/s",
+    "x": "m",
+    "x_dot": "m/s",
+    "velocity": "per step",
+    "position": "",
+    "height": "",
+    "sign": "",
+}
 BASES = ("observed", "true")
 
 
@@ -66,8 +74,13 @@ def plot_2d(means: dict, edges: list[np.ndarray], names, pairs, shows: str, per_
     data = means[f"{key}2"]  # (P, B, B, n_sensors)
     rows = list(range(data.shape[-1])) if per_sensor else [0]
     cmap = plt.get_cmap("viridis").with_extremes(bad="pink")  # never visited, as in the paper
-    fig, axes = plt.subplots(len(rows), len(pairs), figsize=(max(3.8 * len(pairs), 5.0), 3.3 * len(rows) + 0.6),
-                             constrained_layout=True, squeeze=False)
+    fig, axes = plt.subplots(
+        len(rows),
+        len(pairs),
+        figsize=(max(3.8 * len(pairs), 5.0), 3.3 * len(rows) + 0.6),
+        constrained_layout=True,
+        squeeze=False,
+    )
     for r, j in enumerate(rows):
         for p, (a, b) in enumerate(pairs):
             ax = axes[r][p]
@@ -83,8 +96,9 @@ def plot_2d(means: dict, edges: list[np.ndarray], names, pairs, shows: str, per_
     return fig
 
 
-def plot_run(run_dir: str | pathlib.Path, seed: int = 0, out: str | pathlib.Path | None = None,
-             note: str = "") -> list[pathlib.Path]:
+def plot_run(
+    run_dir: str | pathlib.Path, seed: int = 0, out: str | pathlib.Path | None = None, note: str = ""
+) -> list[pathlib.Path]:
     """Write the run's figures (to ``out``, default ``RUN_DIR/figures``); returns their paths.
 
     ``note`` is added to the titles after the seed (e.g. "best of 5 by task return")."""
@@ -118,8 +132,10 @@ def plot_run(run_dir: str | pathlib.Path, seed: int = 0, out: str | pathlib.Path
         means = {k: data[f"{basis}_{k}"][seed] for k in ("beta1", "skip1", "beta2", "skip2")}
         by = "what the agent observed" if basis == "observed" else "the true state"
         title = f"{env}, scenario {scenario}, seed {seed}{f' ({note})' if note else ''}\nbinned by {by}"
-        for kind, fig in (("1d", plot_1d(means, edges, names, shows, per_sensor, title)),
-                          ("2d", plot_2d(means, edges, names, pairs, shows, per_sensor, title))):
+        for kind, fig in (
+            ("1d", plot_1d(means, edges, names, shows, per_sensor, title)),
+            ("2d", plot_2d(means, edges, names, pairs, shows, per_sensor, title)),
+        ):
             target = out / f"{basis}_{kind}.png"
             save_figure(fig, target, dpi=100)
             plt.close(fig)

@@ -29,9 +29,11 @@ call over its grid x seeds. Output in ``--out``:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import pathlib
 import time
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -40,10 +42,20 @@ import numpy as np
 from obsjax.agents.config import TrainConfig
 from obsjax.evaluation import make_evaluate, summarize
 from obsjax.experiment import build_trainer
+from obsjax.machine import summary as machine
 from obsjax.observation import PRESETS
 from obsjax.observation.scenarios import get_scenario
 from obsjax.paper import TABLE1
-from obsjax.runs import atomic_write, evaluation_key, load_checkpoint, run_in_chunks, save_checkpoint, save_figure, seed_keys, write_json
+from obsjax.runs import (
+    atomic_write,
+    evaluation_key,
+    load_checkpoint,
+    run_in_chunks,
+    save_checkpoint,
+    save_figure,
+    seed_keys,
+    write_json,
+)
 
 KAPPA_MULTIPLES = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)  # x the paper's kappa: the default grid
 QUICK_KAPPA_MULTIPLES = (0.0, 0.5, 1.0, 4.0)
@@ -67,7 +79,7 @@ def _stack(trees):
 class Family:
     """One scenario trained over a grid of settings x seeds as a single vmapped batch."""
 
-    def __init__(self, name: str, config: TrainConfig, settings: list[dict[str, float]]):
+    def __init__(self, name: str, config: TrainConfig, settings: list[dict[str, Any]]):
         self.name, self.config, self.settings = name, config, settings
         self.trainer = build_trainer(config)
         base = self.trainer.hyper
@@ -75,11 +87,14 @@ class Family:
         for s in settings:
             params = base.env_params.replace(
                 kappa=jnp.asarray(s["kappa"], jnp.float32),
-                schedule=(jnp.asarray(s["schedule"], jnp.float32) if s.get("schedule") is not None
-                          else base.env_params.schedule),
+                schedule=(
+                    jnp.asarray(s["schedule"], jnp.float32)
+                    if s.get("schedule") is not None
+                    else base.env_params.schedule
+                ),
             )
             for k in seed_keys(config):
-                hypers.append(base.replace(env_params=params))
+                hypers.append(dataclasses.replace(base, env_params=params))
                 keys.append(k)
         self.hyper = _stack(hypers)  # (points x seeds, ...)
         self.keys = jnp.stack(keys)
@@ -123,8 +138,11 @@ def train_family(family: Family, folder: pathlib.Path, log=print):
         save_checkpoint(ckpt_path, state)
         ret = np.asarray(metrics.task_return[:, -1]).reshape(len(family.settings), -1)
         per_point = " ".join("nan" if not np.isfinite(r).any() else f"{np.nanmean(r):.0f}" for r in ret)
-        log(f"[{family.name}] update {c.done}/{total} | {family.size * config.timesteps_per_batch * c.n / c.seconds:,.0f} env-steps/s "
-            f"| task return per setting [{per_point}] | obs fraction {float(np.mean(metrics.obs_fraction[:, -1])):.2f}")
+        log(
+            f"[{family.name}] update {c.done}/{total} | "
+            f"{family.size * config.timesteps_per_batch * c.n / c.seconds:,.0f} env-steps/s "
+            f"| task return per setting [{per_point}] | obs fraction {float(np.mean(metrics.obs_fraction[:, -1])):.2f}"
+        )
     return state
 
 
@@ -138,10 +156,11 @@ def evaluate_family(family: Family, state, episodes: int, mode: str) -> list[dic
     points = []
     for i in range(family.size):
         setting = family.settings[i // family.config.seeds]
-        row = summarize(jax.tree.map(lambda x: x[i], stats), names, mode, seed=i % family.config.seeds)
+        row = summarize(jax.tree.map(lambda x, i=i: x[i], stats), names, mode, seed=i % family.config.seeds)
         mean_beta = float(np.mean(list(row["mean_beta"].values())))
-        points.append({"family": family.name, "scenario": family.config.scenario, **setting, **row,
-                       "mean_beta_all": mean_beta})
+        points.append(
+            {"family": family.name, "scenario": family.config.scenario, **setting, **row, "mean_beta_all": mean_beta}
+        )
     return points
 
 
@@ -152,8 +171,10 @@ def run_family(family: Family, out: pathlib.Path, episodes: int, mode: str, log=
         family.check_folder(folder)
         log(f"[{family.name}] finished earlier: skipped")
         return json.loads(result.read_text())
-    log(f"[{family.name}] training {len(family.settings)} settings x {family.config.seeds} seeds "
-        f"= {family.size} agents, {family.config.num_updates} updates each, in one compiled call")
+    log(
+        f"[{family.name}] training {len(family.settings)} settings x {family.config.seeds} seeds "
+        f"= {family.size} agents, {family.config.num_updates} updates each, in one compiled call"
+    )
     t0 = time.perf_counter()
     state = train_family(family, folder, log)
     log(f"[{family.name}] trained in {time.perf_counter() - t0:.0f} s; evaluating {episodes} episodes per agent")
@@ -173,10 +194,19 @@ def _group(points: list[dict], key: str) -> list[dict]:
     for (kappa, schedule), ps in groups.items():
         ret = np.array([p["task_return_mean"] for p in ps])
         x = np.array([p[key] for p in ps])
-        out.append({"kappa": kappa, "schedule": schedule, "return": float(ret.mean()), "return_std": float(ret.std()),
-                    "x": float(x.mean()), "x_std": float(x.std()), "seeds": len(ps),
-                    "observation_fraction": float(np.mean([p["observation_fraction"] for p in ps])),
-                    "mean_beta": float(np.mean([p["mean_beta_all"] for p in ps]))})
+        out.append(
+            {
+                "kappa": kappa,
+                "schedule": schedule,
+                "return": float(ret.mean()),
+                "return_std": float(ret.std()),
+                "x": float(x.mean()),
+                "x_std": float(x.std()),
+                "seeds": len(ps),
+                "observation_fraction": float(np.mean([p["observation_fraction"] for p in ps])),
+                "mean_beta": float(np.mean([p["mean_beta_all"] for p in ps])),
+            }
+        )
     return out
 
 
@@ -198,7 +228,9 @@ def pareto(xs, ys, cheaper_is_higher_x: bool) -> list[int]:
     return front
 
 
-def plot_frontier(points: list[dict], env: str, scenario: str, paper_kappa: float, target: pathlib.Path) -> pathlib.Path:
+def plot_frontier(
+    points: list[dict], env: str, scenario: str, paper_kappa: float, target: pathlib.Path
+) -> pathlib.Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -208,36 +240,80 @@ def plot_frontier(points: list[dict], env: str, scenario: str, paper_kappa: floa
     fig, ax = plt.subplots(figsize=(7.5, 5.0), constrained_layout=True)
     learned = [p for p in points if p["family"] == "learned"]
     groups = _group(learned, key)
-    ax.scatter([p[key] for p in learned], [p["task_return_mean"] for p in learned], s=10, color="C0", alpha=0.3,
-               label="learned: each seed")
+    ax.scatter(
+        [p[key] for p in learned],
+        [p["task_return_mean"] for p in learned],
+        s=10,
+        color="C0",
+        alpha=0.3,
+        label="learned: each seed",
+    )
     xs, ys = [g["x"] for g in groups], [g["return"] for g in groups]
-    ax.errorbar(xs, ys, xerr=[g["x_std"] for g in groups], yerr=[g["return_std"] for g in groups], fmt="o", color="C0",
-                capsize=3, label="learned: mean +- std over seeds, one per kappa")
+    ax.errorbar(
+        xs,
+        ys,
+        xerr=[g["x_std"] for g in groups],
+        yerr=[g["return_std"] for g in groups],
+        fmt="o",
+        color="C0",
+        capsize=3,
+        label="learned: mean +- std over seeds, one per kappa",
+    )
     for g in groups:
-        ax.annotate(f"{g['kappa']:.3g}", (g["x"], g["return"]), textcoords="offset points", xytext=(5, 4), fontsize=7,
-                    color="C0")
+        ax.annotate(
+            f"{g['kappa']:.3g}",
+            (g["x"], g["return"]),
+            textcoords="offset points",
+            xytext=(5, 4),
+            fontsize=7,
+            color="C0",
+        )
     front = pareto(xs, ys, cheaper_is_higher_x=higher_is_cheaper)
     front_sorted = sorted(front, key=lambda i: xs[i])
-    ax.plot([xs[i] for i in front_sorted], [ys[i] for i in front_sorted], "-", color="C0", lw=1.5,
-            label="learned: Pareto frontier")
+    ax.plot(
+        [xs[i] for i in front_sorted],
+        [ys[i] for i in front_sorted],
+        "-",
+        color="C0",
+        lw=1.5,
+        label="learned: Pareto frontier",
+    )
     at_paper = [g for g in groups if np.isclose(g["kappa"], paper_kappa)]
     if at_paper:
         g = at_paper[0]
-        ax.plot([g["x"]], [g["return"]], marker="*", ms=18, color="gold", mec="k", ls="none",
-                label=f"at the paper's kappa ({paper_kappa:g})")
+        ax.plot(
+            [g["x"]],
+            [g["return"]],
+            marker="*",
+            ms=18,
+            color="gold",
+            mec="k",
+            ls="none",
+            label=f"at the paper's kappa ({paper_kappa:g})",
+        )
     paper = PAPER_RETURN.get((env, scenario))
     if paper is not None:
         ax.axhline(paper, color="gray", ls="--", lw=1, label=f"the paper's Table 1 return ({paper})")
-    styles = {"random-skip": ("C3", "s", "random skipping at the learned rate"),
-              "periodic": ("C2", "^", "periodic: a sample every k steps"),
-              "fixed-beta": ("C3", "s", "fixed beta for every sensor, at the learned mean")}
+    styles = {
+        "random-skip": ("C3", "s", "random skipping at the learned rate"),
+        "periodic": ("C2", "^", "periodic: a sample every k steps"),
+        "fixed-beta": ("C3", "s", "fixed beta for every sensor, at the learned mean"),
+    }
     for name, (color, marker, label) in styles.items():
         fam = [p for p in points if p["family"] == name]
         if not fam:
             continue
         gs = sorted(_group(fam, key), key=lambda g: g["x"])
-        ax.errorbar([g["x"] for g in gs], [g["return"] for g in gs], yerr=[g["return_std"] for g in gs], fmt=marker + "--",
-                    color=color, capsize=3, alpha=0.85, label=f"baseline: {label}")
+        ax.errorbar(
+            [g["x"] for g in gs],
+            [g["return"] for g in gs],
+            yerr=[g["return_std"] for g in gs],
+            fmt=marker + "--",
+            color=color,
+            capsize=3,
+            alpha=0.85,
+            label=f"baseline: {label}",
+        )
     ax.set_xlabel(xlabel + ("  (right: observes less)" if higher_is_cheaper else "  (left: observes less)"))
     ax.set_ylabel("task return (1000-episode mean)" if points and points[0]["episodes"] == 1000 else "task return")
     ax.set_title(f"{env}, scenario {scenario}: what observing buys (kappa values labelled)")
@@ -250,16 +326,21 @@ def plot_frontier(points: list[dict], env: str, scenario: str, paper_kappa: floa
 
 
 def markdown(points: list[dict], env: str, scenario: str, meta: dict) -> str:
-    lines = [f"{env}, scenario {scenario}: {meta['seeds']} seeds x {meta['total_timesteps']:,} env-steps per agent, "
-             f"{meta['episodes']} evaluation episodes ({meta['mode']} policy). Machine: {meta['machine']}.", "",
-             "| family | kappa | schedule | task return | observation fraction | mean beta | seeds |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        f"{env}, scenario {scenario}: {meta['seeds']} seeds x {meta['total_timesteps']:,} env-steps per agent, "
+        f"{meta['episodes']} evaluation episodes ({meta['mode']} policy). Machine: {meta['machine']}.",
+        "",
+        "| family | kappa | schedule | task return | observation fraction | mean beta | seeds |",
+        "|---|---|---|---|---|---|---|",
+    ]
     key = axis(scenario)[0]
     for family in dict.fromkeys(p["family"] for p in points):
         for g in _group([p for p in points if p["family"] == family], key):
             sched = "-" if g["schedule"] is None else f"{g['schedule']:.3g}"
-            lines.append(f"| {family} | {g['kappa']:.3g} | {sched} | {g['return']:.1f} +- {g['return_std']:.1f} | "
-                         f"{g['observation_fraction']:.3f} | {g['mean_beta']:.3f} | {g['seeds']} |")
+            lines.append(
+                f"| {family} | {g['kappa']:.3g} | {sched} | {g['return']:.1f} +- {g['return_std']:.1f} | "
+                f"{g['observation_fraction']:.3f} | {g['mean_beta']:.3f} | {g['seeds']} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -267,35 +348,51 @@ def baseline_settings(name: str, learned: list[dict]) -> list[dict]:
     """The baseline's schedule at each learned kappa's observation rate (or mean beta), as the
     schedule ``name`` declares it (``Scenario.matched_schedules``); baselines train at kappa 0."""
     scenario = get_scenario(name)
-    if not scenario.is_schedule:
+    if scenario.matched_schedules is None:
         raise ValueError(f"{name!r} is not a fixed schedule; baselines are schedules")
     groups = _group(learned, "observation_fraction")
     values = scenario.matched_schedules([(g["observation_fraction"], g["mean_beta"]) for g in groups])
     return [{"kappa": 0.0, "schedule": v} for v in values]
 
 
-def sweep(config: TrainConfig, kappas, out: pathlib.Path, baselines=None, episodes: int = 1000,
-          mode: str = "stochastic", log=print) -> dict:
+def sweep(
+    config: TrainConfig,
+    kappas,
+    out: pathlib.Path,
+    baselines=None,
+    episodes: int = 1000,
+    mode: str = "stochastic",
+    log=print,
+) -> dict:
     """Train and evaluate the learned family over ``kappas`` and each baseline; write the outputs."""
-    from obsjax.machine import summary as machine
-
     out.mkdir(parents=True, exist_ok=True)
     baselines = get_scenario(config.scenario).baselines if baselines is None else tuple(baselines)
     t0 = time.perf_counter()
-    learned = [{"kappa": float(k), "schedule": None} for k in kappas]
+    learned: list[dict[str, Any]] = [{"kappa": float(k), "schedule": None} for k in kappas]
     points = run_family(Family("learned", config, learned), out, episodes, mode, log)
     learned_points = list(points)
     for name in baselines:
         settings = baseline_settings(name, learned_points)
         base_config = config.replace(scenario=name, schedule=settings[0]["schedule"], kappa=0.0)
         points += run_family(Family(name, base_config, settings), out, episodes, mode, log)
-    meta = {"env": config.env, "scenario": config.scenario, "seeds": config.seeds, "total_timesteps": config.total_timesteps,
-            "episodes": episodes, "mode": mode, "machine": machine(), "paper_kappa": PRESETS[config.env].kappa(config.scenario),
-            "paper_return": PAPER_RETURN.get((config.env, config.scenario)), "config": config.to_dict()}
+    meta = {
+        "env": config.env,
+        "scenario": config.scenario,
+        "seeds": config.seeds,
+        "total_timesteps": config.total_timesteps,
+        "episodes": episodes,
+        "mode": mode,
+        "machine": machine(),
+        "paper_kappa": PRESETS[config.env].kappa(config.scenario),
+        "paper_return": PAPER_RETURN.get((config.env, config.scenario)),
+        "config": config.to_dict(),
+    }
     result = {"meta": meta, "points": points}
     write_json(out / "sweep.json", result)
     atomic_write(out / "sweep.md", markdown(points, config.env, config.scenario, meta))
-    figure = plot_frontier(points, config.env, config.scenario, meta["paper_kappa"], out / "frontier.png")
+    figure = plot_frontier(
+        points, config.env, config.scenario, PRESETS[config.env].kappa(config.scenario), out / "frontier.png"
+    )
     log(markdown(points, config.env, config.scenario, meta))
     log(f"wrote {out / 'sweep.json'}, {out / 'sweep.md'}, {figure} ({time.perf_counter() - t0:.0f} s)")
     return result

@@ -14,9 +14,15 @@ agents reach the paper's original-task returns in 100-200k (README, "Learning").
 from __future__ import annotations
 
 TABLE1: dict[tuple[str, str], float] = {
-    ("MountainCarContinuous-v0", "none"): 94, ("MountainCarContinuous-v0", "A"): 94, ("MountainCarContinuous-v0", "B"): 94,
-    ("Pendulum-v0", "none"): -152, ("Pendulum-v0", "A"): -158, ("Pendulum-v0", "B"): -170,
-    ("CartPole-v1", "none"): 494, ("CartPole-v1", "A"): 482, ("CartPole-v1", "B"): 472,
+    ("MountainCarContinuous-v0", "none"): 94,
+    ("MountainCarContinuous-v0", "A"): 94,
+    ("MountainCarContinuous-v0", "B"): 94,
+    ("Pendulum-v0", "none"): -152,
+    ("Pendulum-v0", "A"): -158,
+    ("Pendulum-v0", "B"): -170,
+    ("CartPole-v1", "none"): 494,
+    ("CartPole-v1", "A"): 482,
+    ("CartPole-v1", "B"): 472,
     ("MountainCarContinuousVertical-v0", "A"): 93,  # A.4
 }
 

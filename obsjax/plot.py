@@ -14,8 +14,9 @@ from obsjax.figures import plot_run
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m obsjax.plot",
-                                     description=__doc__.split("\n\n")[0].removeprefix("Command line: "))
+    parser = argparse.ArgumentParser(
+        prog="python -m obsjax.plot", description=__doc__.split("\n\n")[0].removeprefix("Command line: ")
+    )
     parser.add_argument("run_dir", help="a run folder evaluated by python -m obsjax.evaluate")
     parser.add_argument("--seed", type=int, default=0, help="which seed's statistics to draw")
     args = parser.parse_args(argv)

@@ -15,12 +15,19 @@ from obsjax.reproduction import FULL, QUICK, cell_config, parse_cells, reproduce
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m obsjax.reproduce",
-                                     description=__doc__.split("\n\n")[0].removeprefix("Command line: "))
+    parser = argparse.ArgumentParser(
+        prog="python -m obsjax.reproduce", description=__doc__.split("\n\n")[0].removeprefix("Command line: ")
+    )
     parser.add_argument("--out", required=True, help="output folder (a rerun with the same folder resumes)")
-    parser.add_argument("--quick", action="store_true",
-                        help=f"a fast look: {QUICK['seeds']} seeds, {QUICK['total_timesteps']:,} env-steps, {QUICK['episodes']} episodes")
-    parser.add_argument("--cells", nargs="+", metavar="ENV[:SCENARIO]", help="only these cells (default: all of Table 1 and A.4)")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"a fast look: {QUICK['seeds']} seeds, {QUICK['total_timesteps']:,} env-steps, "
+        f"{QUICK['episodes']} episodes",
+    )
+    parser.add_argument(
+        "--cells", nargs="+", metavar="ENV[:SCENARIO]", help="only these cells (default: all of Table 1 and A.4)"
+    )
     parser.add_argument("--seeds", type=int, help=f"seeds per cell (default {FULL['seeds']}; --quick {QUICK['seeds']})")
     parser.add_argument("--total-timesteps", type=int, help=f"env-steps per seed (default: per env, {BUDGET})")
     parser.add_argument("--episodes", type=int, help=f"evaluation episodes per seed (default {FULL['episodes']})")
@@ -39,7 +46,9 @@ def main(argv=None) -> int:
     try:
         reproduce(pathlib.Path(args.out), cells, seeds, episodes, steps, args.seed, log=lambda s: print(s, flush=True))
     except KeyboardInterrupt:
-        print("\ninterrupted; finished cells and chunks are saved. Rerun the same command to continue.", file=sys.stderr)
+        print(
+            "\ninterrupted; finished cells and chunks are saved. Rerun the same command to continue.", file=sys.stderr
+        )
         return 130
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)

@@ -63,8 +63,15 @@ def parse_cells(specs: list[str] | None) -> list[tuple[str, str]]:
 
 def cell_config(env: str, scenario: str, seeds: int, total_timesteps: int, episodes: int, seed: int = 0) -> TrainConfig:
     """The paper's settings for one cell: TRPO with Table 3's hyperparameters, Table 2's kappa."""
-    return TrainConfig(env=env, scenario=scenario, seeds=seeds, seed=seed, total_timesteps=total_timesteps,
-                       eval_episodes=episodes, chunk_updates=25).validate()
+    return TrainConfig(
+        env=env,
+        scenario=scenario,
+        seeds=seeds,
+        seed=seed,
+        total_timesteps=total_timesteps,
+        eval_episodes=episodes,
+        chunk_updates=25,
+    ).validate()
 
 
 def run_cell(config: TrainConfig, folder: pathlib.Path, log=print) -> dict:
@@ -168,14 +175,17 @@ def markdown(cells: dict, figures: dict[int, list[str]], meta: dict) -> str:
         "# Reproduction of *Learning to observe with reinforcement learning*",
         "",
         f"TRPO with the paper's Table 3 settings (1024-step batches from one environment) and Table 2's kappas; "
-        f"{meta['seeds']} seeds per cell, {meta['episodes']} evaluation episodes per seed ({meta['policy_mode']} policy). "
+        f"{meta['seeds']} seeds per cell, {meta['episodes']} evaluation episodes per seed ({meta['policy_mode']} "
+        "policy). "
         f"Env-steps per seed: {', '.join(f'{e} {b:,}' for e, b in meta['budget'].items())}. "
-        f"Machine: {meta['machine']}. This invocation took {meta['wall_s']:.0f} s (cells finished earlier were skipped); "
+        f"Machine: {meta['machine']}. This invocation took {meta['wall_s']:.0f} s (cells finished earlier were "
+        "skipped); "
         "each cell's training time is in the per-cell table.",
         "",
         "## Table 1: average task return (ours: mean +- std over seeds; the paper: one number)",
         "",
-        "| environment | original (ours) | original (paper) | A (ours) | A (paper) | A: mean beta | B (ours) | B (paper) | B: observation fraction |",
+        "| environment | original (ours) | original (paper) | A (ours) | A (paper) | A: mean beta | B (ours) | B "
+        "(paper) | B: observation fraction |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     envs = list(dict.fromkeys(e for e, _ in CELLS))
@@ -188,26 +198,44 @@ def markdown(cells: dict, figures: dict[int, list[str]], meta: dict) -> str:
             if get_scenario(scenario).chooses_accuracy:
                 row.append(_fmt_observation(c))
         lines.append("| " + " | ".join(row) + " |")
-    lines += ["", "Per cell:", "",
-              "| env | scenario | ours | paper | seeds >= paper | per seed | observation | shaped return | episode length | train s (all seeds) |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        "Per cell:",
+        "",
+        "| env | scenario | ours | paper | seeds >= paper | per seed | observation | shaped return | episode length "
+        "| train s (all seeds) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for (env, scenario), c in cells.items():
         lines.append(
             f"| {env} | {SCENARIO_TITLES[scenario]} | {_fmt_cell(c)} | {c['paper']:g} | {c['seeds_at_least_paper']}/"
             f"{len(c['task_return_per_seed'])} | {', '.join(f'{v:.1f}' for v in c['task_return_per_seed'])} | "
             f"{_fmt_observation(c)} | {c['shaped_return_mean']:.1f} | {c['episode_length_mean']:.0f} | "
-            + ("-" if c["train_wall_s"] is None else f"{c['train_wall_s']:.0f}") + " |")
-    lines += ["", "## Figures 1-10", "",
-              "Binned by what the agent observed, as in the paper (the same binned by the true state: `figures/true/`). "
-              "Never-visited bins are pink. Each figure shows the cell's best seed by task return."]
+            + ("-" if c["train_wall_s"] is None else f"{c['train_wall_s']:.0f}")
+            + " |"
+        )
+    lines += [
+        "",
+        "## Figures 1-10",
+        "",
+        "Binned by what the agent observed, as in the paper (the same binned by the true state: `figures/true/`). "
+        "Never-visited bins are pink. Each figure shows the cell's best seed by task return.",
+    ]
     for number in sorted(figures):
         lines += ["", f"### Figure {number}", ""]
         lines += [f"![Figure {number}: {pathlib.Path(p).stem}]({p})" for p in figures[number]]
     return "\n".join(lines) + "\n"
 
 
-def reproduce(out: pathlib.Path, cells: list[tuple[str, str]], seeds: int, episodes: int,
-              total_timesteps: int | None = None, seed: int = 0, log=print) -> dict:
+def reproduce(
+    out: pathlib.Path,
+    cells: list[tuple[str, str]],
+    seeds: int,
+    episodes: int,
+    total_timesteps: int | None = None,
+    seed: int = 0,
+    log=print,
+) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     configs = {c: cell_config(*c, seeds, total_timesteps or BUDGET[c[0]], episodes, seed) for c in cells}
@@ -216,8 +244,11 @@ def reproduce(out: pathlib.Path, cells: list[tuple[str, str]], seeds: int, episo
     summaries: dict = {}
     for i, ((env, scenario), config) in enumerate(configs.items(), 1):
         elapsed = time.perf_counter() - t0
-        log(f"[{i}/{len(configs)}] {env} / {SCENARIO_TITLES[scenario]}: {seeds} seeds x {config.num_updates * config.timesteps_per_batch:,} "
-            f"env-steps (elapsed {elapsed:.0f} s, {100 * done_steps / total_steps:.0f}% of all env-steps done)")
+        log(
+            f"[{i}/{len(configs)}] {env} / {SCENARIO_TITLES[scenario]}: {seeds} seeds x "
+            f"{config.num_updates * config.timesteps_per_batch:,} "
+            f"env-steps (elapsed {elapsed:.0f} s, {100 * done_steps / total_steps:.0f}% of all env-steps done)"
+        )
         result = run_cell(config, out / "cells" / cell_name(env, scenario), log)
         summaries[(env, scenario)] = cell_summary(env, scenario, result, out / "cells" / cell_name(env, scenario))
         done_steps += config.num_updates * config.timesteps_per_batch * seeds
@@ -225,13 +256,20 @@ def reproduce(out: pathlib.Path, cells: list[tuple[str, str]], seeds: int, episo
         log(f"   task return {_fmt_cell(c)} (paper {c['paper']:g}); {_fmt_observation(c)}")
     figures = draw_figures(summaries, out)
     meta = {
-        "seeds": seeds, "episodes": episodes, "policy_mode": "stochastic", "seed": seed,
+        "seeds": seeds,
+        "episodes": episodes,
+        "policy_mode": "stochastic",
+        "seed": seed,
         "budget": {env: configs[(env, sc)].num_updates * configs[(env, sc)].timesteps_per_batch for env, sc in configs},
-        "machine": machine(), "wall_s": time.perf_counter() - t0, "algo": "trpo (Table 3)",
+        "machine": machine(),
+        "wall_s": time.perf_counter() - t0,
+        "algo": "trpo (Table 3)",
     }
     result = {"meta": meta, "cells": list(summaries.values()), "figures": figures}
     write_json(out / "results.json", result)
     atomic_write(out / "results.md", markdown(summaries, figures, meta))
-    log(f"wrote {out / 'results.md'}, {out / 'results.json'} and {sum(len(v) for v in figures.values())} figures "
-        f"in {out / 'figures'} ({meta['wall_s']:.0f} s)")
+    log(
+        f"wrote {out / 'results.md'}, {out / 'results.json'} and {sum(len(v) for v in figures.values())} figures "
+        f"in {out / 'figures'} ({meta['wall_s']:.0f} s)"
+    )
     return result

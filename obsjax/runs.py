@@ -142,7 +142,9 @@ def load_run(run_dir: str | os.PathLike):
 
 
 # ---------------------------------------------------------------------------------------------- metrics
-def metrics_rows(metrics: Metrics, sensor_names, steps_per_s: float, chunk_start_s: float, chunk_s: float) -> list[dict]:
+def metrics_rows(
+    metrics: Metrics, sensor_names, steps_per_s: float, chunk_start_s: float, chunk_s: float
+) -> list[dict]:
     """Rows of metrics.csv for one chunk; ``wall_s`` is interpolated over the chunk's updates."""
     m = jax.tree.map(np.asarray, metrics)  # leaves (seeds, updates, ...)
     rows = []
@@ -208,8 +210,16 @@ class Chunk(NamedTuple):
     seconds: float  # its run time, compile excluded
 
 
-def run_in_chunks(run, state, hyper, total: int, chunk: int, ckpt_path, members: str = "seeds",
-                  on_compile: Callable[[int, float], None] | None = None) -> Iterator[Chunk]:
+def run_in_chunks(
+    run,
+    state,
+    hyper,
+    total: int,
+    chunk: int,
+    ckpt_path,
+    members: str = "seeds",
+    on_compile: Callable[[int, float], None] | None = None,
+) -> Iterator[Chunk]:
     """Run a vmapped ``Trainer.run`` from ``state``'s update count to ``total`` updates, ``chunk`` per call.
 
     Each chunk length is compiled once (``on_compile(n, seconds)`` is told). Yields a ``Chunk`` after
@@ -259,8 +269,13 @@ def write_config(out: pathlib.Path, config: TrainConfig, trainer: Trainer) -> No
     write_json(out / CONFIG, resolved)
 
 
-def train_run(config: TrainConfig, out: pathlib.Path, resume: bool = False, eval_mode: str = "stochastic",
-              log: Callable[[str], None] = print) -> dict:
+def train_run(
+    config: TrainConfig,
+    out: pathlib.Path,
+    resume: bool = False,
+    eval_mode: str = "stochastic",
+    log: Callable[[str], None] = print,
+) -> dict:
     """Train ``config`` into the run folder ``out`` (or continue it from its checkpoint), then
     evaluate it. Returns the evaluation summary."""
     trainer = build_trainer(config)
@@ -315,18 +330,26 @@ def default_spec(trainer: Trainer, num_bins: int = 20) -> binning.BinSpec:
     return binning.make_spec(list(zip(np.asarray(space.low), np.asarray(space.high))), num_bins)
 
 
-def evaluate_run(trainer: Trainer, state, out: pathlib.Path, mode: str = "stochastic", episodes: int | None = None,
-                 num_bins: int = 20, log: Callable[[str], None] = print) -> dict:
+def evaluate_run(
+    trainer: Trainer,
+    state,
+    out: pathlib.Path,
+    mode: str = "stochastic",
+    episodes: int | None = None,
+    num_bins: int = 20,
+    log: Callable[[str], None] = print,
+) -> dict:
     """Evaluate every seed of a trained state; write ``eval.json`` and ``bins.npz`` into ``out``."""
     config = trainer.config
     episodes = episodes or config.eval_episodes
     spec = default_spec(trainer, num_bins)
     names = list(trainer.env.sensors.names)
     evaluate = make_evaluate(trainer.env, trainer.policy, episodes, mode, bins=spec)
-    per_seed, bins = [], {b: [] for b in ("observed", "true")}
+    per_seed: list[dict] = []
+    bins: dict[str, list[dict]] = {b: [] for b in ("observed", "true")}
     t0 = time.perf_counter()
     for s in range(config.seeds):
-        actor = jax.tree.map(lambda x: x[s], state.params["actor"])
+        actor = jax.tree.map(lambda x, s=s: x[s], state.params["actor"])
         result = evaluate(actor, evaluation_key(config.seed, s), trainer.hyper.env_params)
         per_seed.append(summarize(result.stats, names, mode, seed=s))
         bins["observed"].append(binning.means(result.observed_bins))
@@ -347,14 +370,26 @@ def evaluate_run(trainer: Trainer, state, out: pathlib.Path, mode: str = "stocha
     write_json(out / EVAL, summary)
     arrays = {f"{basis}_{k}": np.stack([m[k] for m in ms]) for basis, ms in bins.items() for k in ms[0]}
     scenario = trainer.env.scenario
-    meta = {"env": config.env, "scenario": config.scenario, "sensors": names, "policy_mode": mode, "episodes": episodes,
-            "shows": scenario.shows, "per_sensor": scenario.per_sensor, "chooses_accuracy": scenario.chooses_accuracy,
-            "edges": [spec.edges(i).tolist() for i in range(spec.n)], "pairs": [list(p) for p in spec.pairs]}
+    meta = {
+        "env": config.env,
+        "scenario": config.scenario,
+        "sensors": names,
+        "policy_mode": mode,
+        "episodes": episodes,
+        "shows": scenario.shows,
+        "per_sensor": scenario.per_sensor,
+        "chooses_accuracy": scenario.chooses_accuracy,
+        "edges": [spec.edges(i).tolist() for i in range(spec.n)],
+        "pairs": [list(p) for p in spec.pairs],
+    }
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, meta=np.array(json.dumps(meta)), **arrays)
+    np.savez_compressed(buffer, meta=np.array(json.dumps(meta)), **arrays)  # type: ignore[arg-type]
     atomic_write(out / BINS, buffer.getvalue())
-    spread = (f"+- {summary['task_return_std_over_seeds']:.2f} over seeds" if config.seeds > 1
-              else f"(std {per_seed[0]['task_return_std']:.2f} over episodes)")
+    spread = (
+        f"+- {summary['task_return_std_over_seeds']:.2f} over seeds"
+        if config.seeds > 1
+        else f"(std {per_seed[0]['task_return_std']:.2f} over episodes)"
+    )
     log(
         f"evaluation ({episodes} episodes x {config.seeds} seed(s), {mode}, {time.perf_counter() - t0:.1f} s): "
         f"task return {summary['task_return_mean']:.2f} {spread}, "

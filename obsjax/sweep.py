@@ -13,7 +13,7 @@ import sys
 
 from obsjax.agents.acting import POLICY_MODES
 from obsjax.agents.config import TrainConfig
-from obsjax.agents.registry import ALGOS
+from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
 from obsjax.frontier import KAPPA_MULTIPLES, QUICK_KAPPA_MULTIPLES, default_kappas, sweep
 from obsjax.observation.scenarios import SWEEPABLE, get_scenario
@@ -21,23 +21,46 @@ from obsjax.paper import BUDGET
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m obsjax.sweep",
-                                     description=__doc__.split("\n\n")[0].removeprefix("Command line: "))
+    parser = argparse.ArgumentParser(
+        prog="python -m obsjax.sweep", description=__doc__.split("\n\n")[0].removeprefix("Command line: ")
+    )
     parser.add_argument("--env", default="CartPole-v1", choices=ENV_IDS, help="environment (default CartPole-v1)")
-    parser.add_argument("--scenario", default="B", choices=SWEEPABLE,
-                        help="A (frontier over mean beta) or B (over observation fraction; the default)")
-    parser.add_argument("--kappas", type=float, nargs="+",
-                        help=f"cost weights to train (default: the paper's kappa x {list(KAPPA_MULTIPLES)})")
+    parser.add_argument(
+        "--scenario",
+        default="B",
+        choices=SWEEPABLE,
+        help="A (frontier over mean beta) or B (over observation fraction; the default)",
+    )
+    parser.add_argument(
+        "--kappas",
+        type=float,
+        nargs="+",
+        help=f"cost weights to train (default: the paper's kappa x {list(KAPPA_MULTIPLES)})",
+    )
     parser.add_argument("--seeds", type=int, default=3, help="seeds per kappa and per baseline setting (default 3)")
     parser.add_argument("--total-timesteps", type=int, help=f"env-steps per agent (default: per env, {BUDGET})")
     parser.add_argument("--episodes", type=int, default=1000, help="evaluation episodes per agent (default 1000)")
-    parser.add_argument("--mode", choices=POLICY_MODES, default="stochastic", help="evaluation policy mode (default stochastic)")
-    parser.add_argument("--baselines", nargs="*", help="fixed schedules to compare (default: the scenario's: "
-                        + "; ".join(f"{s}: {' '.join(get_scenario(s).baselines)}" for s in SWEEPABLE) + ")")
-    parser.add_argument("--algo", choices=ALGOS, default="trpo", help="training algorithm (default trpo)")
+    parser.add_argument(
+        "--mode", choices=POLICY_MODES, default="stochastic", help="evaluation policy mode (default stochastic)"
+    )
+    parser.add_argument(
+        "--baselines",
+        nargs="*",
+        help="fixed schedules to compare (default: the scenario's: "
+        + "; ".join(f"{s}: {' '.join(get_scenario(s).baselines)}" for s in SWEEPABLE)
+        + ")",
+    )
+    parser.add_argument("--algo", choices=tuple(ALGORITHMS), default="trpo", help="training algorithm (default trpo)")
     parser.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
-    parser.add_argument("--chunk-updates", type=int, default=25, help="updates per compiled chunk, with progress and a checkpoint between (default 25)")
-    parser.add_argument("--quick", action="store_true", help="a fast look: 4 kappas, 2 seeds, 50k env-steps, 100 episodes")
+    parser.add_argument(
+        "--chunk-updates",
+        type=int,
+        default=25,
+        help="updates per compiled chunk, with progress and a checkpoint between (default 25)",
+    )
+    parser.add_argument(
+        "--quick", action="store_true", help="a fast look: 4 kappas, 2 seeds, 50k env-steps, 100 episodes"
+    )
     parser.add_argument("--out", help="output folder (default: runs/sweep_<env>_<scenario>)")
     return parser
 
@@ -45,7 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    kappas = args.kappas or default_kappas(args.env, args.scenario, QUICK_KAPPA_MULTIPLES if args.quick else KAPPA_MULTIPLES)
+    kappas = args.kappas or default_kappas(
+        args.env, args.scenario, QUICK_KAPPA_MULTIPLES if args.quick else KAPPA_MULTIPLES
+    )
     seeds = 2 if args.quick and args.seeds == 3 else args.seeds
     episodes = 100 if args.quick and args.episodes == 1000 else args.episodes
     budget = args.total_timesteps or (50_000 if args.quick else BUDGET[args.env])
@@ -58,13 +83,24 @@ def main(argv=None) -> int:
     if bad:
         parser.error(f"unknown baselines {bad} for scenario {args.scenario}; valid: {', '.join(valid)}")
     try:
-        config = TrainConfig(env=args.env, scenario=args.scenario, algo=args.algo, seeds=seeds, seed=args.seed,
-                             total_timesteps=budget, chunk_updates=args.chunk_updates, eval_episodes=episodes).validate()
+        config = TrainConfig(
+            env=args.env,
+            scenario=args.scenario,
+            algo=args.algo,
+            seeds=seeds,
+            seed=args.seed,
+            total_timesteps=budget,
+            chunk_updates=args.chunk_updates,
+            eval_episodes=episodes,
+        ).validate()
     except ValueError as error:
         parser.error(str(error))
     out = pathlib.Path(args.out or f"runs/sweep_{args.env}_{args.scenario}")
-    print(f"sweep {args.env} / {args.scenario}: kappas {[f'{k:.3g}' for k in kappas]} x {seeds} seeds, "
-          f"{config.num_updates} updates of {config.timesteps_per_batch} env-steps each -> {out}", flush=True)
+    print(
+        f"sweep {args.env} / {args.scenario}: kappas {[f'{k:.3g}' for k in kappas]} x {seeds} seeds, "
+        f"{config.num_updates} updates of {config.timesteps_per_batch} env-steps each -> {out}",
+        flush=True,
+    )
     try:
         sweep(config, kappas, out, args.baselines, episodes, args.mode, log=lambda s: print(s, flush=True))
     except KeyboardInterrupt:

@@ -22,12 +22,14 @@ from typing import Any
 
 from obsjax.agents.acting import POLICY_MODES
 from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
-from obsjax.agents.registry import ALGORITHMS, ALGOS
+from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
 from obsjax.observation import SCENARIOS
 from obsjax.runs import TrainingDiverged, is_run, read_run_config, train_run
 
-CHOICES = {"env": ENV_IDS, "scenario": SCENARIOS, "algo": ALGOS}
+
+def _choices() -> dict[str, tuple[str, ...]]:
+    return {"env": ENV_IDS, "scenario": SCENARIOS, "algo": tuple(ALGORITHMS)}
 
 
 def _flag(name: str) -> str:
@@ -41,14 +43,15 @@ def _bool(text: str) -> bool:
 def _add_flags(group, cls) -> list[str]:
     """One flag per field of the dataclass ``cls``, typed from its annotation; returns the names."""
     hints = typing.get_type_hints(cls)
+    choices = _choices()
     names = []
     for f in dataclasses.fields(cls):
         if f.name == "algo_config":
             continue
         kw: dict[str, Any] = {"default": None, "help": f"{f.metadata['help']} (default: {f.default})"}
         hint = hints[f.name]
-        if f.name in CHOICES:
-            kw["choices"] = CHOICES[f.name]
+        if f.name in choices:
+            kw["choices"] = choices[f.name]
         args = typing.get_args(hint)
         base = next((a for a in args if a is not type(None)), hint) if args and type(None) in args else hint
         if base is bool:
@@ -66,13 +69,19 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m obsjax.train",
         description=__doc__.split("\n\n")[0].removeprefix("Command line: "),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     parser.add_argument("--out", help="run folder (default: runs/<time>_<env>_<scenario>_<algo>)")
     parser.add_argument("--config", help="JSON file of config fields, applied before the flags")
-    parser.add_argument("--preset", choices=sorted(PRESETS), help="batch layout: " + "; ".join(f"{k}: {v}" for k, v in PRESETS.items()))
+    parser.add_argument(
+        "--preset", choices=sorted(PRESETS), help="batch layout: " + "; ".join(f"{k}: {v}" for k, v in PRESETS.items())
+    )
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its checkpoint")
-    parser.add_argument("--eval-mode", choices=POLICY_MODES, default="stochastic", help="policy mode of the final evaluation")
+    parser.add_argument(
+        "--eval-mode",
+        choices=POLICY_MODES,
+        default="stochastic",
+        help="policy mode of the final evaluation (default: stochastic)",
+    )
     parser.set_defaults(_fields=_add_flags(parser, TrainConfig))
     for name, algorithm in ALGORITHMS.items():
         group = parser.add_argument_group(f"{name} settings (with --algo {name})")
@@ -119,16 +128,22 @@ def main(argv: list[str] | None = None) -> int:
             resume = False
     except ValueError as error:
         parser.error(str(error))
-    print(f"run folder {out}: {config.env} / scenario {config.scenario} / {config.algo}, "
-          f"{config.seeds} seed(s) x {config.num_updates} updates of {config.timesteps_per_batch} env-steps "
-          f"({config.num_envs} envs x {config.num_steps} steps)", flush=True)
+    print(
+        f"run folder {out}: {config.env} / scenario {config.scenario} / {config.algo}, "
+        f"{config.seeds} seed(s) x {config.num_updates} updates of {config.timesteps_per_batch} env-steps "
+        f"({config.num_envs} envs x {config.num_steps} steps)",
+        flush=True,
+    )
     try:
         train_run(config, out, resume=resume, eval_mode=args.eval_mode, log=lambda s: print(s, flush=True))
     except TrainingDiverged as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print(f"\ninterrupted; the last finished chunk is saved. Continue with: python -m obsjax.train --resume {out}", file=sys.stderr)
+        print(
+            f"\ninterrupted; the last finished chunk is saved. Continue with: python -m obsjax.train --resume {out}",
+            file=sys.stderr,
+        )
         return 130
     return 0
 

@@ -17,7 +17,11 @@ def _numpy_bins(spec, x, beta, skipped, alive):
     n, B = spec.n, spec.num_bins
     x, beta, skipped, w = (np.asarray(a, np.float64).reshape(-1, *np.shape(a)[2:]) for a in (x, beta, skipped, alive))
     w = w.reshape(-1)
-    out = {"visits1": np.zeros((n, B)), "beta1": np.zeros((n, B, beta.shape[1])), "skip1": np.zeros((n, B, beta.shape[1]))}
+    out = {
+        "visits1": np.zeros((n, B)),
+        "beta1": np.zeros((n, B, beta.shape[1])),
+        "skip1": np.zeros((n, B, beta.shape[1])),
+    }
     for v in range(n):
         edges = spec.edges(v)
         inside = (x[:, v] >= edges[0]) & (x[:, v] <= edges[-1])
@@ -33,7 +37,9 @@ def _numpy_bins(spec, x, beta, skipped, alive):
         H, _, _ = np.histogram2d(x[:, a], x[:, b], bins=[spec.edges(a), spec.edges(b)], weights=w)
         out["visits2"][p] = H
         for j in range(beta.shape[1]):
-            out["skip2"][p, :, :, j] = np.histogram2d(x[:, a], x[:, b], bins=[spec.edges(a), spec.edges(b)], weights=w * skipped[:, j])[0]
+            out["skip2"][p, :, :, j] = np.histogram2d(
+                x[:, a], x[:, b], bins=[spec.edges(a), spec.edges(b)], weights=w * skipped[:, j]
+            )[0]
     return out
 
 

@@ -86,7 +86,9 @@ def test_cartpole_parity(jit_step):
 
 def test_cart_leaves_track_terminates():
     env, params = obsjax.make("CartPole-v1")
-    state = cartpole.EnvState(x=jnp.float32(2.39), x_dot=jnp.float32(1.0), theta=jnp.float32(0.0), theta_dot=jnp.float32(0.0), time=0)
+    state = cartpole.EnvState(
+        x=jnp.float32(2.39), x_dot=jnp.float32(1.0), theta=jnp.float32(0.0), theta_dot=jnp.float32(0.0), time=0
+    )
     _, state, r, term, _ = env.step_env(jax.random.PRNGKey(0), state, 1, params)
     assert float(state.x) > 2.4 and bool(term) and float(r) == 1.0
 
@@ -107,7 +109,7 @@ def test_pendulum_v1_parity(jit_step):
     _run("Pendulum-v1", "Pendulum-v1", _pendulum_to_state, _pendulum_policy, 1500, jit_step, PENDULUM_FAST)
 
 
-def _pendulum_v0_reference(th, thdot, u, g=10.0, m=1.0, l=1.0, dt=0.05):
+def _pendulum_v0_reference(th, thdot, u, g=10.0, m=1.0, l=1.0, dt=0.05):  # noqa: E741 (gym's name)
     """gym 0.21's Pendulum-v0 step, as quoted in openai/gym issue #2156 (float64)."""
     u = float(np.clip(u, -2.0, 2.0))
     costs = (((th + np.pi) % (2 * np.pi)) - np.pi) ** 2 + 0.1 * thdot**2 + 0.001 * u**2
@@ -154,9 +156,7 @@ def test_mountain_car_parity(env_id, jit_step):
     obs_map = (lambda o: np.array([0.45 * math.sin(3 * o[0]) + 0.55, o[1]])) if vertical else (lambda o: o)
     # Drive into the left wall several times.
     setups = {0: [-1.15, -0.05], 300: [-1.19, -0.07], 700: [-1.1, -0.06]}
-    events = _run(
-        "MountainCarContinuous-v0", env_id, _mc_to_state, _mc_policy, 2000, jit_step, setups, obs_map=obs_map
-    )
+    events = _run("MountainCarContinuous-v0", env_id, _mc_to_state, _mc_policy, 2000, jit_step, setups, obs_map=obs_map)
     assert events["terminated"] >= 3  # the goal was reached
 
 
@@ -185,9 +185,11 @@ def test_time_limit_truncation_and_auto_reset(env_id, limit, action):
     key = jax.random.PRNGKey(3)
     obs, state = env.reset(key, params)
     if env_id == "CartPole-v1":  # a balancing controller keeps the pole up for all 500 steps
+
         def act(o):
             return (o[2] + 0.5 * o[3] + 0.01 * o[0] + 0.1 * o[1] > 0).astype(jnp.int32)
     else:
+
         def act(o):
             return action
 

@@ -22,8 +22,26 @@ def _png_size(path):
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "cartpole-b"
-    args = ["--env", "CartPole-v1", "--scenario", "B", "--num-envs", "4", "--timesteps-per-batch", "64",
-            "--vf-minibatch", "32", "--total-timesteps", "128", "--eval-episodes", "8", "--seeds", "2", "--out", str(out)]
+    args = [
+        "--env",
+        "CartPole-v1",
+        "--scenario",
+        "B",
+        "--num-envs",
+        "4",
+        "--timesteps-per-batch",
+        "64",
+        "--vf-minibatch",
+        "32",
+        "--total-timesteps",
+        "128",
+        "--eval-episodes",
+        "8",
+        "--seeds",
+        "2",
+        "--out",
+        str(out),
+    ]
     assert train_cli.main(args) == 0
     return out
 
@@ -32,8 +50,16 @@ def test_evaluate_writes_eval_json_and_bins(run_dir):
     assert evaluate_cli.main([str(run_dir), "--episodes", "12", "--bins", "5"]) == 0
     result = json.loads((run_dir / "eval.json").read_text())
     assert result["episodes"] == 12 and len(result["seeds"]) == 2
-    for key in ("task_return_mean", "task_return_std", "shaped_return_mean", "observation_fraction", "mean_beta",
-                "episode_length_mean", "seed", "policy_mode"):
+    for key in (
+        "task_return_mean",
+        "task_return_std",
+        "shaped_return_mean",
+        "observation_fraction",
+        "mean_beta",
+        "episode_length_mean",
+        "seed",
+        "policy_mode",
+    ):
         assert key in result["seeds"][0]
     seed0 = result["seeds"][0]
     # B: every sensor is taken or skipped together, and beta reports 1 for a skip
@@ -42,7 +68,9 @@ def test_evaluate_writes_eval_json_and_bins(run_dir):
     assert bins["observed_skip1"].shape == (2, 4, 5, 4)  # seeds x variables x bins x sensors
     assert bins["true_visits2"].shape == (2, 6, 5, 5)  # seeds x pairs x bins x bins
     visited = bins["observed_visits1"][0] > 0
-    assert np.isnan(bins["observed_skip1"][0][~visited]).all() and not np.isnan(bins["observed_skip1"][0][visited]).any()
+    assert (
+        np.isnan(bins["observed_skip1"][0][~visited]).all() and not np.isnan(bins["observed_skip1"][0][visited]).any()
+    )
 
 
 def test_plot_writes_png_figures(run_dir):

@@ -53,7 +53,7 @@ N_DRAWS = 100_000
 
 def test_uniform_noise_at_beta_one_is_uniform_on_minus_q_q():
     env, params = obsjax.make("MountainCarContinuous-v0", "A")
-    obs, *_ , info = _many_steps(env, params, _mc_state(), jnp.zeros(1), jnp.ones(2), N_DRAWS)
+    obs, *_, info = _many_steps(env, params, _mc_state(), jnp.zeros(1), jnp.ones(2), N_DRAWS)
     noise = np.asarray(obs - info["true_obs"], np.float64)
     Q = np.asarray(params.Q, np.float64)
     np.testing.assert_allclose(Q, [0.18, 0.014], rtol=1e-6)
@@ -87,7 +87,9 @@ def test_gaussian_noise(parametrization, beta):
 def test_pendulum_angle_sensor_noise_is_on_the_angle():
     env, params = obsjax.make("Pendulum-v1", "A")
     st = ob.ObsState(
-        env_state=obsjax.envs.pendulum.EnvState(theta=jnp.float32(0.4), theta_dot=jnp.float32(0.5), last_u=jnp.float32(0), time=0),
+        env_state=obsjax.envs.pendulum.EnvState(
+            theta=jnp.float32(0.4), theta_dot=jnp.float32(0.5), last_u=jnp.float32(0), time=0
+        ),
         held_obs=jnp.zeros(3),
     )
     obs, *_, info = _many_steps(env, params, st, jnp.zeros(1), jnp.ones(2), N_DRAWS)
@@ -220,7 +222,9 @@ def test_random_skip_rate_is_the_schedule_and_equals_b_with_those_decisions():
     T = 4000
     controls = jnp.asarray(np.random.default_rng(4).integers(0, 2, T), jnp.int32)
     for p_skip in (0.2, 0.75):
-        _, (obs, r, done, info) = _rollout(env, params.replace(schedule=jnp.asarray(p_skip)), _no_decisions(T), controls)
+        _, (obs, r, done, info) = _rollout(
+            env, params.replace(schedule=jnp.asarray(p_skip)), _no_decisions(T), controls
+        )
         taken = info["sampled"][:, 0]
         # binomial: 4000 draws, std of the rate ~0.007
         assert abs(1 - taken.mean() - p_skip) < 0.03
@@ -284,7 +288,7 @@ def test_shaped_reward_formula_and_task_reward(env_id, scenario):
     _, state = env.reset(key, params)
     step = jax.jit(env.step_env)
     space = env.action_space(params)
-    for t in range(30):
+    for _ in range(30):
         key, k_act, k_step = jax.random.split(key, 3)
         control, decision = space.sample(k_act)
         if scenario == "A":
@@ -339,7 +343,7 @@ def test_vmap_over_4096_envs_equals_a_plain_loop():
     obs, state = reset(keys, params)
     outs = []
     actions_seq = []
-    for t in range(20):
+    for _ in range(20):
         keys = jax.vmap(lambda k: jax.random.split(k)[0])(keys)
         actions = jax.vmap(space.sample)(keys)
         obs, state, r, term, trunc, info = step(keys, state, actions, params)
@@ -382,7 +386,9 @@ def test_repeated_steps_do_not_retrace():
     key = jax.random.PRNGKey(0)
     _, state = env.reset(key, params)
     for i in range(5):
-        _, state, *_ = step(jax.random.fold_in(key, i), state, (jnp.ones(1), jnp.full(2, 0.1 * i)), params.replace(kappa=jnp.float32(i)))
+        _, state, *_ = step(
+            jax.random.fold_in(key, i), state, (jnp.ones(1), jnp.full(2, 0.1 * i)), params.replace(kappa=jnp.float32(i))
+        )
 
 
 # ---------------------------------------------------------------- foreign gymnax environment
@@ -392,7 +398,11 @@ def test_wraps_gymnax_acrobot():
         env = ob.CostlyObservation(base, scenario, Q=np.full(6, 0.1), kappa=0.1, env_params=base_params)
         params = env.default_params
         assert env.n == 6
-        decisions = {"A": jnp.zeros((300, 6)), "B": jnp.ones(300, jnp.int32), "component-skip": jnp.ones((300, 6), jnp.int32)}[scenario]
+        decisions = {
+            "A": jnp.zeros((300, 6)),
+            "B": jnp.ones(300, jnp.int32),
+            "component-skip": jnp.ones((300, 6), jnp.int32),
+        }[scenario]
         obs0, (obs, r, done, info) = _rollout(env, params, decisions, jnp.ones(300, jnp.int32))
         if scenario == "A":  # beta = 0: exact
             np.testing.assert_array_equal(obs[~done], info["true_obs"][~done])
@@ -445,12 +455,19 @@ def test_bad_configuration_raises():
 
 @pytest.mark.parametrize(
     "scenario, bad",
-    [("A", jnp.zeros(3)), ("A", jnp.zeros(())), ("B", jnp.zeros(2, jnp.int32)), ("component-skip", jnp.zeros(3, jnp.int32))],
+    [
+        ("A", jnp.zeros(3)),
+        ("A", jnp.zeros(())),
+        ("B", jnp.zeros(2, jnp.int32)),
+        ("component-skip", jnp.zeros(3, jnp.int32)),
+    ],
 )
 def test_wrongly_shaped_decision_raises_at_trace_time(scenario, bad):
     env, params = obsjax.make("MountainCarContinuous-v0", scenario)
     with pytest.raises(ValueError, match="expects a decision of shape"):
-        jax.jit(env.step)(jax.random.PRNGKey(0), env.reset(jax.random.PRNGKey(0), params)[1], (jnp.zeros(1), bad), params)
+        jax.jit(env.step)(
+            jax.random.PRNGKey(0), env.reset(jax.random.PRNGKey(0), params)[1], (jnp.zeros(1), bad), params
+        )
     with pytest.raises(ValueError, match="action pair"):
         env.step(jax.random.PRNGKey(0), env.reset(jax.random.PRNGKey(0), params)[1], jnp.zeros(1), params)
 

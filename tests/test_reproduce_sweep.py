@@ -19,8 +19,19 @@ def _png_size(path):
 
 def test_reproduce_quick_writes_table_figures_json_and_resumes(tmp_path, capsys):
     out = tmp_path / "repro"
-    args = ["--out", str(out), "--quick", "--cells", "CartPole-v1:B", "--seeds", "2", "--total-timesteps", "1024",
-            "--episodes", "6"]
+    args = [
+        "--out",
+        str(out),
+        "--quick",
+        "--cells",
+        "CartPole-v1:B",
+        "--seeds",
+        "2",
+        "--total-timesteps",
+        "1024",
+        "--episodes",
+        "6",
+    ]
     assert reproduce.main(args) == 0
     result = json.loads((out / "results.json").read_text())
     (cell,) = result["cells"]
@@ -53,8 +64,25 @@ def test_reproduce_rejects_unknown_cells_before_writing(tmp_path):
 
 def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
     out = tmp_path / "sweep"
-    args = ["--env", "CartPole-v1", "--scenario", "B", "--kappas", "0", "0.04", "--seeds", "2", "--total-timesteps",
-            "1024", "--episodes", "6", "--baselines", "random-skip", "--out", str(out)]
+    args = [
+        "--env",
+        "CartPole-v1",
+        "--scenario",
+        "B",
+        "--kappas",
+        "0",
+        "0.04",
+        "--seeds",
+        "2",
+        "--total-timesteps",
+        "1024",
+        "--episodes",
+        "6",
+        "--baselines",
+        "random-skip",
+        "--out",
+        str(out),
+    ]
     assert sweep.main(args) == 0  # (periodic trains the same way; its schedule is tested in test_observation)
     result = json.loads((out / "sweep.json").read_text())
     points = result["points"]
@@ -67,7 +95,8 @@ def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
     rates = sorted({round(1 - p["observation_fraction"], 3) for p in learned})
     groups = frontier._group(learned, "observation_fraction")
     assert sorted({p["schedule"] for p in points if p["family"] == "random-skip"}) == sorted(
-        {round(1 - g["observation_fraction"], 3) for g in groups})
+        {round(1 - g["observation_fraction"], 3) for g in groups}
+    )
     assert rates  # (per-seed rates differ; the baseline uses the mean over seeds)
     w, h = _png_size(out / "frontier.png")
     assert w >= 600 and h >= 400
@@ -94,10 +123,14 @@ def test_pareto_front_keeps_only_undominated_points():
 
 
 def test_baseline_settings_match_the_learned_points():
-    learned = [{"kappa": k, "schedule": None, "observation_fraction": f, "mean_beta_all": b, "task_return_mean": 1.0}
-               for k, f, b in [(0.0, 1.0, 0.1), (0.0, 1.0, 0.3), (0.1, 0.25, 0.5), (0.1, 0.35, 0.7)]]
-    assert frontier.baseline_settings("random-skip", learned) == [{"kappa": 0.0, "schedule": 0.0},
-                                                              {"kappa": 0.0, "schedule": 0.7}]
+    learned = [
+        {"kappa": k, "schedule": None, "observation_fraction": f, "mean_beta_all": b, "task_return_mean": 1.0}
+        for k, f, b in [(0.0, 1.0, 0.1), (0.0, 1.0, 0.3), (0.1, 0.25, 0.5), (0.1, 0.35, 0.7)]
+    ]
+    assert frontier.baseline_settings("random-skip", learned) == [
+        {"kappa": 0.0, "schedule": 0.0},
+        {"kappa": 0.0, "schedule": 0.7},
+    ]
     assert [s["schedule"] for s in frontier.baseline_settings("periodic", learned)] == [1.0, 2.0, 3.0, 4.0]
     learned[2]["observation_fraction"] = learned[3]["observation_fraction"] = 0.1
     assert [s["schedule"] for s in frontier.baseline_settings("periodic", learned)] == [1.0, 2.0, 3.0, 4.0, 10.0]

@@ -19,8 +19,18 @@ from obsjax import train as cli
 from obsjax.agents import TrainConfig
 from obsjax.experiment import build_trainer
 
-COMMON = ["--env", "CartPole-v1", "--num-envs", "4", "--timesteps-per-batch", "64", "--eval-episodes", "8",
-          "--chunk-updates", "2"]
+COMMON = [
+    "--env",
+    "CartPole-v1",
+    "--num-envs",
+    "4",
+    "--timesteps-per-batch",
+    "64",
+    "--eval-episodes",
+    "8",
+    "--chunk-updates",
+    "2",
+]
 TINY = [*COMMON, "--vf-minibatch", "32"]
 TINY_PPO = [*COMMON, "--algo", "ppo", "--minibatch", "32"]
 VOLATILE = {"env_steps_per_s", "wall_s"}
@@ -40,7 +50,9 @@ def test_smoke_run_writes_the_run_folder(tmp_path, capsys):
     assert config["scenario"] == "B" and config["resolved"]["kappa"] == pytest.approx(0.04)
     rows = _rows(out)
     assert len(rows) == 4 * 2  # updates x seeds
-    assert {"task_return", "shaped_return", "obs_fraction", "kl", "entropy", "value_loss", "mean_beta_theta"} <= set(rows[0])
+    assert {"task_return", "shaped_return", "obs_fraction", "kl", "entropy", "value_loss", "mean_beta_theta"} <= set(
+        rows[0]
+    )
     result = json.loads((out / "eval.json").read_text())
     assert result["episodes"] == 8 and len(result["seeds"]) == 2 and result["policy_mode"] == "stochastic"
     assert (out / "checkpoint.msgpack").stat().st_size > 0
@@ -52,7 +64,19 @@ def test_help_lists_the_flags(capsys):
         cli.main(["--help"])
     assert exit_info.value.code == 0
     text = capsys.readouterr().out
-    for flag in ["--env", "--scenario", "--algo", "--total-timesteps", "--num-envs", "--seeds", "--kappa", "--out", "--config", "--resume", "--max-kl"]:
+    for flag in [
+        "--env",
+        "--scenario",
+        "--algo",
+        "--total-timesteps",
+        "--num-envs",
+        "--seeds",
+        "--kappa",
+        "--out",
+        "--config",
+        "--resume",
+        "--max-kl",
+    ]:
         assert flag in text
 
 
@@ -103,8 +127,19 @@ def test_bad_input_fails_before_anything_is_written(tmp_path, capsys, bad, messa
 
 def test_config_file_and_refusal_to_overwrite(tmp_path, capsys):
     cfg = tmp_path / "cfg.json"
-    cfg.write_text(json.dumps({"env": "Pendulum-v0", "scenario": "none", "total_timesteps": 128, "num_envs": 2,
-                               "timesteps_per_batch": 64, "vf_minibatch": 32, "eval_episodes": 2}))
+    cfg.write_text(
+        json.dumps(
+            {
+                "env": "Pendulum-v0",
+                "scenario": "none",
+                "total_timesteps": 128,
+                "num_envs": 2,
+                "timesteps_per_batch": 64,
+                "vf_minibatch": 32,
+                "eval_episodes": 2,
+            }
+        )
+    )
     out = tmp_path / "run"
     assert cli.main(["--config", str(cfg), "--out", str(out)]) == 0
     assert json.loads((out / "config.json").read_text())["env"] == "Pendulum-v0"
@@ -134,8 +169,15 @@ def test_kappa_grid_times_seeds_in_one_compiled_call_equals_separate_runs():
     """
     # cg_damping 0.1, not the paper's 2.35e-5: with almost no damping CG amplifies the last-bit
     # differences between differently batched programs into visibly different steps
-    config = TrainConfig.create(env="Pendulum-v0", scenario="A", total_timesteps=192, num_envs=4,
-                                timesteps_per_batch=64, vf_minibatch=32, cg_damping=0.1)
+    config = TrainConfig.create(
+        env="Pendulum-v0",
+        scenario="A",
+        total_timesteps=192,
+        num_envs=4,
+        timesteps_per_batch=64,
+        vf_minibatch=32,
+        cg_damping=0.1,
+    )
     trainer = build_trainer(config)
     kappas = jnp.array([0.0, 1.0, 20.0])
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
@@ -152,7 +194,9 @@ def test_kappa_grid_times_seeds_in_one_compiled_call_equals_separate_runs():
         for s in range(2):
             actor, m = single(keys[s], kappa)
             for name in ("value_loss", "entropy", "mean_beta"):
-                np.testing.assert_allclose(np.asarray(getattr(grid, name)[i, s]), np.asarray(getattr(m, name)), rtol=1e-3, atol=1e-6)
+                np.testing.assert_allclose(
+                    np.asarray(getattr(grid, name)[i, s]), np.asarray(getattr(m, name)), rtol=1e-3, atol=1e-6
+                )
             for a, b in zip(jax.tree.leaves(grid_actor), jax.tree.leaves(actor)):
                 np.testing.assert_allclose(np.asarray(a[i, s]), np.asarray(b), rtol=0, atol=2e-5)
     spread = max(float(jnp.abs(a[0, 0] - a[2, 0]).max()) for a in jax.tree.leaves(grid_actor))
@@ -176,7 +220,19 @@ print(json.dumps({"devices": len(jax.local_devices())}))
 
 def test_seeds_sharded_over_two_devices_equal_the_single_device_run(tmp_path):
     # Pendulum in Scenario A: all samples continuous in the parameters (see the kappa-grid test)
-    args = [*TINY, "--env", "Pendulum-v0", "--scenario", "A", "--total-timesteps", "128", "--seeds", "2", "--cg-damping", "0.1"]
+    args = [
+        *TINY,
+        "--env",
+        "Pendulum-v0",
+        "--scenario",
+        "A",
+        "--total-timesteps",
+        "128",
+        "--seeds",
+        "2",
+        "--cg-damping",
+        "0.1",
+    ]
     outs = {1: tmp_path / "d1", 2: tmp_path / "d2"}
     assert len(jax.local_devices()) == 1  # this process: the single-device run
     runs.train_run(cli.resolve_config(cli.build_parser().parse_args(args)), outs[1], log=lambda s: None)
@@ -184,8 +240,14 @@ def test_seeds_sharded_over_two_devices_equal_the_single_device_run(tmp_path):
     env = {**os.environ, "XLA_FLAGS": flags.strip(), "JAX_PLATFORMS": "cpu"}
     log = tmp_path / "d2.log"
     with open(log, "w") as f:
-        proc = subprocess.run([sys.executable, "-c", SHARD_SCRIPT, str(outs[2]), *args], env=env, stdout=f,
-                              stderr=subprocess.STDOUT, cwd=pathlib.Path(__file__).resolve().parent.parent, timeout=300)
+        proc = subprocess.run(
+            [sys.executable, "-c", SHARD_SCRIPT, str(outs[2]), *args],
+            env=env,
+            stdout=f,
+            stderr=subprocess.STDOUT,
+            cwd=pathlib.Path(__file__).resolve().parent.parent,
+            timeout=300,
+        )
     text = log.read_text()
     assert proc.returncode == 0, text
     assert json.loads(text.strip().splitlines()[-1])["devices"] == 2

@@ -61,15 +61,17 @@ def test_fisher_vector_product_equals_explicit_fisher():
     nodes, weights = np.polynomial.hermite_e.hermegauss(24)
     F = np.zeros((theta.size, theta.size))
     for i in range(obs.shape[0]):
-        p = jax.tree.map(lambda x: x[i], old)
+        p = jax.tree.map(lambda x, i=i: x[i], old)
         mean, logstd = p[0]
         probs = np.asarray(jax.nn.softmax(p[1]))
         for node, w in zip(nodes, weights / weights.sum()):
             a_c = mean + jnp.exp(logstd) * node
             for k in range(3):
+
                 def logp(th, a_c=a_c, k=k, i=i):
                     q = dist_params(unravel(th), obs[i])
                     return dist.log_prob(q, (a_c, jnp.int32(k)))
+
                 g = np.asarray(jax.grad(logp)(theta), np.float64)
                 F += w * probs[k] * np.outer(g, g)
     F /= obs.shape[0]
@@ -144,7 +146,11 @@ def test_gae_scan_equals_python_loop_with_truncation_and_termination():
     "part, params, other",
     [
         (D.categorical(3), jnp.array([0.1, -0.5, 1.0]), jnp.array([0.3, 0.2, -1.0])),
-        (D.diag_gaussian(2), (jnp.array([0.1, -0.5]), jnp.array([0.2, -0.3])), (jnp.array([0.4, 0.1]), jnp.array([-0.1, 0.2]))),
+        (
+            D.diag_gaussian(2),
+            (jnp.array([0.1, -0.5]), jnp.array([0.2, -0.3])),
+            (jnp.array([0.4, 0.1]), jnp.array([-0.1, 0.2])),
+        ),
         (D.bernoulli((3,)), jnp.array([0.1, -2.0, 1.5]), jnp.array([0.5, 0.0, -1.0])),
         (D.bernoulli(()), jnp.array(0.7), jnp.array(-0.4)),
     ],

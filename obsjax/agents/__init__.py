@@ -2,7 +2,7 @@
 
 from obsjax.agents.algorithm import Algorithm, UpdateStats
 from obsjax.agents.config import PRESETS, Hyper, TrainConfig, apply_preset, hyper_from_config
-from obsjax.agents.registry import ALGORITHMS, ALGOS, get_algorithm
+from obsjax.agents.registry import ALGORITHMS, ALGOS, get_algorithm, register
 from obsjax.agents.trainer import Metrics, Trainer, TrainState, make_train, make_trainer
 
 __all__ = [
@@ -21,4 +21,5 @@ __all__ = [
     "hyper_from_config",
     "make_train",
     "make_trainer",
+    "register",
 ]

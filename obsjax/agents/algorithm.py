@@ -28,8 +28,15 @@ import jax.numpy as jnp
 from flax import struct
 
 
-def setting(default: Any, help: str, *, traced: bool = False, low: float | None = None,
-            high: float | None = None, low_open: bool = False) -> Any:
+def setting(
+    default: Any,
+    help: str,
+    *,
+    traced: bool = False,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+) -> Any:
     """A config field: its default, help text, whether it is traced, and its valid range.
 
     ``low``/``high`` bound the value (``low_open``: strictly above ``low``); numbers must also be

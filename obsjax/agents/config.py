@@ -30,8 +30,13 @@ from obsjax.agents.algorithm import check_settings, setting, traced
 from obsjax.agents.registry import ALGORITHMS, ALGOS, SETTING_OWNER, get_algorithm
 
 # names of PPO settings before each algorithm owned its config: still read from old config files
-RENAMED = {"ppo_lr": "lr", "ppo_epochs": "epochs", "ppo_minibatch": "minibatch", "ppo_ent_coef": "ent_coef",
-           "ppo_vf_coef": "vf_coef"}
+RENAMED = {
+    "ppo_lr": "lr",
+    "ppo_epochs": "epochs",
+    "ppo_minibatch": "minibatch",
+    "ppo_ent_coef": "ent_coef",
+    "ppo_vf_coef": "vf_coef",
+}
 
 
 @dataclass(frozen=True)
@@ -56,8 +61,9 @@ class TrainConfig:
     truncation_as_termination: bool = setting(
         False, "treat time-limit truncation as termination, as stable-baselines did (default: bootstrap)"
     )
-    chunk_updates: int = setting(10, "updates per compiled chunk (progress, metrics and checkpoints between chunks)",
-                                 low=1)
+    chunk_updates: int = setting(
+        10, "updates per compiled chunk (progress, metrics and checkpoints between chunks)", low=1
+    )
     eval_episodes: int = setting(1000, "evaluation episodes after training (the paper: 1000)", low=1)
     # the chosen algorithm's settings (``get_algorithm(algo).Config``); None means its defaults
     algo_config: Any = None
@@ -82,8 +88,10 @@ class TrainConfig:
             algo_config = self.__dict__.get("algo_config")
             if algo_config is not None and hasattr(algo_config, name):
                 return getattr(algo_config, name)
-            raise AttributeError(f"{name!r} is a setting of {SETTING_OWNER[name]}, and this config's algo is "
-                                 f"{self.__dict__.get('algo')!r}")
+            raise AttributeError(
+                f"{name!r} is a setting of {SETTING_OWNER[name]}, and this config's algo is "
+                f"{self.__dict__.get('algo')!r}"
+            )
         raise AttributeError(name)
 
     def validate(self) -> TrainConfig:

@@ -1,7 +1,7 @@
 """MLPs as in stable-baselines' ``MlpPolicy``: tanh hidden layers, orthogonal init.
 
-Hidden layers use orthogonal weights (``orthogonal`` below) with scale sqrt(2) and zero biases; the policy's output layer
-uses scale 0.01 and the value's scale 1, as stable-baselines' ``linear(..., init_scale)`` does.
+Hidden layers use orthogonal weights (``orthogonal`` below) with scale sqrt(2) and zero biases; the
+policy's output layer uses scale 0.01 and the value's scale 1, as stable-baselines' ``linear(..., init_scale)`` does.
 """
 
 from __future__ import annotations

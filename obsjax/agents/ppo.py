@@ -48,7 +48,8 @@ def optimizer(max_grad_norm: float):
 
 
 def ppo_step(policy, params, opt_state, batch, key, hp: Config, *, epochs: int, minibatch: int, max_grad_norm: float):
-    """``epochs`` of clipped-PPO minibatch steps (``hp``: the traced ``Config``). Returns ``(params, opt_state, PPOStats)``."""
+    """``epochs`` of clipped-PPO minibatch steps (``hp``: the traced ``Config``). Returns ``(params, opt_state, "
+    "PPOStats)``."""
     dist = policy.dist
     tx = optimizer(max_grad_norm)
     size = batch.targets.shape[0]
@@ -92,8 +93,17 @@ def init(params, config: Config):
 
 def update(policy, params, opt_state, batch, key, config: Config):
     """One PPO update. Returns ``(params, opt_state, UpdateStats)``."""
-    params, opt_state, stats = ppo_step(policy, params, opt_state, batch, key, config, epochs=config.epochs,
-                                        minibatch=config.minibatch, max_grad_norm=config.max_grad_norm)
+    params, opt_state, stats = ppo_step(
+        policy,
+        params,
+        opt_state,
+        batch,
+        key,
+        config,
+        epochs=config.epochs,
+        minibatch=config.minibatch,
+        max_grad_norm=config.max_grad_norm,
+    )
     return params, opt_state, UpdateStats(stats.kl, stats.entropy, stats.value_loss, jnp.asarray(True))
 
 

@@ -42,8 +42,9 @@ class Config:
     cg_iters: int = setting(10, "TRPO: conjugate-gradient iterations", low=1)
     entcoeff: float = setting(0.01118, "TRPO: entropy weight (Table 3: 0.01118)", traced=True, low=0)
     vf_iters: int = setting(10, "TRPO: value-function epochs per update (Table 3: 10)", low=1)
-    vf_stepsize: float = setting(0.00428, "TRPO: value-function Adam step size (Table 3: 0.00428)", traced=True,
-                                 low=0, low_open=True)
+    vf_stepsize: float = setting(
+        0.00428, "TRPO: value-function Adam step size (Table 3: 0.00428)", traced=True, low=0, low_open=True
+    )
     vf_minibatch: int = setting(128, "TRPO: value-function minibatch size (stable-baselines: 128)", low=1)
     fvp_subsample: int = setting(5, "TRPO: Fisher-vector products use every k-th sample (stable-baselines: 5)", low=1)
     linesearch_tries: int = setting(10, "TRPO: backtracking line-search tries (stable-baselines: 10)", low=1)
@@ -84,7 +85,9 @@ class LineSearchResult(NamedTuple):
     improvement: jax.Array  # L(new) - L(old) (0 when reverted)
 
 
-def line_search(objective_and_kl, theta: jax.Array, fullstep: jax.Array, f0, max_kl, tries: int = 10, kl_tolerance: float = 1.5) -> LineSearchResult:
+def line_search(
+    objective_and_kl, theta: jax.Array, fullstep: jax.Array, f0, max_kl, tries: int = 10, kl_tolerance: float = 1.5
+) -> LineSearchResult:
     """Backtracking line search evaluating all ``tries`` steps 0.5^i * fullstep, taking the first acceptable."""
     fracs = 0.5 ** jnp.arange(tries, dtype=theta.dtype)
     candidates = theta[None, :] + fracs[:, None] * fullstep[None, :]
@@ -116,7 +119,8 @@ def standardize(x: jax.Array) -> jax.Array:
 
 
 def policy_step(policy, actor_params, batch, hp: Config, *, cg_iters: int, fvp_subsample: int, tries: int):
-    """The TRPO policy update (``hp``: the traced ``Config``). Returns ``(new actor params, LineSearchResult, entropy)``."""
+    """The TRPO policy update (``hp``: the traced ``Config``). Returns ``(new actor params, LineSearchResult, "
+    "entropy)``."""
     dist = policy.dist
     theta0, unravel = ravel_pytree(actor_params)
     adv = standardize(batch.advantages)
@@ -195,20 +199,32 @@ def init(params, config: Config):
 def update(policy, params, opt_state, batch, key, config: Config):
     """One TRPO update: the policy step, then the value fit. Returns ``(params, opt_state, UpdateStats)``."""
     actor, ls, entropy = policy_step(
-        policy, params["actor"], batch, config,
-        cg_iters=config.cg_iters, fvp_subsample=config.fvp_subsample, tries=config.linesearch_tries,
+        policy,
+        params["actor"],
+        batch,
+        config,
+        cg_iters=config.cg_iters,
+        fvp_subsample=config.fvp_subsample,
+        tries=config.linesearch_tries,
     )
     critic, opt_state, v_loss = value_step(
-        policy, params["critic"], opt_state, batch, key, config.vf_stepsize,
-        epochs=config.vf_iters, minibatch=config.vf_minibatch,
+        policy,
+        params["critic"],
+        opt_state,
+        batch,
+        key,
+        config.vf_stepsize,
+        epochs=config.vf_iters,
+        minibatch=config.vf_minibatch,
     )
     return {"actor": actor, "critic": critic}, opt_state, UpdateStats(ls.kl, entropy, v_loss, ls.accepted)
 
 
 def check(config: Config, batch_size: int) -> None:
     if config.vf_minibatch > batch_size:
-        raise ValueError(f"the value-function minibatch vf_minibatch ({config.vf_minibatch}) is larger than the batch "
-                         f"({batch_size})")
+        raise ValueError(
+            f"the value-function minibatch vf_minibatch ({config.vf_minibatch}) is larger than the batch ({batch_size})"
+        )
 
 
 ALGORITHM = Algorithm("trpo", Config, init, update, check)

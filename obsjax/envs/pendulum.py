@@ -67,7 +67,9 @@ class Pendulum(environment.Environment[EnvState, EnvParams]):
         u = jnp.clip(action.reshape(()), -params.max_torque, params.max_torque)
         th, thdot = state.theta, state.theta_dot
         reward = -(angle_normalize(th) ** 2 + 0.1 * thdot**2 + 0.001 * u**2)
-        newthdot = thdot + (3 * params.g / (2 * params.l) * jnp.sin(th) + 3.0 / (params.m * params.l**2) * u) * params.dt
+        newthdot = (
+            thdot + (3 * params.g / (2 * params.l) * jnp.sin(th) + 3.0 / (params.m * params.l**2) * u) * params.dt
+        )
         if self.version == "v1":
             newthdot = jnp.clip(newthdot, -params.max_speed, params.max_speed)
             newth = th + newthdot * params.dt

@@ -9,7 +9,7 @@ lines.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -17,7 +17,7 @@ import jax.numpy as jnp
 
 class CostModel(NamedTuple):
     name: str
-    cost: Callable[[jax.Array, object], jax.Array]
+    cost: Callable[[jax.Array, Any], jax.Array]  # (beta, params) -> cost
 
 
 def inaccuracy_bonus() -> CostModel:

@@ -62,8 +62,12 @@ class Preset:
 
 _TWELVE_DEG = 12 * 2 * math.pi / 360
 _MC = ((-1.2, 0.6), (-0.07, 0.07))
-_PENDULUM = dict(
-    sensor_ranges=((-math.pi, math.pi), (-8.0, 8.0)), q_fraction=(0.1, 0.2), kappa_A=1.0, kappa_B=0.2, sensors=pendulum_angle
+_PENDULUM: dict[str, Any] = dict(
+    sensor_ranges=((-math.pi, math.pi), (-8.0, 8.0)),
+    q_fraction=(0.1, 0.2),
+    kappa_A=1.0,
+    kappa_B=0.2,
+    sensors=pendulum_angle,
 )
 
 PRESETS: dict[str, Preset] = {

@@ -111,7 +111,9 @@ class Scenario:
         }
         for what, (value, valid) in checks.items():
             if value not in valid:
-                raise ValueError(f"scenario {self.name!r}: unknown {what} {value!r}; valid: {', '.join(map(str, valid))}")
+                raise ValueError(
+                    f"scenario {self.name!r}: unknown {what} {value!r}; valid: {', '.join(map(str, valid))}"
+                )
 
     @property
     def is_schedule(self) -> bool:
@@ -152,7 +154,8 @@ def _no_decision(n: int) -> gspaces.Space:
 
 
 def _take_or_hold(take, reading, held, beta_f, params, sensors: Sensors) -> Acquisition:
-    """The whole observation: ``reading`` (at accuracy ``beta_f``) if ``take``, else the held one; cost kappa per sample."""
+    """The whole observation: ``reading`` (at accuracy ``beta_f``) if ``take``, else the held one; cost kappa per "
+    "sample."""
     seen = jnp.where(take, reading, held)
     beta = jnp.where(take, beta_f, 1.0) * jnp.ones(sensors.n)
     return Acquisition(seen, beta, jnp.full(sensors.n, take), params.kappa * take.astype(jnp.float32))
@@ -172,8 +175,16 @@ def none() -> Scenario:
         n = sensors.n
         return Acquisition(obs, jnp.zeros(n), jnp.ones(n, bool), jnp.zeros((), jnp.float32))
 
-    return Scenario(name="none", decision_space=_no_decision, decision_shape=lambda n: (0,), decision_dtype=jnp.float32,
-                    acquire=acquire, decision_family=None, cost_weight=None, uses_key=False)
+    return Scenario(
+        name="none",
+        decision_space=_no_decision,
+        decision_shape=lambda n: (0,),
+        decision_dtype=jnp.float32,
+        acquire=acquire,
+        decision_family=None,
+        cost_weight=None,
+        uses_key=False,
+    )
 
 
 def continuous(
@@ -223,9 +234,17 @@ def skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> Scenario:
     def acquire(key, decision, obs, held, params, sensors, t):
         return _take_or_hold(decision == 0, reading(key, obs, params, sensors), held, beta_f, params, sensors)
 
-    return Scenario(name="B", decision_space=lambda n: gspaces.Discrete(2), decision_shape=lambda n: (),
-                    decision_dtype=jnp.int32, acquire=acquire, decision_family="bernoulli", cost_weight="kappa_B",
-                    baselines=("random-skip", "periodic"), uses_key=beta_f > 0)
+    return Scenario(
+        name="B",
+        decision_space=lambda n: gspaces.Discrete(2),
+        decision_shape=lambda n: (),
+        decision_dtype=jnp.int32,
+        acquire=acquire,
+        decision_family="bernoulli",
+        cost_weight="kappa_B",
+        baselines=("random-skip", "periodic"),
+        uses_key=beta_f > 0,
+    )
 
 
 DEFAULT_LEVELS = ((0.0, 0.5, math.inf), (1.0, 0.5, 0.0))
@@ -294,9 +313,17 @@ def component_skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> 
         cost = params.kappa * jnp.mean(take.astype(jnp.float32))
         return Acquisition(seen, beta, take, cost)
 
-    return Scenario(name="component-skip", decision_space=MultiBinary, decision_shape=lambda n: (n,),
-                    decision_dtype=jnp.int32, acquire=acquire, decision_family="bernoulli", cost_weight="kappa_B",
-                    per_sensor=True, uses_key=beta_f > 0)
+    return Scenario(
+        name="component-skip",
+        decision_space=MultiBinary,
+        decision_shape=lambda n: (n,),
+        decision_dtype=jnp.int32,
+        acquire=acquire,
+        decision_family="bernoulli",
+        cost_weight="kappa_B",
+        per_sensor=True,
+        uses_key=beta_f > 0,
+    )
 
 
 def _schedule_value(name: str, value: float, low: float, high: float) -> np.ndarray:
@@ -333,9 +360,17 @@ def random_skip(p_skip: float = 0.5) -> Scenario:
     def acquire(key, decision, obs, held, params, sensors, t):
         return _take_or_hold(jax.random.uniform(key) >= params.schedule, obs, held, 0.0, params, sensors)
 
-    return Scenario(name="random-skip", decision_space=_no_decision, decision_shape=lambda n: (0,),
-                    decision_dtype=jnp.float32, acquire=acquire, decision_family=None, cost_weight="kappa_B",
-                    matched_schedules=_match_skip_probability, param_defaults={"schedule": default})
+    return Scenario(
+        name="random-skip",
+        decision_space=_no_decision,
+        decision_shape=lambda n: (0,),
+        decision_dtype=jnp.float32,
+        acquire=acquire,
+        decision_family=None,
+        cost_weight="kappa_B",
+        matched_schedules=_match_skip_probability,
+        param_defaults={"schedule": default},
+    )
 
 
 def periodic(every: float = 2) -> Scenario:
@@ -348,13 +383,24 @@ def periodic(every: float = 2) -> Scenario:
         k = jnp.maximum(jnp.round(params.schedule), 1.0).astype(jnp.int32)
         return _take_or_hold(jnp.mod(jnp.asarray(t, jnp.int32), k) == 0, obs, held, 0.0, params, sensors)
 
-    return Scenario(name="periodic", decision_space=_no_decision, decision_shape=lambda n: (0,),
-                    decision_dtype=jnp.float32, acquire=acquire, decision_family=None, cost_weight="kappa_B",
-                    matched_schedules=_match_period, param_defaults={"schedule": default}, uses_key=False,
-                    needs_step_count=True)
+    return Scenario(
+        name="periodic",
+        decision_space=_no_decision,
+        decision_shape=lambda n: (0,),
+        decision_dtype=jnp.float32,
+        acquire=acquire,
+        decision_family=None,
+        cost_weight="kappa_B",
+        matched_schedules=_match_period,
+        param_defaults={"schedule": default},
+        uses_key=False,
+        needs_step_count=True,
+    )
 
 
-def fixed_beta(beta: float = 0.5, noise: str | NoiseModel = "uniform", cost: str | CostModel = "inaccuracy-bonus") -> Scenario:
+def fixed_beta(
+    beta: float = 0.5, noise: str | NoiseModel = "uniform", cost: str | CostModel = "inaccuracy-bonus"
+) -> Scenario:
     """Baseline: no decision; every sensor read at the same noise level ``beta`` (traced param
     ``schedule``) on every step, noise and cost as Scenario A."""
     default = _schedule_value("beta", beta, 0.0, 1.0)
@@ -365,10 +411,20 @@ def fixed_beta(beta: float = 0.5, noise: str | NoiseModel = "uniform", cost: str
         seen = _fresh(key, obs, b, params, sensors, noise)
         return Acquisition(seen, b, jnp.ones(sensors.n, bool), cost.cost(b, params))
 
-    return Scenario(name="fixed-beta", decision_space=_no_decision, decision_shape=lambda n: (0,),
-                    decision_dtype=jnp.float32, acquire=acquire, decision_family=None, cost_weight="kappa_A",
-                    shows="beta", per_sensor=True, frontier_axis="mean_beta", matched_schedules=_match_beta,
-                    param_defaults={"schedule": default})
+    return Scenario(
+        name="fixed-beta",
+        decision_space=_no_decision,
+        decision_shape=lambda n: (0,),
+        decision_dtype=jnp.float32,
+        acquire=acquire,
+        decision_family=None,
+        cost_weight="kappa_A",
+        shows="beta",
+        per_sensor=True,
+        frontier_axis="mean_beta",
+        matched_schedules=_match_beta,
+        param_defaults={"schedule": default},
+    )
 
 
 _BY_NAME: dict[str, Callable[..., Scenario]] = {
@@ -404,7 +460,9 @@ def get_scenario(scenario: str | Scenario, schedule: float | None = None, noise:
             raise ValueError("schedule and noise apply to a scenario given by name, not to a Scenario object")
         return scenario
     if not isinstance(scenario, str):
-        raise ValueError(f"scenario must be a name or a Scenario, got {scenario!r}; valid names: {', '.join(SCENARIOS)}")
+        raise ValueError(
+            f"scenario must be a name or a Scenario, got {scenario!r}; valid names: {', '.join(SCENARIOS)}"
+        )
     check_scenario_name(scenario)
     kwargs: dict[str, Any] = {}
     if schedule is not None:

@@ -135,8 +135,12 @@ class CostlyObservation(environment.Environment):
                 f"sensors map {len(sensors.obs_index)} observation components, the environment has {self.obs_dim}"
             )
         self.sensors = sensors
-        if self.scenario.needs_step_count and not hasattr(env.reset_env(jax.random.PRNGKey(0), self._env_params)[1], "time"):
-            raise ValueError(f"scenario {self.scenario.name!r} needs an environment whose state counts steps (a `time` field)")
+        if self.scenario.needs_step_count and not hasattr(
+            env.reset_env(jax.random.PRNGKey(0), self._env_params)[1], "time"
+        ):
+            raise ValueError(
+                f"scenario {self.scenario.name!r} needs an environment whose state counts steps (a `time` field)"
+            )
         self._defaults = self._check_coefficients(Q=Q, kappa=kappa, lambda_=lambda_)
 
     # ------------------------------------------------------------------ params
@@ -198,7 +202,9 @@ class CostlyObservation(environment.Environment):
     def step_env(self, key, state: ObsState, action, params: ObsParams):
         control, decision = self._decision(action)
         key_env, key_obs = jax.random.split(key) if self.scenario.uses_key else (key, None)
-        obs, env_state, reward, terminated, info = self._env.step_env(key_env, state.env_state, control, params.env_params)
+        obs, env_state, reward, terminated, info = self._env.step_env(
+            key_env, state.env_state, control, params.env_params
+        )
         t = getattr(env_state, "time", 0)
         got = self.scenario.acquire(key_obs, decision, obs, state.held_obs, params, self.sensors, t)
         reward = jnp.asarray(reward, jnp.float32)
