@@ -6,7 +6,7 @@ A freshly initialised policy (the cost of an evaluation does not depend on its w
 episode lengths: CartPole episodes are timed at their full 500 steps by the scan, whatever the
 policy), one jitted call of ``make_evaluate`` with and without the binned statistics. Goal: <= 0.5 s
 for CartPole's 1000 episodes (up to 500k steps). Reference: stable-baselines3's evaluate_policy
-took 11 s for 100 CartPole episodes on this machine (DESIGN.md).
+took 11 s for 100 CartPole episodes on this machine (measured when the project was set up).
 """
 
 from __future__ import annotations

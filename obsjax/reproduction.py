@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import json
 import pathlib
-import shutil
 import time
 
 import numpy as np
@@ -146,7 +145,7 @@ def draw_figures(cells: dict, out: pathlib.Path) -> dict[int, list[str]]:
                 target_dir = figures if basis == "observed" else figures / "true"
                 target_dir.mkdir(parents=True, exist_ok=True)
                 target = target_dir / f"fig{number:02d}_{env}_{scenario}_{kind}.png"
-                shutil.copyfile(path, target)
+                atomic_write(target, path.read_bytes())
                 if basis == "observed":
                     written.setdefault(number, []).append(str(target.relative_to(out)))
     return written

@@ -6,7 +6,11 @@ from __future__ import annotations
 import json
 import sys
 
+import pytest
+
 from benchmarks import run as bench
+
+pytestmark = pytest.mark.slow  # end-to-end: trains and runs entry points
 
 
 def test_benchmarks_quick_without_comparison_packages(tmp_path, monkeypatch, capsys):

@@ -161,7 +161,7 @@ def test_mountain_car_parity(env_id, jit_step):
 
 
 def test_mountain_car_left_wall_zeroes_velocity():
-    """DESIGN.md's numbers: from (-1.15, -0.05) with action -1 the second step is (-1.2, 0.0)."""
+    """gymnasium's numbers: from (-1.15, -0.05) with action -1 the second step is (-1.2, 0.0) (gymnax: -0.048)."""
     env, params = obsjax.make("MountainCarContinuous-v0")
     state = _mc_to_state([-1.15, -0.05])
     for _ in range(2):

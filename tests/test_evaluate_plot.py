@@ -12,6 +12,8 @@ from obsjax import evaluate as evaluate_cli
 from obsjax import plot as plot_cli
 from obsjax import train as train_cli
 
+pytestmark = pytest.mark.slow  # end-to-end: trains and runs entry points
+
 
 def _png_size(path):
     head = path.read_bytes()[:24]

@@ -10,6 +10,8 @@ from obsjax.agents import TrainConfig, make_trainer
 from obsjax.observation import CostlyObservation
 from tests.probe_envs import HoldProbe, SignProbe, StaticProbe
 
+pytestmark = pytest.mark.slow  # end-to-end: trains and runs entry points
+
 # Fast settings for probes: a larger trust region (and PPO step) than the defaults, so a few dozen updates suffice.
 FAST = dict(num_envs=16, timesteps_per_batch=256, gamma=0.9)
 FAST_ALGO = {"trpo": dict(vf_minibatch=64, max_kl=0.02), "ppo": dict(minibatch=64, lr=1e-3)}

@@ -17,6 +17,7 @@ def _png_size(path):
     return struct.unpack(">II", head[16:24])
 
 
+@pytest.mark.slow
 def test_reproduce_quick_writes_table_figures_json_and_resumes(tmp_path, capsys):
     out = tmp_path / "repro"
     args = [
@@ -62,6 +63,7 @@ def test_reproduce_rejects_unknown_cells_before_writing(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
     out = tmp_path / "sweep"
     args = [
@@ -137,6 +139,7 @@ def test_baseline_settings_match_the_learned_points():
     assert [s["schedule"] for s in frontier.baseline_settings("fixed-beta", learned)] == [0.2, 0.6]
 
 
+@pytest.mark.slow
 def test_sweep_family_resumes_exactly_after_an_interruption(tmp_path, monkeypatch):
     import jax
     import numpy as np

@@ -41,6 +41,7 @@ def _rows(run: pathlib.Path):
         return [{k: v for k, v in r.items() if k not in VOLATILE} for r in csv.DictReader(f)]
 
 
+@pytest.mark.slow
 def test_smoke_run_writes_the_run_folder(tmp_path, capsys):
     out = tmp_path / "run"
     assert cli.main([*TINY, "--scenario", "B", "--total-timesteps", "256", "--seeds", "2", "--out", str(out)]) == 0
@@ -80,6 +81,7 @@ def test_help_lists_the_flags(capsys):
         assert flag in text
 
 
+@pytest.mark.slow
 def test_same_seed_same_metrics_and_resume_continues_exactly(tmp_path):
     args = [*TINY, "--scenario", "A", "--total-timesteps", "256"]
     a, b = tmp_path / "a", tmp_path / "b"
@@ -125,6 +127,7 @@ def test_bad_input_fails_before_anything_is_written(tmp_path, capsys, bad, messa
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_config_file_and_refusal_to_overwrite(tmp_path, capsys):
     cfg = tmp_path / "cfg.json"
     cfg.write_text(
@@ -148,6 +151,7 @@ def test_config_file_and_refusal_to_overwrite(tmp_path, capsys):
     assert "already holds a run" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_non_finite_parameters_stop_training_and_keep_the_last_checkpoint(tmp_path, capsys):
     out = tmp_path / "run"
     assert cli.main([*TINY_PPO, "--scenario", "none", "--total-timesteps", "128", "--out", str(out)]) == 0
@@ -160,6 +164,7 @@ def test_non_finite_parameters_stop_training_and_keep_the_last_checkpoint(tmp_pa
     assert (out / "checkpoint.msgpack").read_bytes() == good
 
 
+@pytest.mark.slow
 def test_kappa_grid_times_seeds_in_one_compiled_call_equals_separate_runs():
     """A 3-kappa x 2-seed grid in one compiled call gives each lane its own separate run.
 
@@ -218,6 +223,7 @@ print(json.dumps({"devices": len(jax.local_devices())}))
 """
 
 
+@pytest.mark.slow
 def test_seeds_sharded_over_two_devices_equal_the_single_device_run(tmp_path):
     # Pendulum in Scenario A: all samples continuous in the parameters (see the kappa-grid test)
     args = [

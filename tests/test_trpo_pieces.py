@@ -45,6 +45,7 @@ def _tiny_policy():
     return dist, params, dist_params
 
 
+@pytest.mark.slow
 def test_fisher_vector_product_equals_explicit_fisher():
     dist, params, dist_params = _tiny_policy()
     obs = jax.random.normal(jax.random.PRNGKey(1), (4, 2))
