@@ -18,7 +18,7 @@ import pathlib
 import sys
 
 from obsjax.agents.acting import POLICY_MODES
-from obsjax.runs import evaluate_run, load_run
+from obsjax.runs import FolderLock, RunFolderError, evaluate_run, is_run, load_run
 
 
 def main(argv=None) -> int:
@@ -39,19 +39,18 @@ def main(argv=None) -> int:
         parser.error("--episodes must be >= 1")
     if args.bins < 1:
         parser.error("--bins must be >= 1")
+    run_dir = pathlib.Path(args.run_dir)
+    if not is_run(run_dir):
+        parser.error(f"{run_dir}: no config.json and checkpoint.msgpack there (not a run folder)")
     try:
-        _, trainer, state = load_run(args.run_dir)
-    except (FileNotFoundError, ValueError) as error:
-        parser.error(str(error))
-    evaluate_run(
-        trainer,
-        state,
-        pathlib.Path(args.run_dir),
-        args.mode,
-        args.episodes,
-        args.bins,
-        log=lambda s: print(s, flush=True),
-    )
+        with FolderLock(run_dir):  # not while a training process writes it
+            _, trainer, state = load_run(run_dir)
+            evaluate_run(
+                trainer, state, run_dir, args.mode, args.episodes, args.bins, log=lambda s: print(s, flush=True)
+            )
+    except RunFolderError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     return 0
 
 

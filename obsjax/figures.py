@@ -20,7 +20,7 @@ import pathlib
 import numpy as np
 
 from obsjax.observation.scenarios import get_scenario
-from obsjax.runs import BINS, save_figure
+from obsjax.runs import BINS, RunFolderError, save_figure
 
 UNITS = {
     "theta": "rad",
@@ -111,18 +111,21 @@ def plot_run(
     path = run_dir / BINS
     if not path.exists():
         raise FileNotFoundError(f"{path} missing: run `python -m obsjax.evaluate {run_dir}` first")
-    data = np.load(path, allow_pickle=False)
-    meta = json.loads(str(data["meta"]))
-    names, scenario, env = meta["sensors"], meta["scenario"], meta["env"]
+    try:
+        data = dict(np.load(path, allow_pickle=False))
+        meta = json.loads(str(data["meta"]))
+        names, scenario, env = meta["sensors"], meta["scenario"], meta["env"]
+        edges = [np.asarray(e) for e in meta["edges"]]
+        pairs = [tuple(p) for p in meta["pairs"]]
+        seeds = data["observed_beta1"].shape[0]
+    except Exception as error:  # numpy and zipfile raise many kinds on truncated or garbage files
+        raise RunFolderError(f"{path}: corrupt or incomplete ({type(error).__name__})") from None
     if "shows" not in meta:  # written before scenarios declared it: ask the scenario of that name
         declared = get_scenario(scenario)
         meta.update(shows=declared.shows, per_sensor=declared.per_sensor, chooses_accuracy=declared.chooses_accuracy)
     if not meta["chooses_accuracy"]:
         raise ValueError(f"scenario {scenario!r} chooses no observation accuracy: there is nothing to plot")
     shows, per_sensor = meta["shows"], meta["per_sensor"]
-    edges = [np.asarray(e) for e in meta["edges"]]
-    pairs = [tuple(p) for p in meta["pairs"]]
-    seeds = data["observed_beta1"].shape[0]
     if not 0 <= seed < seeds:
         raise IndexError(f"seed {seed} out of range: the run has seeds 0-{seeds - 1}")
     out = pathlib.Path(out) if out is not None else run_dir / "figures"

@@ -47,9 +47,13 @@ from obsjax.observation import PRESETS
 from obsjax.observation.scenarios import get_scenario
 from obsjax.paper import TABLE1
 from obsjax.runs import (
+    CHECKPOINT,
+    FolderLock,
     atomic_write,
+    checkpoint_update,
     evaluation_key,
     load_checkpoint,
+    read_json,
     run_in_chunks,
     save_checkpoint,
     save_figure,
@@ -116,8 +120,12 @@ class Family:
 
 def train_family(family: Family, folder: pathlib.Path, log=print):
     """Train (or resume) every point of ``family`` in ``folder``; returns the final batched state."""
-    folder.mkdir(parents=True, exist_ok=True)
-    grid_path, ckpt_path = folder / "grid.json", folder / "checkpoint.msgpack"
+    with FolderLock(folder):
+        return _train_family_locked(family, folder, log)
+
+
+def _train_family_locked(family: Family, folder: pathlib.Path, log):
+    grid_path, ckpt_path = folder / "grid.json", folder / CHECKPOINT
     state = family.initial_state()
     if ckpt_path.exists():
         family.check_folder(folder)
@@ -135,7 +143,7 @@ def train_family(family: Family, folder: pathlib.Path, log=print):
 
     for c in run_in_chunks(run, state, family.hyper, total, config.chunk_updates, ckpt_path, "agents", on_compile):
         state, metrics = c.state, c.metrics
-        save_checkpoint(ckpt_path, state)
+        save_checkpoint(ckpt_path, state, {"family": family.describe(), "update": c.done})
         ret = np.asarray(metrics.task_return[:, -1]).reshape(len(family.settings), -1)
         per_point = " ".join("nan" if not np.isfinite(r).any() else f"{np.nanmean(r):.0f}" for r in ret)
         log(
@@ -165,24 +173,43 @@ def evaluate_family(family: Family, state, episodes: int, mode: str) -> list[dic
 
 
 def run_family(family: Family, out: pathlib.Path, episodes: int, mode: str, log=print) -> list[dict]:
+    """Train and evaluate ``family`` in ``out/<name>`` unless that is done; returns its points.
+
+    Done means the checkpoint holds the last update and points.json was evaluated with this
+    ``mode`` and episode count; points of a finished family evaluated otherwise are re-evaluated
+    from its checkpoint, never relabelled."""
     folder = out / family.name
     result = folder / "points.json"
-    if result.exists():
-        family.check_folder(folder)
-        log(f"[{family.name}] finished earlier: skipped")
-        return json.loads(result.read_text())
-    log(
-        f"[{family.name}] training {len(family.settings)} settings x {family.config.seeds} seeds "
-        f"= {family.size} agents, {family.config.num_updates} updates each, in one compiled call"
-    )
-    t0 = time.perf_counter()
-    state = train_family(family, folder, log)
-    log(f"[{family.name}] trained in {time.perf_counter() - t0:.0f} s; evaluating {episodes} episodes per agent")
-    t0 = time.perf_counter()
-    points = evaluate_family(family, state, episodes, mode)
-    log(f"[{family.name}] evaluated in {time.perf_counter() - t0:.1f} s")
-    write_json(result, points)
-    return points
+    with FolderLock(folder):
+        total = family.config.num_updates
+        ckpt = folder / CHECKPOINT
+        trained = ckpt.exists() and checkpoint_update(ckpt) == total
+        if trained and result.exists():
+            family.check_folder(folder)
+            points = read_json(result)
+            if all(p.get("policy_mode") == mode and p.get("episodes") == episodes for p in points):
+                log(f"[{family.name}] finished earlier: skipped")
+                return points
+            log(
+                f"[{family.name}] trained earlier; its points were evaluated otherwise: evaluating again "
+                f"({episodes} episodes, {mode})"
+            )
+        else:
+            log(
+                f"[{family.name}] training {len(family.settings)} settings x {family.config.seeds} seeds "
+                f"= {family.size} agents, {total} updates each, in one compiled call"
+            )
+        t0 = time.perf_counter()
+        state = train_family(family, folder, log)
+        if not trained:
+            log(
+                f"[{family.name}] trained in {time.perf_counter() - t0:.0f} s; evaluating {episodes} episodes per agent"
+            )
+        t0 = time.perf_counter()
+        points = evaluate_family(family, state, episodes, mode)
+        log(f"[{family.name}] evaluated in {time.perf_counter() - t0:.1f} s")
+        write_json(result, points)
+        return points
 
 
 def _group(points: list[dict], key: str) -> list[dict]:
@@ -364,7 +391,14 @@ def sweep(
     mode: str = "stochastic",
     log=print,
 ) -> dict:
-    """Train and evaluate the learned family over ``kappas`` and each baseline; write the outputs."""
+    """Train and evaluate the learned family over ``kappas`` and each baseline; write the outputs.
+
+    ``out`` is locked for the call (one writer at a time)."""
+    with FolderLock(out):
+        return _sweep_locked(config, kappas, out, baselines, episodes, mode, log)
+
+
+def _sweep_locked(config, kappas, out, baselines, episodes, mode, log) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     baselines = get_scenario(config.scenario).baselines if baselines is None else tuple(baselines)
     t0 = time.perf_counter()

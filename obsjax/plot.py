@@ -23,7 +23,7 @@ def main(argv=None) -> int:
     try:
         for path in plot_run(args.run_dir, args.seed):
             print(path)
-    except (FileNotFoundError, ValueError, IndexError) as error:
+    except (FileNotFoundError, ValueError, IndexError) as error:  # RunFolderError is a ValueError
         print(f"error: {error}", file=sys.stderr)
         return 2
     return 0

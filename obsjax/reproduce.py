@@ -12,6 +12,7 @@ import sys
 
 from obsjax.paper import BUDGET
 from obsjax.reproduction import FULL, QUICK, cell_config, parse_cells, reproduce
+from obsjax.runs import RunFolderError, check_folder_path
 
 
 def main(argv=None) -> int:
@@ -34,13 +35,14 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="base seed")
     args = parser.parse_args(argv)
     base = QUICK if args.quick else FULL
-    seeds = args.seeds or base["seeds"]
-    episodes = args.episodes or base["episodes"]
-    steps = args.total_timesteps or base.get("total_timesteps")
+    seeds = args.seeds if args.seeds is not None else base["seeds"]
+    episodes = args.episodes if args.episodes is not None else base["episodes"]
+    steps = args.total_timesteps if args.total_timesteps is not None else base.get("total_timesteps")
     try:
+        check_folder_path(args.out)
         cells = parse_cells(args.cells)
         for c in cells:  # every bad setting fails here, before anything is compiled or written
-            cell_config(*c, seeds, steps or BUDGET[c[0]], episodes, args.seed)
+            cell_config(*c, seeds, BUDGET[c[0]] if steps is None else steps, episodes, args.seed)
     except ValueError as error:
         parser.error(str(error))
     try:
@@ -50,9 +52,9 @@ def main(argv=None) -> int:
             "\ninterrupted; finished cells and chunks are saved. Rerun the same command to continue.", file=sys.stderr
         )
         return 130
-    except ValueError as error:
+    except RunFolderError as error:
         print(f"error: {error}", file=sys.stderr)
-        return 1
+        return 2
     return 0
 
 

@@ -24,7 +24,6 @@ reached the goal would show nothing). The seed is named in each title.
 
 from __future__ import annotations
 
-import json
 import pathlib
 import time
 
@@ -35,7 +34,20 @@ from obsjax.figures import plot_run
 from obsjax.machine import summary as machine
 from obsjax.observation.scenarios import get_scenario
 from obsjax.paper import BUDGET, CELLS, FIGURES, SCENARIO_TITLES, TABLE1, TABLE1_COLUMNS
-from obsjax.runs import CHECKPOINT, EVAL, METRICS, atomic_write, read_run_config, train_run, write_json
+from obsjax.runs import (
+    BINS,
+    CHECKPOINT,
+    EVAL,
+    METRICS,
+    FolderLock,
+    RunFolderError,
+    atomic_write,
+    checkpoint_update,
+    read_json,
+    read_run_config,
+    train_run,
+    write_json,
+)
 
 QUICK = {"seeds": 2, "total_timesteps": 30_000, "episodes": 100}
 FULL = {"seeds": 5, "episodes": 1000}
@@ -74,18 +86,22 @@ def cell_config(env: str, scenario: str, seeds: int, total_timesteps: int, episo
 
 
 def run_cell(config: TrainConfig, folder: pathlib.Path, log=print) -> dict:
-    """Train and evaluate one cell into ``folder`` unless it is finished; returns its eval summary."""
-    done = folder / EVAL
-    finished = done.exists() and (folder / "bins.npz").exists()
-    resume = (folder / CHECKPOINT).exists()
-    if (finished or resume) and read_run_config(folder) != config:
-        raise ValueError(f"{folder} holds a run with other settings; use another --out or delete the folder")
-    if finished:
-        log("   finished earlier: skipped")
-        return json.loads(done.read_text())
-    if resume:
-        log("   resuming from its checkpoint")
-    return train_run(config, folder, resume=resume, log=lambda s: log("   " + s))
+    """Train and evaluate one cell into ``folder`` unless it is finished; returns its eval summary.
+
+    Finished means the checkpoint holds the last update and eval.json evaluated that update (an
+    ``evaluate`` of a run killed mid-training does not make it finished)."""
+    with FolderLock(folder):
+        resume = (folder / CHECKPOINT).exists()
+        if resume and read_run_config(folder) != config:
+            raise RunFolderError(f"{folder} holds a run with other settings; use another --out or delete the folder")
+        if resume and checkpoint_update(folder / CHECKPOINT) == config.num_updates and (folder / BINS).exists():
+            done = read_json(folder / EVAL) if (folder / EVAL).exists() else {}
+            if done.get("evaluated_update") == config.num_updates:
+                log("   finished earlier: skipped")
+                return done
+        if resume:
+            log("   resuming from its checkpoint")
+        return train_run(config, folder, resume=resume, log=lambda s: log("   " + s))
 
 
 def _train_wall_s(folder: pathlib.Path) -> float | None:
@@ -235,9 +251,25 @@ def reproduce(
     seed: int = 0,
     log=print,
 ) -> dict:
-    out.mkdir(parents=True, exist_ok=True)
+    """Train, evaluate and report ``cells`` into ``out`` (locked for the call: one writer at a time)."""
+    with FolderLock(out):
+        return _reproduce_locked(out, cells, seeds, episodes, total_timesteps, seed, log)
+
+
+def _reproduce_locked(
+    out: pathlib.Path,
+    cells: list[tuple[str, str]],
+    seeds: int,
+    episodes: int,
+    total_timesteps: int | None,
+    seed: int,
+    log,
+) -> dict:
     t0 = time.perf_counter()
-    configs = {c: cell_config(*c, seeds, total_timesteps or BUDGET[c[0]], episodes, seed) for c in cells}
+    configs = {
+        c: cell_config(*c, seeds, BUDGET[c[0]] if total_timesteps is None else total_timesteps, episodes, seed)
+        for c in cells
+    }
     total_steps = sum(cfg.num_updates * cfg.timesteps_per_batch * seeds for cfg in configs.values())
     done_steps = 0
     summaries: dict = {}

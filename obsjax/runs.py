@@ -21,6 +21,7 @@ evaluates one. Seed i trains with ``seed_keys(config)[i]`` and is evaluated with
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import os
@@ -47,6 +48,101 @@ CONFIG, METRICS, CHECKPOINT, EVAL, BINS = "config.json", "metrics.csv", "checkpo
 
 class TrainingDiverged(RuntimeError):
     """Training produced non-finite parameters; the last good checkpoint was kept."""
+
+
+class RunFolderError(ValueError):
+    """A run folder is not what it must be: a file corrupt or incomplete, settings that do not match
+    its checkpoint, or another process writing it. The message names the file and the problem."""
+
+
+# config fields a resumed run may change (the budget may grow; evaluation and chunking are not
+# part of what was trained); every other field is what the checkpoint was trained with
+RESUMABLE = ("total_timesteps", "eval_episodes", "chunk_updates")
+CHECKPOINT_FORMAT = 1
+
+
+# ---------------------------------------------------------------------------------------------- one writer
+class FolderLock:
+    """An exclusive OS lock (``flock``) on ``folder/.lock``: one obsjax process writes a folder at a time.
+
+    The second process fails at once with a message naming the holder's pid; the OS releases the
+    lock when the holder exits, however it exits (a crash or ``kill -9`` included). On taking the
+    lock, temporary files left by a write that was killed (``.*.tmp``) are removed.
+    """
+
+    _held: dict[str, int] = {}  # folders this process holds, with how many times (the lock nests)
+
+    def __init__(self, folder: str | os.PathLike):
+        self.folder = pathlib.Path(folder)
+        self._file: Any = None
+        self._key = ""
+
+    def __enter__(self) -> FolderLock:
+        import fcntl
+
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self._key = str(self.folder.resolve())
+        if self._key in FolderLock._held:
+            FolderLock._held[self._key] += 1
+            return self
+        f = open(self.folder / ".lock", "a+")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "?"
+            f.close()
+            raise RunFolderError(
+                f"{self.folder} is in use by another obsjax process (pid {holder}); wait for it to finish, "
+                "or use another folder"
+            ) from None
+        f.seek(0)
+        f.truncate()
+        f.write(str(os.getpid()))
+        f.flush()
+        self._file = f
+        FolderLock._held[self._key] = 1
+        for stale in self.folder.glob(".*.tmp"):
+            stale.unlink(missing_ok=True)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        FolderLock._held[self._key] -= 1
+        if FolderLock._held[self._key] == 0:
+            del FolderLock._held[self._key]
+            self._file.close()  # closing releases the lock
+            self._file = None
+
+
+def check_folder_path(folder: str | os.PathLike) -> pathlib.Path:
+    """``folder`` as a path obsjax can create and write, or ``RunFolderError`` saying why not
+    (it is a file, a file stands where a parent folder should, or the nearest folder is read-only)."""
+    folder = pathlib.Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise RunFolderError(f"{folder} is a file, not a folder")
+    parent = folder
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise RunFolderError(f"{folder} cannot be created: {parent} is a file")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise RunFolderError(f"{folder} cannot be written: {parent} is not writable")
+    return folder
+
+
+def unique_folder(base: str | os.PathLike) -> pathlib.Path:
+    """Create and return ``base``, or ``base-2``, ``base-3``, ... if taken: never a folder another
+    process created, since ``mkdir`` either creates a folder or fails."""
+    base = pathlib.Path(base)
+    base.parent.mkdir(parents=True, exist_ok=True)
+    for i in range(1, 10_000):
+        candidate = base if i == 1 else base.with_name(f"{base.name}-{i}")
+        try:
+            candidate.mkdir()
+            return candidate
+        except FileExistsError:
+            continue
+    raise RunFolderError(f"no free folder name beside {base}")
 
 
 # ---------------------------------------------------------------------------------------------- files
@@ -80,15 +176,105 @@ def save_figure(fig, path: str | os.PathLike, **kwargs) -> pathlib.Path:
     return atomic_write(path, buffer.getvalue())
 
 
-def save_checkpoint(path: str | os.PathLike, state: Any) -> None:
-    """A whole training state as msgpack (``flax.serialization``), written atomically."""
-    atomic_write(path, serialization.to_bytes(state))
+def save_checkpoint(path: str | os.PathLike, state: Any, meta: dict | None = None) -> None:
+    """A whole training state as msgpack (``flax.serialization``), written atomically, with ``meta``:
+    what it was trained with (``checkpoint_meta``), so that a resume or an evaluation can check it."""
+    payload = {"format": CHECKPOINT_FORMAT, "meta": json.dumps(meta or {}), "state": serialization.to_state_dict(state)}
+    atomic_write(path, serialization.msgpack_serialize(payload))
+
+
+def _read_checkpoint(path: pathlib.Path) -> tuple[dict | None, Any]:
+    """``(meta or None for a checkpoint older than the format, state dict)``; ``RunFolderError`` if unreadable."""
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise RunFolderError(f"{path}: missing") from None
+    if not raw:
+        raise RunFolderError(f"{path}: corrupt or incomplete (empty)")
+    try:
+        payload = serialization.msgpack_restore(raw)
+    except Exception as error:  # msgpack raises several kinds on truncated or garbage bytes
+        raise RunFolderError(f"{path}: corrupt or incomplete (not a checkpoint: {type(error).__name__})") from None
+    if not isinstance(payload, dict):
+        raise RunFolderError(f"{path}: corrupt or incomplete (not a checkpoint)")
+    if payload.get("format") == CHECKPOINT_FORMAT and "state" in payload:
+        try:
+            return json.loads(payload["meta"]), payload["state"]
+        except (TypeError, ValueError):
+            raise RunFolderError(f"{path}: corrupt or incomplete (unreadable metadata)") from None
+    return None, payload
+
+
+def read_checkpoint_meta(path: str | os.PathLike) -> dict | None:
+    """What a checkpoint records of its training (``checkpoint_meta``), without restoring it."""
+    return _read_checkpoint(pathlib.Path(path))[0]
 
 
 def load_checkpoint(path: str | os.PathLike, template: Any) -> Any:
-    """Restore a checkpoint into ``template``, a state of the same structure (freshly initialised)."""
-    with open(path, "rb") as f:
-        return serialization.from_bytes(template, f.read())
+    """Restore a checkpoint into ``template``, a state of the same structure (freshly initialised).
+
+    A checkpoint whose arrays do not have the template's structure and shapes is refused, naming
+    the first that differs."""
+    path = pathlib.Path(path)
+    _, state_dict = _read_checkpoint(path)
+    expected = serialization.to_state_dict(template)
+    flat_expected = dict(_flatten(expected))
+    flat_saved = dict(_flatten(state_dict))
+    for key, leaf in flat_expected.items():
+        if key not in flat_saved:
+            raise RunFolderError(f"{path}: corrupt or incomplete (no {key})")
+        saved_shape, want = np.shape(flat_saved[key]), np.shape(leaf)
+        if saved_shape != want:
+            raise RunFolderError(f"{path}: trained with other shapes: {key} is {saved_shape}, this config makes {want}")
+    extra = sorted(set(flat_saved) - set(flat_expected))
+    if extra:
+        raise RunFolderError(f"{path}: trained with another structure (it has {extra[0]}, this config does not)")
+    try:
+        return serialization.from_state_dict(template, state_dict)
+    except Exception as error:
+        raise RunFolderError(f"{path}: corrupt or incomplete ({type(error).__name__}: {error})") from None
+
+
+def _flatten(tree: Any, prefix: str = "") -> list[tuple[str, Any]]:
+    if isinstance(tree, dict):
+        return [item for k, v in tree.items() for item in _flatten(v, f"{prefix}/{k}" if prefix else str(k))]
+    return [(prefix, tree)]
+
+
+def trained_settings(config: TrainConfig) -> dict[str, Any]:
+    """The config's flat form without the fields a resume may change (``RESUMABLE``)."""
+    return {k: v for k, v in json.loads(json.dumps(config.to_dict())).items() if k not in RESUMABLE}
+
+
+def checkpoint_meta(config: TrainConfig, update: int) -> dict:
+    """What a run's checkpoint records: the settings it was trained with, their hash, the update it holds."""
+    settings = trained_settings(config)
+    digest = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
+    return {
+        "env": config.env,
+        "scenario": config.scenario,
+        "algo": config.algo,
+        "seeds": config.seeds,
+        "config_hash": digest,
+        "settings": settings,
+        "update": update,
+        "num_updates": config.num_updates,
+    }
+
+
+def check_trained_with(path: pathlib.Path, meta: dict | None, config: TrainConfig) -> None:
+    """Refuse ``config`` if the checkpoint at ``path`` was trained with other settings, naming each."""
+    if meta is None:
+        return  # a checkpoint written before checkpoints recorded their settings
+    settings = trained_settings(config)
+    saved = meta.get("settings", {})
+    differ = [
+        f"{k} {settings.get(k)!r} (checkpoint: {saved.get(k)!r})"
+        for k in sorted(set(settings) | set(saved))
+        if settings.get(k) != saved.get(k)
+    ]
+    if differ:
+        raise RunFolderError(f"{path} was trained with other settings than config.json says: {'; '.join(differ)}")
 
 
 # ---------------------------------------------------------------------------------------------- keys
@@ -124,21 +310,48 @@ def is_run(run_dir: str | os.PathLike) -> bool:
     return (run_dir / CHECKPOINT).exists() and (run_dir / CONFIG).exists()
 
 
+def read_json(path: str | os.PathLike) -> Any:
+    """A JSON file, or ``RunFolderError`` naming it if it is missing, empty, truncated or not JSON."""
+    path = pathlib.Path(path)
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise RunFolderError(f"{path}: missing") from None
+    except (ValueError, UnicodeDecodeError) as error:
+        raise RunFolderError(f"{path}: corrupt or incomplete (not JSON: {error})") from None
+
+
 def read_run_config(run_dir: str | os.PathLike) -> TrainConfig:
     """The validated config of a run folder (its config.json, without the resolved extras)."""
-    saved = json.loads((pathlib.Path(run_dir) / CONFIG).read_text())
+    path = pathlib.Path(run_dir) / CONFIG
+    saved = read_json(path)
+    if not isinstance(saved, dict):
+        raise RunFolderError(f"{path}: corrupt or incomplete (not a JSON object)")
     saved.pop("resolved", None)
-    return TrainConfig.from_dict(saved).validate()
+    try:
+        return TrainConfig.from_dict(saved).validate()
+    except ValueError as error:
+        raise RunFolderError(f"{path}: {error}") from None
 
 
-def load_run(run_dir: str | os.PathLike):
-    """``(config, trainer, state)`` of a run folder, the state restored from its checkpoint."""
+def load_run(run_dir: str | os.PathLike, config: TrainConfig | None = None):
+    """``(config, trainer, state)`` of a run folder, the state restored from its checkpoint.
+
+    ``config`` (default: the folder's config.json) must be what the checkpoint was trained with,
+    but for the fields a resume may change (``RESUMABLE``)."""
     run_dir = pathlib.Path(run_dir)
     if not is_run(run_dir):
         raise FileNotFoundError(f"{run_dir}: no {CONFIG} and {CHECKPOINT} there (not a run folder)")
-    config = read_run_config(run_dir)
+    config = read_run_config(run_dir) if config is None else config
+    check_trained_with(run_dir / CHECKPOINT, read_checkpoint_meta(run_dir / CHECKPOINT), config)
     trainer = build_trainer(config)
     return config, trainer, load_checkpoint(run_dir / CHECKPOINT, initial_states(trainer))
+
+
+def checkpoint_update(path: str | os.PathLike) -> int | None:
+    """The update a checkpoint holds, from its metadata (None for a checkpoint without it)."""
+    meta = read_checkpoint_meta(path)
+    return None if meta is None else int(meta["update"])
 
 
 # ---------------------------------------------------------------------------------------------- metrics
@@ -174,14 +387,16 @@ def metrics_rows(
 
 
 class MetricsWriter:
-    """Appends rows to metrics.csv; on resume drops rows past the checkpoint's update."""
+    """Appends rows to metrics.csv; on resume keeps the rows up to the checkpoint's update.
+
+    A torn last line (a write killed mid-row) is dropped; a file that is not metrics at all is
+    refused, naming it. ``missing`` tells that a resumed run had no metrics.csv to continue."""
 
     def __init__(self, path: pathlib.Path, keep_until_update: int | None = None):
         self.path = path
+        self.missing = keep_until_update is not None and not path.exists()
         if keep_until_update is not None and path.exists():
-            with open(path, newline="") as f:
-                rows = [r for r in csv.DictReader(f) if int(r["update"]) <= keep_until_update]
-            self._rewrite(rows)
+            self._rewrite([r for r in read_metrics(path) if int(r["update"]) <= keep_until_update])
 
     def _rewrite(self, rows):
         text = io.StringIO()
@@ -198,6 +413,35 @@ class MetricsWriter:
             if new:
                 w.writeheader()
             w.writerows(rows)
+
+
+def read_metrics(path: str | os.PathLike) -> list[dict]:
+    """The rows of a metrics.csv; a torn last line is dropped, anything else unreadable is an error."""
+    path = pathlib.Path(path)
+    try:
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            rows = list(reader)
+            header = reader.fieldnames or []
+    except (OSError, UnicodeDecodeError, csv.Error) as error:
+        raise RunFolderError(f"{path}: corrupt or incomplete ({error})") from None
+    if rows and not {"seed", "update"} <= set(header):
+        raise RunFolderError(f"{path}: corrupt or incomplete (no seed/update columns)")
+
+    def whole(row: dict) -> bool:
+        if None in row or any(v is None or v == "" for v in row.values()):
+            return False
+        try:
+            int(row["update"])
+            return True
+        except ValueError:
+            return False
+
+    if rows and not whole(rows[-1]):
+        rows = rows[:-1]  # a torn last line: the write of that row was killed
+    if not all(whole(r) for r in rows):
+        raise RunFolderError(f"{path}: corrupt or incomplete (unreadable rows before the last)")
+    return rows
 
 
 # ---------------------------------------------------------------------------------------------- training
@@ -243,9 +487,14 @@ def run_in_chunks(
         finite = np.asarray(metrics.params_finite)
         if not finite.all():
             bad = np.flatnonzero(~finite.all(axis=1)).tolist()
+            kept = (
+                f"The last good checkpoint ({ckpt_path}, update {done}) is intact."
+                if ckpt_path is not None and pathlib.Path(ckpt_path).exists()
+                else "No checkpoint was written: nothing to resume."
+            )
             raise TrainingDiverged(
                 f"parameters became non-finite ({members} {bad}) in updates {done + 1}-{done + n}; training stopped. "
-                f"The last good checkpoint ({ckpt_path}, update {done}) is intact."
+                + kept
             )
         state, done = new_state, done + n
         yield Chunk(state, metrics, done, n, t0, seconds)
@@ -277,25 +526,41 @@ def train_run(
     log: Callable[[str], None] = print,
 ) -> dict:
     """Train ``config`` into the run folder ``out`` (or continue it from its checkpoint), then
-    evaluate it. Returns the evaluation summary."""
+    evaluate it. Returns the evaluation summary.
+
+    The folder is locked for the whole call (``FolderLock``: a second writer fails at once). On
+    resume, ``config`` must be what the checkpoint was trained with but for ``RESUMABLE`` fields (a
+    larger ``total_timesteps`` continues training); a mismatch is refused by name.
+    """
+    with FolderLock(out):
+        return _train_locked(config, out, resume, eval_mode, log)
+
+
+def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mode: str, log) -> dict:
     trainer = build_trainer(config)
     env, hyper = trainer.env, trainer.hyper
     sensor_names = list(env.sensors.names)
-    out.mkdir(parents=True, exist_ok=True)
     ckpt_path = out / CHECKPOINT
 
     state = initial_states(trainer)
     if resume:
+        check_trained_with(ckpt_path, read_checkpoint_meta(ckpt_path), config)
         state = load_checkpoint(ckpt_path, state)
+    done = int(np.asarray(state.update)[0])
+    if done > config.num_updates:
+        raise RunFolderError(
+            f"{ckpt_path} holds update {done}, past this config's {config.num_updates} updates "
+            f"(total_timesteps {config.total_timesteps}); a resume can only extend a run"
+        )
     sharding = _sharding(config.seeds)
     if sharding is not None:
         state = jax.device_put(state, sharding)
+    write_config(out, config, trainer)  # on resume too: the budget or evaluation may have changed
     if resume:
-        log(f"resumed {out} at update {int(np.asarray(state.update)[0])}/{config.num_updates}")
-    else:
-        write_config(out, config, trainer)
-    done = int(np.asarray(state.update)[0])
+        log(f"resumed {out} at update {done}/{config.num_updates}")
     writer = MetricsWriter(out / METRICS, keep_until_update=done if resume else None)
+    if writer.missing:
+        log(f"warning: {writer.path} was missing; a new one starts with update {done + 1}")
     if not resume and writer.path.exists():
         writer.path.unlink()
 
@@ -309,7 +574,7 @@ def train_run(
     for c in run_in_chunks(run, state, hyper, config.num_updates, config.chunk_updates, ckpt_path, "seeds", on_compile):
         state, metrics, done, n, dt = c.state, c.metrics, c.done, c.n, c.seconds
         writer.append(metrics_rows(metrics, sensor_names, batch * n / dt, c.started - t_start, dt))
-        save_checkpoint(ckpt_path, state)
+        save_checkpoint(ckpt_path, state, checkpoint_meta(config, done))
         m = jax.tree.map(np.asarray, metrics)
         ret = np.nanmean(m.task_return[:, -1]) if np.isfinite(m.task_return[:, -1]).any() else float("nan")
         log(
@@ -339,7 +604,10 @@ def evaluate_run(
     num_bins: int = 20,
     log: Callable[[str], None] = print,
 ) -> dict:
-    """Evaluate every seed of a trained state; write ``eval.json`` and ``bins.npz`` into ``out``."""
+    """Evaluate every seed of a trained state; write ``eval.json`` and ``bins.npz`` into ``out``.
+
+    ``eval.json`` records the update it evaluated and whether training had finished. The caller
+    holds the folder's lock (``train_run`` does; ``python -m obsjax.evaluate`` takes it)."""
     config = trainer.config
     episodes = episodes or config.eval_episodes
     spec = default_spec(trainer, num_bins)
@@ -355,10 +623,13 @@ def evaluate_run(
         bins["observed"].append(binning.means(result.observed_bins))
         bins["true"].append(binning.means(result.true_bins))
     means = np.array([r["task_return_mean"] for r in per_seed])
+    update = int(np.asarray(state.update).reshape(-1)[0])
     summary = {
         "env": config.env,
         "scenario": config.scenario,
         "algo": config.algo,
+        "evaluated_update": update,
+        "training_finished": update >= config.num_updates,
         "episodes": episodes,
         "policy_mode": mode,
         "task_return_mean": float(means.mean()),

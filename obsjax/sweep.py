@@ -8,7 +8,7 @@ describes the outputs).
 from __future__ import annotations
 
 import argparse
-import pathlib
+import math
 import sys
 
 from obsjax.agents.acting import POLICY_MODES
@@ -18,6 +18,7 @@ from obsjax.envs import ENV_IDS
 from obsjax.frontier import KAPPA_MULTIPLES, QUICK_KAPPA_MULTIPLES, default_kappas, sweep
 from obsjax.observation.scenarios import SWEEPABLE, get_scenario
 from obsjax.paper import BUDGET
+from obsjax.runs import RunFolderError, check_folder_path
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -73,9 +74,12 @@ def main(argv=None) -> int:
     )
     seeds = 2 if args.quick and args.seeds == 3 else args.seeds
     episodes = 100 if args.quick and args.episodes == 1000 else args.episodes
-    budget = args.total_timesteps or (50_000 if args.quick else BUDGET[args.env])
-    if any(k < 0 for k in kappas):
-        parser.error(f"--kappas must be >= 0, got {kappas}")
+    if args.total_timesteps is not None:
+        budget = args.total_timesteps
+    else:
+        budget = 50_000 if args.quick else BUDGET[args.env]
+    if not all(math.isfinite(k) and k >= 0 for k in kappas):
+        parser.error(f"--kappas must be finite and >= 0, got {kappas}")
     if episodes < 1:
         parser.error("--episodes must be >= 1")
     valid = get_scenario(args.scenario).baselines
@@ -95,7 +99,10 @@ def main(argv=None) -> int:
         ).validate()
     except ValueError as error:
         parser.error(str(error))
-    out = pathlib.Path(args.out or f"runs/sweep_{args.env}_{args.scenario}")
+    try:
+        out = check_folder_path(args.out or f"runs/sweep_{args.env}_{args.scenario}")
+    except RunFolderError as error:
+        parser.error(str(error))
     print(
         f"sweep {args.env} / {args.scenario}: kappas {[f'{k:.3g}' for k in kappas]} x {seeds} seeds, "
         f"{config.num_updates} updates of {config.timesteps_per_batch} env-steps each -> {out}",
@@ -106,6 +113,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("\ninterrupted; finished chunks are saved. Rerun the same command to continue.", file=sys.stderr)
         return 130
+    except RunFolderError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     except (ValueError, RuntimeError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 1

@@ -21,11 +21,23 @@ import typing
 from typing import Any
 
 from obsjax.agents.acting import POLICY_MODES
+from obsjax.agents.algorithm import parse_text
 from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
 from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
+from obsjax.experiment import build_env
 from obsjax.observation import SCENARIOS
-from obsjax.runs import TrainingDiverged, is_run, read_run_config, train_run
+from obsjax.runs import (
+    CHECKPOINT,
+    RESUMABLE,
+    RunFolderError,
+    TrainingDiverged,
+    check_folder_path,
+    is_run,
+    read_run_config,
+    train_run,
+    unique_folder,
+)
 
 
 def _choices() -> dict[str, tuple[str, ...]]:
@@ -36,8 +48,17 @@ def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
 
-def _bool(text: str) -> bool:
-    return text.lower() in ("1", "true", "yes")
+def _parser_for(name: str, hint: Any):
+    """argparse's ``type=``: the one typed parser of config fields (``agents.algorithm.parse_text``)."""
+
+    def parse(text: str) -> Any:
+        try:
+            return parse_text(name, text, hint)
+        except ValueError as error:
+            raise argparse.ArgumentTypeError(str(error)) from None
+
+    parse.__name__ = name
+    return parse
 
 
 def _add_flags(group, cls) -> list[str]:
@@ -54,12 +75,11 @@ def _add_flags(group, cls) -> list[str]:
             kw["choices"] = choices[f.name]
         args = typing.get_args(hint)
         base = next((a for a in args if a is not type(None)), hint) if args and type(None) in args else hint
+        kw["type"] = _parser_for(f.name, hint)
         if base is bool:
-            kw["type"], kw["metavar"] = _bool, "{true,false}"
+            kw["metavar"] = "{true,false}"
         elif typing.get_origin(base) is tuple:
-            kw["type"], kw["nargs"] = typing.get_args(base)[0], "+"
-        else:
-            kw["type"] = base
+            kw["nargs"] = "+"
         group.add_argument(_flag(f.name), dest=f.name, **kw)
         names.append(f.name)
     return names
@@ -89,9 +109,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _given(args: argparse.Namespace) -> dict[str, Any]:
+    """The config fields and algorithm settings the command line sets."""
+    names = list(args._fields) + [n for name in ALGORITHMS for n in getattr(args, f"_{name}")]
+    return {n: getattr(args, n) for n in names if getattr(args, n) is not None}
+
+
 def resolve_config(args: argparse.Namespace) -> TrainConfig:
     """The config a parsed command line asks for: the file, then the preset, then the flags."""
-    config = TrainConfig.from_json(args.config) if args.config else TrainConfig()
+    try:
+        config = TrainConfig.from_json(args.config) if args.config else TrainConfig()
+    except OSError as error:
+        raise ValueError(f"--config {args.config}: {error.strerror or error}") from None
+    except ValueError as error:
+        raise ValueError(f"--config {args.config}: {error}") from None
     changes = {name: getattr(args, name) for name in args._fields if getattr(args, name) is not None}
     if "algo" in changes:
         config = config.replace(algo=changes.pop("algo"))
@@ -106,7 +137,29 @@ def resolve_config(args: argparse.Namespace) -> TrainConfig:
     for key in ("Q", "hidden"):
         if key in changes:
             changes[key] = tuple(changes[key])
-    return config.replace(**changes).validate()
+    config = config.replace(**changes).validate()
+    build_env(config)  # what only the env can check (Q's length, a schedule the env cannot run)
+    return config
+
+
+def resume_config(args: argparse.Namespace) -> tuple[pathlib.Path, TrainConfig]:
+    """The run folder and config of ``--resume RUN_DIR``: its config.json, with only the fields a
+    resume may change (``runs.RESUMABLE``) taken from the command line; any other flag is refused."""
+    out = pathlib.Path(args.resume)
+    if not is_run(out):
+        raise ValueError(f"--resume {out}: no config.json and checkpoint.msgpack there")
+    given = _given(args)
+    refused = sorted(k for k in given if k not in RESUMABLE) + [
+        f for f in ("config", "preset", "out") if getattr(args, f)
+    ]
+    if refused:
+        allowed = ", ".join(_flag(k) for k in RESUMABLE)
+        raise ValueError(
+            f"--resume continues the run as it was trained; {', '.join(_flag(k) for k in refused)} "
+            f"cannot change (a resume may change {allowed} and --eval-mode)"
+        )
+    config = read_run_config(out)
+    return out, config.replace(**given).validate() if given else config
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -114,17 +167,17 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.resume:
-            out = pathlib.Path(args.resume)
-            if not is_run(out):
-                parser.error(f"--resume {out}: no config.json and checkpoint.msgpack there")
-            config = read_run_config(out)
+            out, config = resume_config(args)
             resume = True
         else:
             config = resolve_config(args)
             stamp = time.strftime("%Y%m%d-%H%M%S")
-            out = pathlib.Path(args.out or f"runs/{stamp}_{config.env}_{config.scenario}_{config.algo}")
-            if is_run(out):
-                parser.error(f"--out {out} already holds a run; use --resume {out} or another --out")
+            if args.out:
+                out = check_folder_path(args.out)
+                if is_run(out):
+                    parser.error(f"--out {out} already holds a run; use --resume {out} or another --out")
+            else:
+                out = unique_folder(check_folder_path(f"runs/{stamp}_{config.env}_{config.scenario}_{config.algo}"))
             resume = False
     except ValueError as error:
         parser.error(str(error))
@@ -139,11 +192,20 @@ def main(argv: list[str] | None = None) -> int:
     except TrainingDiverged as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
+    except RunFolderError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
-        print(
-            f"\ninterrupted; the last finished chunk is saved. Continue with: python -m obsjax.train --resume {out}",
-            file=sys.stderr,
-        )
+        if (out / CHECKPOINT).exists():
+            print(
+                f"\ninterrupted; the last finished chunk is saved. Continue: python -m obsjax.train --resume {out}",
+                file=sys.stderr,
+            )
+        else:
+            print(
+                "\ninterrupted before the first checkpoint: there is nothing to resume; run the command again",
+                file=sys.stderr,
+            )
         return 130
     return 0
 

@@ -54,7 +54,7 @@ def test_reproduce_quick_writes_table_figures_json_and_resumes(tmp_path, capsys)
     assert "finished earlier: skipped" in capsys.readouterr().out
     assert json.loads((out / "results.json").read_text())["cells"] == result["cells"]
     # other settings into the same folder are refused, not mixed in
-    assert reproduce.main(args[:-2] + ["--episodes", "7"]) == 1
+    assert reproduce.main(args[:-2] + ["--episodes", "7"]) == 2
 
 
 def test_reproduce_rejects_unknown_cells_before_writing(tmp_path):
@@ -152,8 +152,8 @@ def test_sweep_family_resumes_exactly_after_an_interruption(tmp_path, monkeypatc
 
     real_save, calls = frontier.save_checkpoint, []
 
-    def save_then_stop(path, state):
-        real_save(path, state)
+    def save_then_stop(path, state, meta=None):
+        real_save(path, state, meta)
         calls.append(path)
         raise KeyboardInterrupt  # as if Ctrl-C came right after the first chunk's checkpoint
 

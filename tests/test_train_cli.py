@@ -152,16 +152,31 @@ def test_config_file_and_refusal_to_overwrite(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_non_finite_parameters_stop_training_and_keep_the_last_checkpoint(tmp_path, capsys):
+def test_non_finite_parameters_stop_training_and_keep_the_last_checkpoint(tmp_path, capsys, monkeypatch):
     out = tmp_path / "run"
     assert cli.main([*TINY_PPO, "--scenario", "none", "--total-timesteps", "128", "--out", str(out)]) == 0
     good = (out / "checkpoint.msgpack").read_bytes()
-    config = json.loads((out / "config.json").read_text())
-    config.update(total_timesteps=512, lr=1e38, max_grad_norm=1e38)  # an update that must overflow
-    (out / "config.json").write_text(json.dumps(config))
-    assert cli.main(["--resume", str(out)]) == 1
-    assert "non-finite" in capsys.readouterr().err
+    real = runs.build_trainer
+
+    def overflowing(config):  # the same run, with a learning rate that must overflow from here on
+        trainer = real(config)
+        hyper = trainer.hyper
+        return trainer._replace(hyper=hyper.replace(algo=hyper.algo.replace(lr=jnp.asarray(1e38, jnp.float32))))
+
+    monkeypatch.setattr(runs, "build_trainer", overflowing)
+    assert cli.main(["--resume", str(out), "--total-timesteps", "512"]) == 1
+    err = capsys.readouterr().err
+    assert "non-finite" in err and "is intact" in err
     assert (out / "checkpoint.msgpack").read_bytes() == good
+
+
+def test_divergence_before_any_checkpoint_says_there_is_none(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = [*TINY_PPO, "--scenario", "none", "--total-timesteps", "256", "--lr", "1e38", "--max-grad-norm", "1e38"]
+    assert cli.main([*args, "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "non-finite" in err and "No checkpoint was written" in err and "intact" not in err
+    assert not (out / "checkpoint.msgpack").exists()
 
 
 @pytest.mark.slow

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
+import typing
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -61,10 +63,77 @@ def check_range(name: str, value: Any, f: dataclasses.Field) -> None:
         raise ValueError(f"{name} must be <= {high:g}, got {value}")
 
 
+_TYPE_NAMES = {
+    bool: ("true or false", "booleans"),
+    int: ("an integer", "integers"),
+    float: ("a number", "numbers"),
+    str: ("a string", "strings"),
+    type(None): ("null", "nulls"),
+}
+
+
+def _type_name(hint: Any) -> str:
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in typing.get_args(hint))
+    if typing.get_origin(hint) is tuple:
+        return "a list of " + _TYPE_NAMES.get(typing.get_args(hint)[0], ("", "values"))[1]
+    return _TYPE_NAMES.get(hint, (str(hint), ""))[0]
+
+
+def _has_type(value: Any, hint: Any) -> bool:
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        return any(_has_type(value, a) for a in typing.get_args(hint))
+    if origin is tuple:
+        item = typing.get_args(hint)[0]
+        return isinstance(value, tuple) and all(_has_type(v, item) for v in value)
+    if hint is type(None):
+        return value is None
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if hint is str:
+        return isinstance(value, str)
+    return True  # an unannotated or structured field (algo_config) is checked by its owner
+
+
+def check_type(name: str, value: Any, hint: Any) -> None:
+    """Raise ``ValueError`` naming the field, the value and the expected type unless ``value`` has
+    ``hint``'s type (ints count as floats; a bool is not a number, nor a string a bool)."""
+    if not _has_type(value, hint):
+        raise ValueError(f"{name} must be {_type_name(hint)}, got {value!r} ({type(value).__name__})")
+
+
+def parse_text(name: str, text: str, hint: Any) -> Any:
+    """A command-line word as ``hint``'s type (the element type for a tuple): bools accept
+    true/false/1/0/yes/no, anything else is refused with the field's name."""
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        hint = next(a for a in typing.get_args(hint) if a is not type(None))
+        origin = typing.get_origin(hint)
+    if origin is tuple:
+        hint = typing.get_args(hint)[0]
+    if hint is bool:
+        words = {"true": True, "1": True, "yes": True, "false": False, "0": False, "no": False}
+        if text.lower() not in words:
+            raise ValueError(f"{name} must be one of true, false, 1, 0, yes, no; got {text!r}")
+        return words[text.lower()]
+    try:
+        return hint(text)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {_type_name(hint)}, got {text!r}") from None
+
+
 def check_settings(config: Any) -> None:
-    """Check every declared range of a config dataclass (see ``setting``)."""
+    """Check every field of a config dataclass: its annotated type, then its declared range (``setting``)."""
+    hints = typing.get_type_hints(type(config))
     for f in dataclasses.fields(config):
-        check_range(f.name, getattr(config, f.name), f)
+        value = getattr(config, f.name)
+        check_type(f.name, value, hints.get(f.name, Any))
+        check_range(f.name, value, f)
 
 
 def is_traced(f: dataclasses.Field) -> bool:
