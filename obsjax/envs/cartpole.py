@@ -69,7 +69,8 @@ class CartPole(environment.Environment[EnvState, EnvParams]):
         terminated = self.is_terminated(new_state, params)
         # gymnasium pays 1 on every step up to and including the one that terminates.
         reward = jnp.asarray(1.0, dtype=jnp.float32)
-        return self.get_obs(new_state), new_state, reward, terminated, {}
+        # any action but 0 and 1 pushes left, as in gymnax; it is flagged, never silently taken
+        return self.get_obs(new_state), new_state, reward, terminated, {"invalid_action": (action != 0) & (action != 1)}
 
     def reset_env(self, key, params: EnvParams):
         init = jax.random.uniform(key, minval=-0.05, maxval=0.05, shape=(4,))

@@ -70,7 +70,8 @@ class MountainCarContinuous(environment.Environment[EnvState, EnvParams]):
         new_state = EnvState(position=position, velocity=velocity, time=state.time + 1)
         terminated = self.is_terminated(new_state, params)
         reward = 100.0 * terminated - 0.1 * a**2
-        return self.get_obs(new_state), new_state, reward.astype(jnp.float32), terminated, {}
+        info = {"invalid_action": ~jnp.isfinite(a)}  # a non-finite force, flagged
+        return self.get_obs(new_state), new_state, reward.astype(jnp.float32), terminated, info
 
     def reset_env(self, key, params: EnvParams):
         position = jax.random.uniform(key, minval=-0.6, maxval=-0.4)

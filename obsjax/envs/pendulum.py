@@ -78,7 +78,8 @@ class Pendulum(environment.Environment[EnvState, EnvParams]):
             newthdot = jnp.clip(newthdot, -params.max_speed, params.max_speed)
         new_state = EnvState(theta=newth, theta_dot=newthdot, last_u=u, time=state.time + 1)
         terminated = jnp.asarray(False)
-        return self.get_obs(new_state), new_state, reward.astype(jnp.float32), terminated, {}
+        info = {"invalid_action": ~jnp.isfinite(action.reshape(()))}  # a non-finite torque, flagged
+        return self.get_obs(new_state), new_state, reward.astype(jnp.float32), terminated, info
 
     def reset_env(self, key, params: EnvParams):
         high = jnp.array([jnp.pi, 1.0])

@@ -101,6 +101,12 @@ class Scenario:
     uses_key: bool = True
     # whether ``acquire`` reads ``t``: the wrapped env's state must then count steps (``time``)
     needs_step_count: bool = False
+    # (raw decision, params) -> whether it is a decision this scenario defines (e.g. a bit in {0, 1});
+    # an invalid one is replaced by ``fallback(n, params)``, a full-accuracy sample at full cost
+    valid: Callable[[Any, Any], Any] = field(default=lambda decision, params: jnp.asarray(True))
+    # (n sensors, params) -> the decision that reads every sensor exactly at full cost; None: zeros
+    # of the decision's shape and dtype (beta 0 in A, "take" for the skip bits)
+    fallback: Callable[[int, Any], Any] | None = None
 
     def __post_init__(self):
         checks = {
@@ -124,6 +130,27 @@ class Scenario:
     def chooses_accuracy(self) -> bool:
         """Whether observation accuracy varies at all (by a decision or a schedule): what figures can show."""
         return self.decision_family is not None or self.is_schedule
+
+
+def _finite(decision, params):
+    """A noise level per sensor is valid if finite (out of bounds is clipped, never cheaper than the bound)."""
+    return jnp.all(jnp.isfinite(decision))
+
+
+def _bits(decision, params):
+    """Take/skip bits are valid if every one is exactly 0 or 1 (not 0.7, 2, -1 or NaN)."""
+    d = jnp.asarray(decision, jnp.float32)
+    return jnp.all((d == 0.0) | (d == 1.0))
+
+
+def _level_index(decision, params):
+    """A level index is valid if it is a whole number in [0, K)."""
+    d = jnp.asarray(decision, jnp.float32)
+    return jnp.isfinite(d) & (d == jnp.round(d)) & (d >= 0) & (d < params.level_beta.shape[0])
+
+
+def _most_expensive_level(n, params):
+    return jnp.argmax(params.level_weight).astype(jnp.int32)
 
 
 DECISION_FAMILIES = (None, "gaussian", "bernoulli", "categorical")
@@ -219,6 +246,7 @@ def continuous(
         per_sensor=True,
         frontier_axis="mean_beta",
         baselines=("fixed-beta",),
+        valid=_finite,
     )
 
 
@@ -244,6 +272,7 @@ def skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> Scenario:
         cost_weight="kappa_B",
         baselines=("random-skip", "periodic"),
         uses_key=beta_f > 0,
+        valid=_bits,
     )
 
 
@@ -293,6 +322,8 @@ def levels(
         decision_family="categorical",
         cost_weight="kappa_B",
         param_defaults={"level_beta": betas_np, "level_weight": weights_np},
+        valid=_level_index,
+        fallback=_most_expensive_level,
     )
 
 
@@ -323,6 +354,7 @@ def component_skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> 
         cost_weight="kappa_B",
         per_sensor=True,
         uses_key=beta_f > 0,
+        valid=_bits,
     )
 
 

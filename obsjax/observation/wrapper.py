@@ -9,7 +9,9 @@ plotting need:
 - ``obs_cost``: c_t (negative in Scenario A, where the paper's shaping is a bonus);
 - ``true_obs``: the noise-free observation of this step's outcome;
 - ``beta``: the accuracy applied per sensor, after clipping (1 for a skipped sensor);
-- ``sampled``: per sensor, whether a fresh reading was taken.
+- ``sampled``: per sensor, whether a fresh reading was taken;
+- ``invalid_decision``: the decision was not one the scenario defines, and a full-accuracy sample
+  at full cost was taken instead; ``nonfinite_action``: the control or decision held NaN or inf.
 
 Like gymnax's ``final_observation``, these describe the step's own outcome, before any
 auto-reset.
@@ -27,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 from gymnax.environments import environment, spaces
+from jax.experimental import checkify
 
 from obsjax.observation.scenarios import Scenario, get_scenario
 from obsjax.observation.sensors import Sensors, identity
@@ -101,6 +104,10 @@ class CostlyObservation(environment.Environment):
         lambda_: weight of an additive cost (eq. 8), >= 0.
         sensors: the sensor model; defaults to one sensor per observation component.
         env_params: the wrapped environment's params; defaults to its ``default_params``.
+        checked: raise, through ``jax.experimental.checkify``, on an invalid decision or a
+            non-finite action, naming the env step (run the step under ``checkify.checkify``).
+            Unchecked (the default), such an action is flagged in ``info`` (``invalid_decision``,
+            ``nonfinite_action``) and an invalid decision is applied as a full-accuracy sample.
 
     Raises ``ValueError`` at construction on an unknown scenario, a negative or non-finite kappa,
     lambda or Q, a Q whose length is not the number of sensors, or an inner env whose ``step`` or
@@ -117,9 +124,11 @@ class CostlyObservation(environment.Environment):
         lambda_: float = 0.0,
         sensors: Sensors | None = None,
         env_params: Any = None,
+        checked: bool = False,
     ):
         super().__init__()
         _check_inner(env)
+        self.checked = bool(checked)
         self._env = env
         self.scenario = get_scenario(scenario)
         self._env_params = env.default_params if env_params is None else env_params
@@ -197,10 +206,34 @@ class CostlyObservation(environment.Environment):
                 f"scenario {self.scenario.name!r} expects a decision of shape {expected} "
                 f"for sensors {list(self.sensors.names)}, got shape {decision.shape}"
             )
-        return control, decision.astype(self.scenario.decision_dtype)
+        return control, decision
+
+    def _checked_decision(self, control: Any, raw: jax.Array, params: ObsParams, t: Any):
+        """The decision to apply, and ``info``'s flags: an invalid decision (one the scenario does not
+        define: a level index out of range, a skip bit of 0.7, 2 or NaN, a NaN beta) becomes the
+        scenario's ``fallback``, a full-accuracy sample at full cost, so a buggy policy pays rather
+        than profits; a non-finite control or decision is flagged as well."""
+        scenario = self.scenario
+        valid = jnp.asarray(scenario.valid(raw, params))
+        if scenario.fallback is not None:
+            fallback = scenario.fallback(self.n, params)
+        else:
+            fallback = jnp.zeros(scenario.decision_shape(self.n), scenario.decision_dtype)
+        decision = jnp.where(valid, raw.astype(scenario.decision_dtype), fallback)
+        leaves = [jnp.asarray(x) for x in jax.tree.leaves(control)] + [raw]
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+        if self.checked:
+            checkify.check(
+                valid & finite,
+                "invalid decision or non-finite action at env step {t}: decision {d}",
+                t=jnp.asarray(t),
+                d=jnp.asarray(raw, jnp.float32),
+            )
+        return decision, {"invalid_decision": ~valid, "nonfinite_action": ~finite}
 
     def step_env(self, key, state: ObsState, action, params: ObsParams):
-        control, decision = self._decision(action)
+        control, raw = self._decision(action)
+        decision, flags = self._checked_decision(control, raw, params, getattr(state.env_state, "time", -1))
         key_env, key_obs = jax.random.split(key) if self.scenario.uses_key else (key, None)
         obs, env_state, reward, terminated, info = self._env.step_env(
             key_env, state.env_state, control, params.env_params
@@ -215,6 +248,7 @@ class CostlyObservation(environment.Environment):
             "true_obs": obs,
             "beta": got.beta.astype(jnp.float32),
             "sampled": got.sampled,
+            **flags,
         }
         shaped = reward - got.cost.astype(jnp.float32)
         return got.seen, ObsState(env_state=env_state, held_obs=got.seen), shaped, terminated, info
