@@ -49,6 +49,7 @@ from obsjax.paper import TABLE1
 from obsjax.runs import (
     CHECKPOINT,
     FolderLock,
+    RunFolderError,
     atomic_write,
     checkpoint_update,
     evaluation_key,
@@ -402,6 +403,15 @@ def _sweep_locked(config, kappas, out, baselines, episodes, mode, log) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     baselines = get_scenario(config.scenario).baselines if baselines is None else tuple(baselines)
     t0 = time.perf_counter()
+    prior = out / "learned" / "points.json"
+    if prior.exists():
+        evaluated = {(p.get("policy_mode"), p.get("episodes")) for p in read_json(prior)}
+        if evaluated != {(mode, episodes)}:
+            was = ", ".join(f"--mode {m} --episodes {e}" for m, e in sorted(evaluated, key=str))
+            raise RunFolderError(
+                f"{out} was evaluated with {was}; its baselines are matched to the learned points as evaluated, "
+                f"so rerun it with those, or use another --out"
+            )
     learned: list[dict[str, Any]] = [{"kappa": float(k), "schedule": None} for k in kappas]
     points = run_family(Family("learned", config, learned), out, episodes, mode, log)
     learned_points = list(points)

@@ -118,7 +118,7 @@ def _given(args: argparse.Namespace) -> dict[str, Any]:
 def resolve_config(args: argparse.Namespace) -> TrainConfig:
     """The config a parsed command line asks for: the file, then the preset, then the flags."""
     try:
-        config = TrainConfig.from_json(args.config) if args.config else TrainConfig()
+        config = TrainConfig.from_json(args.config).validate() if args.config else TrainConfig()
     except OSError as error:
         raise ValueError(f"--config {args.config}: {error.strerror or error}") from None
     except ValueError as error:

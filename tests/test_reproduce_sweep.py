@@ -106,6 +106,24 @@ def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
     capsys.readouterr()
     assert sweep.main(args) == 0
     assert capsys.readouterr().out.count("finished earlier: skipped") == 2
+    # another evaluation mode would relabel the points (and the baselines match them as evaluated): refused
+    before = (out / "sweep.json").read_text()
+    assert sweep.main([*args, "--mode", "deterministic"]) == 2
+    assert "was evaluated with --mode stochastic --episodes 6" in capsys.readouterr().err
+    assert (out / "sweep.json").read_text() == before
+
+
+def test_a_family_evaluated_otherwise_is_evaluated_again_not_relabelled(tmp_path):
+    from obsjax.agents import TrainConfig
+
+    config = TrainConfig.create(env="CartPole-v1", scenario="B", seeds=2, total_timesteps=1024, chunk_updates=1)
+    family = frontier.Family("learned", config.validate(), [{"kappa": 0.04, "schedule": None}])
+    first = frontier.run_family(family, tmp_path, 4, "stochastic", log=lambda s: None)
+    lines: list[str] = []
+    again = frontier.run_family(family, tmp_path, 5, "deterministic", log=lines.append)
+    assert any("evaluating again" in line for line in lines)
+    assert {p["policy_mode"] for p in again} == {"deterministic"} and {p["episodes"] for p in again} == {5}
+    assert {p["policy_mode"] for p in first} == {"stochastic"}
 
 
 def test_sweep_rejects_bad_input_before_writing(tmp_path):
