@@ -55,6 +55,13 @@ def test_reproduce_quick_writes_table_figures_json_and_resumes(tmp_path, capsys)
     assert json.loads((out / "results.json").read_text())["cells"] == result["cells"]
     # other settings into the same folder are refused, not mixed in
     assert reproduce.main(args[:-2] + ["--episodes", "7"]) == 2
+    # a corrupt cell is named in one line, never a traceback
+    capsys.readouterr()
+    ckpt = out / "cells" / "CartPole-v1_B" / "checkpoint.msgpack"
+    ckpt.write_bytes(ckpt.read_bytes()[:100])
+    assert reproduce.main(args) == 2
+    err = capsys.readouterr().err
+    assert "checkpoint.msgpack: corrupt or incomplete" in err and "Traceback" not in err
 
 
 def test_reproduce_rejects_unknown_cells_before_writing(tmp_path):
@@ -111,6 +118,11 @@ def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
     assert sweep.main([*args, "--mode", "deterministic"]) == 2
     assert "was evaluated with --mode stochastic --episodes 6" in capsys.readouterr().err
     assert (out / "sweep.json").read_text() == before
+    # a corrupt family checkpoint is named in one line
+    (out / "learned" / "checkpoint.msgpack").write_bytes(b"garbage")
+    assert sweep.main(args) == 2
+    err = capsys.readouterr().err
+    assert "checkpoint.msgpack: corrupt or incomplete" in err and "Traceback" not in err
 
 
 def test_a_family_evaluated_otherwise_is_evaluated_again_not_relabelled(tmp_path):
