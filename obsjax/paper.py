@@ -27,6 +27,9 @@ TABLE1: dict[tuple[str, str], float] = {
 }
 
 CELLS: tuple[tuple[str, str], ...] = tuple(TABLE1)
+# a seed succeeds when its evaluation's mean task return reaches this (*choice*: Mountain Car pays
+# about 90-95 for reaching the goal, about 0 for not pushing; the paper reports 94)
+SUCCESS: dict[str, float] = {"MountainCarContinuous-v0": 90.0, "MountainCarContinuousVertical-v0": 90.0}
 TABLE1_COLUMNS: tuple[str, ...] = ("none", "A", "B")  # the scenarios of Table 1's columns, in order
 
 BUDGET: dict[str, int] = {

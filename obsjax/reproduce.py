@@ -10,6 +10,7 @@ import argparse
 import pathlib
 import sys
 
+from obsjax.agents.policy import HEADS
 from obsjax.paper import BUDGET
 from obsjax.reproduction import FULL, QUICK, cell_config, parse_cells, reproduce
 from obsjax.runs import RunFolderError, check_folder_path
@@ -33,6 +34,14 @@ def main(argv=None) -> int:
     parser.add_argument("--total-timesteps", type=int, help=f"env-steps per seed (default: per env, {BUDGET})")
     parser.add_argument("--episodes", type=int, help=f"evaluation episodes per seed (default {FULL['episodes']})")
     parser.add_argument("--seed", type=int, default=0, help="base seed")
+    parser.add_argument(
+        "--policy-heads",
+        nargs="+",
+        choices=HEADS,
+        default=list(HEADS),
+        help="action parametrisations: the first fills Table 1 and the figures; each other is trained too where it "
+        "differs for a cell, and reported beside it (default: paper factored)",
+    )
     args = parser.parse_args(argv)
     base = QUICK if args.quick else FULL
     seeds = args.seeds if args.seeds is not None else base["seeds"]
@@ -42,11 +51,21 @@ def main(argv=None) -> int:
         check_folder_path(args.out)
         cells = parse_cells(args.cells)
         for c in cells:  # every bad setting fails here, before anything is compiled or written
-            cell_config(*c, seeds, BUDGET[c[0]] if steps is None else steps, episodes, args.seed)
+            for head in args.policy_heads:
+                cell_config(*c, seeds, BUDGET[c[0]] if steps is None else steps, episodes, args.seed, head)
     except ValueError as error:
         parser.error(str(error))
     try:
-        reproduce(pathlib.Path(args.out), cells, seeds, episodes, steps, args.seed, log=lambda s: print(s, flush=True))
+        reproduce(
+            pathlib.Path(args.out),
+            cells,
+            seeds,
+            episodes,
+            steps,
+            args.seed,
+            log=lambda s: print(s, flush=True),
+            heads=tuple(dict.fromkeys(args.policy_heads)),
+        )
     except KeyboardInterrupt:
         print(
             "\ninterrupted; finished cells and chunks are saved. Rerun the same command to continue.", file=sys.stderr

@@ -15,7 +15,8 @@ writes
 
 A rerun with the same ``--out`` skips finished cells and resumes an interrupted one from its
 checkpoint. ``--quick`` is a fast look (2 seeds, 30k env-steps, 100 episodes: a few minutes, far
-from converged); the default is the full budget (``obsjax.paper.BUDGET``, 5 seeds, 1000 episodes).
+from converged); the default is the full budget (``obsjax.paper.BUDGET``, 8 seeds, 1000 episodes), with the paper
+agent's action parametrisation and, where it differs for a cell, the factored one beside it.
 
 Figures show one seed per cell: the one with the highest evaluation task return (the paper shows
 one trained agent per figure; with Mountain Car's seed-fragile exploration a seed that never
@@ -30,10 +31,12 @@ import time
 import numpy as np
 
 from obsjax.agents.config import TrainConfig
+from obsjax.agents.policy import make_policy
 from obsjax.figures import plot_run
 from obsjax.machine import summary as machine
+from obsjax.observation.presets import wrap
 from obsjax.observation.scenarios import get_scenario
-from obsjax.paper import BUDGET, CELLS, FIGURES, SCENARIO_TITLES, TABLE1, TABLE1_COLUMNS
+from obsjax.paper import BUDGET, CELLS, FIGURES, SCENARIO_TITLES, SUCCESS, TABLE1, TABLE1_COLUMNS
 from obsjax.runs import (
     BINS,
     CHECKPOINT,
@@ -50,11 +53,11 @@ from obsjax.runs import (
 )
 
 QUICK = {"seeds": 2, "total_timesteps": 30_000, "episodes": 100}
-FULL = {"seeds": 5, "episodes": 1000}
+FULL = {"seeds": 8, "episodes": 1000}  # seeds vmap: eight cost little more than one on a busy CPU
 
 
-def cell_name(env: str, scenario: str) -> str:
-    return f"{env}_{scenario}"
+def cell_name(env: str, scenario: str, head: str = "paper") -> str:
+    return f"{env}_{scenario}" if head == "paper" else f"{env}_{scenario}_{head}"
 
 
 def parse_cells(specs: list[str] | None) -> list[tuple[str, str]]:
@@ -72,8 +75,11 @@ def parse_cells(specs: list[str] | None) -> list[tuple[str, str]]:
     return chosen
 
 
-def cell_config(env: str, scenario: str, seeds: int, total_timesteps: int, episodes: int, seed: int = 0) -> TrainConfig:
-    """The paper's settings for one cell: TRPO with Table 3's hyperparameters, Table 2's kappa."""
+def cell_config(
+    env: str, scenario: str, seeds: int, total_timesteps: int, episodes: int, seed: int = 0, policy_head: str = "paper"
+) -> TrainConfig:
+    """The paper's settings for one cell: TRPO with Table 3's hyperparameters, Table 2's kappa, and
+    (by default) the paper agent's action parametrisation (``agents.policy.HEADS``)."""
     return TrainConfig(
         env=env,
         scenario=scenario,
@@ -82,7 +88,17 @@ def cell_config(env: str, scenario: str, seeds: int, total_timesteps: int, episo
         total_timesteps=total_timesteps,
         eval_episodes=episodes,
         chunk_updates=25,
+        policy_head=policy_head,
     ).validate()
+
+
+def heads_differ(env: str, scenario: str, heads: tuple[str, ...]) -> list[str]:
+    """The heads after the first whose action distribution differs from the first's for this cell
+    (Scenario B's skip bit, CartPole's push in A); where they agree one run serves both."""
+    wrapped, params = wrap(env, scenario)
+    names = {h: make_policy(wrapped, params, (1,), head=h).dist for h in heads}
+    first = (names[heads[0]].control.name, names[heads[0]].decision.name)
+    return [h for h in heads[1:] if (names[h].control.name, names[h].decision.name) != first]
 
 
 def run_cell(config: TrainConfig, folder: pathlib.Path, log=print) -> dict:
@@ -116,7 +132,9 @@ def _train_wall_s(folder: pathlib.Path) -> float | None:
     return max(walls) if walls else None
 
 
-def cell_summary(env: str, scenario: str, result: dict, folder: pathlib.Path | None = None) -> dict:
+def cell_summary(
+    env: str, scenario: str, result: dict, folder: pathlib.Path | None = None, head: str = "paper"
+) -> dict:
     seeds = result["seeds"]
     per_seed = [s["task_return_mean"] for s in seeds]
     paper = TABLE1[(env, scenario)]
@@ -127,8 +145,11 @@ def cell_summary(env: str, scenario: str, result: dict, folder: pathlib.Path | N
         "paper": paper,
         "task_return_mean": float(np.mean(per_seed)),
         "task_return_std_over_seeds": float(np.std(per_seed)),
+        "task_return_median": float(np.median(per_seed)),
         "task_return_per_seed": per_seed,
         "seeds_at_least_paper": int(sum(round(v) >= paper for v in per_seed)),
+        "success_threshold": SUCCESS.get(env),
+        "success_rate": None if env not in SUCCESS else float(np.mean([v >= SUCCESS[env] for v in per_seed])),
         "best_seed": int(np.argmax(per_seed)),
         "observation_fraction": float(np.mean([s["observation_fraction"] for s in seeds])),
         "observation_fraction_per_seed": [s["observation_fraction"] for s in seeds],
@@ -137,6 +158,7 @@ def cell_summary(env: str, scenario: str, result: dict, folder: pathlib.Path | N
         "episode_length_mean": float(np.mean([s["episode_length_mean"] for s in seeds])),
         "episodes": result["episodes"],
         "policy_mode": result["policy_mode"],
+        "policy_head": head,
         "train_wall_s": _train_wall_s(folder) if folder is not None else None,
     }
 
@@ -170,7 +192,14 @@ def draw_figures(cells: dict, out: pathlib.Path) -> dict[int, list[str]]:
 def _fmt_cell(c: dict | None) -> str:
     if c is None:
         return "-"
-    return f"{c['task_return_mean']:.1f} +- {c['task_return_std_over_seeds']:.1f}"
+    median = f"median {c['task_return_median']:.1f}; " if "task_return_median" in c else ""
+    return f"{median}{c['task_return_mean']:.1f} +- {c['task_return_std_over_seeds']:.1f}"
+
+
+def _fmt_success(c: dict) -> str:
+    if c.get("success_rate") is None:
+        return "-"
+    return f"{c['success_rate']:.0%} (>= {c['success_threshold']:g})"
 
 
 def _fmt_observation(c: dict | None) -> str:
@@ -185,7 +214,8 @@ def _fmt_observation(c: dict | None) -> str:
     return f"fraction {c['observation_fraction']:.2f}"
 
 
-def markdown(cells: dict, figures: dict[int, list[str]], meta: dict) -> str:
+def markdown(cells: dict, figures: dict[int, list[str]], meta: dict, others: dict | None = None) -> str:
+    """results.md: Table 1 of the first policy head, every (cell, head) in the per-cell table, the figures."""
     lines = [
         "# Reproduction of *Learning to observe with reinforcement learning*",
         "",
@@ -197,7 +227,8 @@ def markdown(cells: dict, figures: dict[int, list[str]], meta: dict) -> str:
         "skipped); "
         "each cell's training time is in the per-cell table.",
         "",
-        "## Table 1: average task return (ours: mean +- std over seeds; the paper: one number)",
+        f"## Table 1: average task return (ours, policy head {meta.get('policy_heads', ['paper'])[0]}: mean +- std "
+        "over seeds; the paper: one number)",
         "",
         "| environment | original (ours) | original (paper) | A (ours) | A (paper) | A: mean beta | B (ours) | B "
         "(paper) | B: observation fraction |",
@@ -217,14 +248,17 @@ def markdown(cells: dict, figures: dict[int, list[str]], meta: dict) -> str:
         "",
         "Per cell:",
         "",
-        "| env | scenario | ours | paper | seeds >= paper | per seed | observation | shaped return | episode length "
-        "| train s (all seeds) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| env | scenario | policy head | ours | paper | seeds >= paper | success | per seed | observation "
+        "| shaped return | episode length | train s (all seeds) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for (env, scenario), c in cells.items():
+    for c in [*cells.values(), *(others or {}).values()]:
+        env, scenario = c["env"], c["scenario"]
         lines.append(
-            f"| {env} | {SCENARIO_TITLES[scenario]} | {_fmt_cell(c)} | {c['paper']:g} | {c['seeds_at_least_paper']}/"
-            f"{len(c['task_return_per_seed'])} | {', '.join(f'{v:.1f}' for v in c['task_return_per_seed'])} | "
+            f"| {env} | {SCENARIO_TITLES[scenario]} | {c.get('policy_head', 'paper')} | {_fmt_cell(c)} | "
+            f"{c['paper']:g} | {c['seeds_at_least_paper']}/"
+            f"{len(c['task_return_per_seed'])} | {_fmt_success(c)} | "
+            f"{', '.join(f'{v:.1f}' for v in c['task_return_per_seed'])} | "
             f"{_fmt_observation(c)} | {c['shaped_return_mean']:.1f} | {c['episode_length_mean']:.0f} | "
             + ("-" if c["train_wall_s"] is None else f"{c['train_wall_s']:.0f}")
             + " |"
@@ -250,10 +284,15 @@ def reproduce(
     total_timesteps: int | None = None,
     seed: int = 0,
     log=print,
+    heads: tuple[str, ...] = ("paper",),
 ) -> dict:
-    """Train, evaluate and report ``cells`` into ``out`` (locked for the call: one writer at a time)."""
+    """Train, evaluate and report ``cells`` into ``out`` (locked for the call: one writer at a time).
+
+    Each cell trains with the first of ``heads`` (Table 1 and the figures show it), and again with
+    each further head whose action distribution differs for that cell (the per-cell table lists
+    every run)."""
     with FolderLock(out):
-        return _reproduce_locked(out, cells, seeds, episodes, total_timesteps, seed, log)
+        return _reproduce_locked(out, cells, seeds, episodes, total_timesteps, seed, log, tuple(heads))
 
 
 def _reproduce_locked(
@@ -264,26 +303,33 @@ def _reproduce_locked(
     total_timesteps: int | None,
     seed: int,
     log,
+    heads: tuple[str, ...] = ("paper",),
 ) -> dict:
     t0 = time.perf_counter()
+    runs_to_do = [(c, heads[0]) for c in cells] + [(c, h) for c in cells for h in heads_differ(*c, heads)]
     configs = {
-        c: cell_config(*c, seeds, BUDGET[c[0]] if total_timesteps is None else total_timesteps, episodes, seed)
-        for c in cells
+        (c, h): cell_config(*c, seeds, BUDGET[c[0]] if total_timesteps is None else total_timesteps, episodes, seed, h)
+        for c, h in runs_to_do
     }
     total_steps = sum(cfg.num_updates * cfg.timesteps_per_batch * seeds for cfg in configs.values())
     done_steps = 0
     summaries: dict = {}
-    for i, ((env, scenario), config) in enumerate(configs.items(), 1):
+    others: dict = {}
+    for i, (((env, scenario), head), config) in enumerate(configs.items(), 1):
         elapsed = time.perf_counter() - t0
         log(
-            f"[{i}/{len(configs)}] {env} / {SCENARIO_TITLES[scenario]}: {seeds} seeds x "
+            f"[{i}/{len(configs)}] {env} / {SCENARIO_TITLES[scenario]} / policy head {head}: {seeds} seeds x "
             f"{config.num_updates * config.timesteps_per_batch:,} "
             f"env-steps (elapsed {elapsed:.0f} s, {100 * done_steps / total_steps:.0f}% of all env-steps done)"
         )
-        result = run_cell(config, out / "cells" / cell_name(env, scenario), log)
-        summaries[(env, scenario)] = cell_summary(env, scenario, result, out / "cells" / cell_name(env, scenario))
+        folder = out / "cells" / cell_name(env, scenario, head)
+        result = run_cell(config, folder, log)
+        c = cell_summary(env, scenario, result, folder, head)
+        if head == heads[0]:
+            summaries[(env, scenario)] = c
+        else:
+            others[(env, scenario, head)] = c
         done_steps += config.num_updates * config.timesteps_per_batch * seeds
-        c = summaries[(env, scenario)]
         log(f"   task return {_fmt_cell(c)} (paper {c['paper']:g}); {_fmt_observation(c)}")
     figures = draw_figures(summaries, out)
     meta = {
@@ -291,14 +337,15 @@ def _reproduce_locked(
         "episodes": episodes,
         "policy_mode": "stochastic",
         "seed": seed,
-        "budget": {env: configs[(env, sc)].num_updates * configs[(env, sc)].timesteps_per_batch for env, sc in configs},
+        "budget": {c[0]: cfg.num_updates * cfg.timesteps_per_batch for (c, _), cfg in configs.items()},
+        "policy_heads": list(heads),
         "machine": machine(),
         "wall_s": time.perf_counter() - t0,
         "algo": "trpo (Table 3)",
     }
-    result = {"meta": meta, "cells": list(summaries.values()), "figures": figures}
+    result = {"meta": meta, "cells": list(summaries.values()), "other_heads": list(others.values()), "figures": figures}
     write_json(out / "results.json", result)
-    atomic_write(out / "results.md", markdown(summaries, figures, meta))
+    atomic_write(out / "results.md", markdown(summaries, figures, meta, others))
     log(
         f"wrote {out / 'results.md'}, {out / 'results.json'} and {sum(len(v) for v in figures.values())} figures "
         f"in {out / 'figures'} ({meta['wall_s']:.0f} s)"

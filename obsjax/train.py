@@ -23,6 +23,7 @@ from typing import Any
 from obsjax.agents.acting import POLICY_MODES
 from obsjax.agents.algorithm import parse_text
 from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
+from obsjax.agents.policy import HEADS
 from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
 from obsjax.experiment import build_env
@@ -41,7 +42,7 @@ from obsjax.runs import (
 
 
 def _choices() -> dict[str, tuple[str, ...]]:
-    return {"env": ENV_IDS, "scenario": SCENARIOS, "algo": tuple(ALGORITHMS)}
+    return {"env": ENV_IDS, "scenario": SCENARIOS, "algo": tuple(ALGORITHMS), "policy_head": HEADS}
 
 
 def _flag(name: str) -> str:

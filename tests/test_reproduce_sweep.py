@@ -37,10 +37,16 @@ def test_reproduce_quick_writes_table_figures_json_and_resumes(tmp_path, capsys)
     result = json.loads((out / "results.json").read_text())
     (cell,) = result["cells"]
     assert cell["env"] == "CartPole-v1" and cell["scenario"] == "B" and cell["paper"] == 472
+    assert cell["policy_head"] == "paper"  # Table 1: the paper agent's MultiDiscrete; the factored head beside it
+    (other,) = result["other_heads"]
+    assert other["policy_head"] == "factored" and (out / "cells" / "CartPole-v1_B_factored" / "eval.json").exists()
+    assert cell["task_return_per_seed"] != other["task_return_per_seed"]
+    assert cell["task_return_median"] == pytest.approx(sum(cell["task_return_per_seed"]) / 2)  # two seeds
     assert len(cell["task_return_per_seed"]) == 2 and cell["episodes"] == 6
     assert 0 < cell["observation_fraction"] < 1
     md = (out / "results.md").read_text()
     assert "| CartPole-v1 |" in md and "472" in md and f"fraction {cell['observation_fraction']:.2f}" in md
+    assert "| CartPole-v1 | Scenario B (skip) | factored |" in md
     figures = sorted(p.name for p in (out / "figures").glob("*.png"))
     assert figures == ["fig08_CartPole-v1_B_1d.png", "fig10_CartPole-v1_B_2d.png"]
     assert sorted(p.name for p in (out / "figures" / "true").glob("*.png")) == figures

@@ -41,7 +41,7 @@ class EnvStep(NamedTuple):
 def policy_actor(policy, actor_params, mode: str = "stochastic") -> Act:
     """``act`` for a ``Policy``: a sample of its distribution (or each part's mode, ``deterministic``).
 
-    The env gets the action clipped to its Box bounds (``policy.action_clip``); the record is the
+    The env gets the action clipped to its Box bounds (``policy.to_env``); the record is the
     unclipped action and its log-prob, which training learns from.
     """
     if mode not in POLICY_MODES:
@@ -50,7 +50,7 @@ def policy_actor(policy, actor_params, mode: str = "stochastic") -> Act:
     def act(carry, obs, key):
         carry, dist_params = policy.actor(actor_params, carry, obs)
         action = policy.dist.mode(dist_params) if mode == "deterministic" else policy.dist.sample(key, dist_params)
-        return carry, policy.action_clip(action), (action, policy.dist.log_prob(dist_params, action))
+        return carry, policy.to_env(action), (action, policy.dist.log_prob(dist_params, action))
 
     return act
 

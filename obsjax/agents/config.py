@@ -27,6 +27,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from obsjax.agents.algorithm import check_settings, setting, traced
+from obsjax.agents.policy import HEADS
 from obsjax.agents.registry import ALGORITHMS, ALGOS, SETTING_OWNER, get_algorithm
 
 # names of PPO settings before each algorithm owned its config: still read from old config files
@@ -56,6 +57,11 @@ class TrainConfig:
     )
     noise: str = setting("uniform", "noise model of noisy readings: uniform (the paper) or gaussian")
     hidden: tuple[int, ...] = setting((64, 64), "hidden layer sizes of the actor and of the critic")
+    policy_head: str = setting(
+        "paper",
+        "action distribution: paper (one Box Gaussian with discrete parts rounded, or MultiDiscrete, as the "
+        "paper's stable-baselines agent) or factored (Bernoulli skip bit, categorical level, Gaussian beta)",
+    )
     gamma: float = setting(0.98, "discount factor (Table 3: 0.98)", low=0, high=1)
     lam: float = setting(0.9, "GAE lambda (Table 3: 0.9)", low=0, high=1)
     truncation_as_termination: bool = setting(
@@ -109,6 +115,8 @@ class TrainConfig:
             raise ValueError(f"algo_config must be a {self.algo} config, got {type(self.algo_config).__name__}")
         if self.noise not in NOISE_MODELS:
             raise ValueError(f"unknown noise {self.noise!r}; valid: {', '.join(NOISE_MODELS)}")
+        if self.policy_head not in HEADS:
+            raise ValueError(f"unknown policy_head {self.policy_head!r}; valid: {', '.join(HEADS)}")
         check_settings(self)
         check_settings(self.algo_config)
         if self.timesteps_per_batch % self.num_envs:
@@ -187,8 +195,8 @@ class TrainConfig:
 
 
 PRESETS: dict[str, dict[str, Any]] = {
-    # The paper: 1024 env-steps per update from one environment.
-    "paper": {"num_envs": 1, "timesteps_per_batch": 1024},
+    # The paper: 1024 env-steps per update from one environment, its agent's action parametrisation.
+    "paper": {"num_envs": 1, "timesteps_per_batch": 1024, "policy_head": "paper"},
     # Thousands of envs (beyond the paper): 2048 x 16 = 32768 env-steps per update, 32 times the
     # paper's. Minibatches grow with the batch, and the value function / PPO take fewer epochs
     # (3 and 4), since each epoch already sees 32 times the data: an update is ~24 optimiser steps.

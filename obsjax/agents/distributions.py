@@ -14,6 +14,7 @@ Parts (each a small set of pure functions):
 - ``diag_gaussian(d)``: mean (d,) and a state-independent log std (d,), as stable-baselines'
   ``DiagGaussianProbabilityDistribution``.
 - ``bernoulli(shape)``: logits of shape ``shape`` (``()`` for one bit); sample int32 bits.
+- ``categoricals(n, k)``: ``n`` independent k-way choices (stable-baselines' MultiDiscrete).
 - ``empty()``: the "none" scenario's decision, shape (0,); contributes nothing.
 """
 
@@ -121,6 +122,38 @@ def bernoulli(shape: tuple[int, ...] = ()) -> Part:
         lambda out, logstd: out.reshape(out.shape[:-1] + shape),
         lambda key, p: jax.random.bernoulli(key, jax.nn.sigmoid(p)).astype(jnp.int32),
         lambda p: (p > 0).astype(jnp.int32),
+        log_prob,
+        entropy,
+        kl,
+    )
+
+
+def categoricals(n: int, k: int) -> Part:
+    """``n`` independent categoricals over ``k`` values each (stable-baselines' ``MultiDiscrete([k] * n)``):
+    logits (n * k,); sample int32 (n,)."""
+
+    def split(p):
+        return p.reshape(p.shape[:-1] + (n, k))
+
+    def log_prob(p, a):
+        logp = jax.nn.log_softmax(p, axis=-1)
+        return jnp.sum(jnp.take_along_axis(logp, a[..., None].astype(jnp.int32), axis=-1)[..., 0], axis=-1)
+
+    def entropy(p):
+        logp = jax.nn.log_softmax(p, axis=-1)
+        return -jnp.sum(jnp.exp(logp) * logp, axis=(-2, -1))
+
+    def kl(p, q):
+        lp, lq = jax.nn.log_softmax(p, axis=-1), jax.nn.log_softmax(q, axis=-1)
+        return jnp.sum(jnp.exp(lp) * (lp - lq), axis=(-2, -1))
+
+    return Part(
+        "categoricals",
+        n * k,
+        0,
+        lambda out, logstd: split(out),
+        lambda key, p: jax.random.categorical(key, p).astype(jnp.int32),
+        lambda p: jnp.argmax(p, axis=-1).astype(jnp.int32),
         log_prob,
         entropy,
         kl,

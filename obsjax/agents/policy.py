@@ -1,7 +1,22 @@
-"""Policies: separate actor and critic MLPs and a factored (control x decision) action distribution.
+"""Policies: separate actor and critic MLPs and a (control x decision) action distribution.
 
 The actor maps an observation to the parameters of ``ActionDist`` (control x decision); Gaussian
 parts have a state-independent log std, initialised to 0. The critic maps it to a value.
+``to_env`` maps a sampled action to the one the env gets; log-probs are of the sample itself.
+
+Two heads (``HEADS``), i.e. two ways to parametrise the action distribution:
+
+- ``"paper"``: what the paper's agent could be, hill-a stable-baselines 2, whose policy takes one
+  action space. With any continuous part (Pendulum, Mountain Car, CartPole in Scenario A) that is
+  one Box, a diagonal Gaussian over every part: a discrete decision (Scenario B's skip bit, a
+  level index, per-sensor bits) is a Box dimension in [0, k - 1] rounded to the nearest choice
+  (for B's bit: clipped to [0, 1], skip if >= 0.5, so a fresh policy, mean 0 and std 1, samples
+  with probability Phi(0.5) = 0.69); a discrete control (CartPole A) is a Box dimension whose sign
+  picks the action (*choice*: the paper does not say how CartPole's action joined its Box; >= 0
+  pushes right). With every part discrete (CartPole in B) it is stable-baselines' MultiDiscrete:
+  a categorical per choice (``categoricals``);
+- ``"factored"``: each part in its natural family, as the scenario declares it (a Bernoulli for
+  B's bit, a categorical for a level, a Gaussian for beta): beyond the paper.
 
 The interface is ready for a recurrent policy: ``actor(params, carry, obs) -> (carry, dist)`` and
 ``reset_carry(carry, done)`` are threaded through the rollout; today's MLP carry is empty.
@@ -15,8 +30,10 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from obsjax.agents.distributions import ActionDist, part_for_space
+from obsjax.agents.distributions import ActionDist, categorical, categoricals, diag_gaussian, empty, part_for_space
 from obsjax.agents.networks import MLP
+
+HEADS = ("paper", "factored")
 
 
 class Policy(NamedTuple):
@@ -26,7 +43,7 @@ class Policy(NamedTuple):
     critic: Callable[[Any, jax.Array], jax.Array]  # (critic params, obs) -> value
     initial_carry: Callable[[int], Any]  # batch size -> carry
     reset_carry: Callable[[Any, jax.Array], Any]  # (carry, done) -> carry
-    action_clip: Callable[[Any], Any]  # sampled action -> action sent to the env
+    to_env: Callable[[Any], Any]  # sampled action -> action sent to the env
 
 
 def _box_clip(space):
@@ -37,7 +54,68 @@ def _box_clip(space):
     return lambda a: a
 
 
-def make_policy(env, env_params, hidden: Sequence[int] = (64, 64), decision_family: str | None = None) -> Policy:
+def _discrete(space) -> tuple[int, int, bool] | None:
+    """(choices, values per choice, whether a scalar) of a discrete space, or None for a Box."""
+    from gymnax.environments import spaces
+
+    from obsjax.observation.spaces import MultiBinary
+
+    if isinstance(space, MultiBinary):
+        return space.n, 2, False
+    if isinstance(space, spaces.Discrete):
+        return 1, int(space.n), True
+    return None
+
+
+def _box_part(space, role: str):
+    """A part of the paper's single Box policy for ``space``: (distribution part, sample -> env action)."""
+    size = _discrete(space)
+    if size is None:  # a Box: a Gaussian, clipped to its bounds at the env
+        return part_for_space(space), _box_clip(space)
+    n, k, scalar = size
+    if role == "control" and scalar and k == 2:  # CartPole's push: the sign picks the action
+        return diag_gaussian(1), lambda a: (a[..., 0] >= 0.0).astype(jnp.int32)
+
+    def to_choice(a):  # the nearest of 0 .. k - 1, halves up (B's bit: skip if >= 0.5)
+        choice = jnp.floor(jnp.clip(a, 0.0, k - 1.0) + 0.5).astype(jnp.int32)
+        return choice[..., 0] if scalar else choice
+
+    return diag_gaussian(n), to_choice
+
+
+def _discrete_part(space):
+    """A part of stable-baselines' MultiDiscrete policy: a categorical per choice (empty for no decision)."""
+    size = _discrete(space)
+    if size is None:
+        return empty()
+    n, k, scalar = size
+    return categorical(k) if scalar else categoricals(n, k)
+
+
+def _is_empty(space) -> bool:
+    return _discrete(space) is None and tuple(space.shape) == (0,)
+
+
+def _parts(control_space, decision_space, head: str, family: str | None):
+    """(ActionDist, to_env) of a head (``HEADS``) for the two action spaces."""
+    if head not in HEADS:
+        raise ValueError(f"unknown policy head {head!r}; valid: {', '.join(HEADS)}")
+    if head == "factored":
+        dist = ActionDist(part_for_space(control_space), part_for_space(decision_space, family))
+        clip_c, clip_d = _box_clip(control_space), _box_clip(decision_space)
+        return dist, lambda a: (clip_c(a[0]), clip_d(a[1]))
+    all_discrete = _discrete(control_space) is not None and (
+        _discrete(decision_space) is not None or _is_empty(decision_space)
+    )
+    if all_discrete:  # stable-baselines' MultiDiscrete: the samples are the env's actions
+        return ActionDist(_discrete_part(control_space), _discrete_part(decision_space)), lambda a: a
+    (c, to_c), (d, to_d) = _box_part(control_space, "control"), _box_part(decision_space, "decision")
+    return ActionDist(c, d), lambda a: (to_c(a[0]), to_d(a[1]))
+
+
+def make_policy(
+    env, env_params, hidden: Sequence[int] = (64, 64), decision_family: str | None = None, head: str = "factored"
+) -> Policy:
     """The policy for any env with a Tuple (control, decision) action space (``CostlyObservation``).
 
     Each part's distribution follows its space (``distributions.part_for_space``). The decision's
@@ -49,11 +127,10 @@ def make_policy(env, env_params, hidden: Sequence[int] = (64, 64), decision_fami
     """
     control_space, decision_space = env.action_space(env_params).spaces
     family = decision_family if decision_family is not None else getattr(env, "decision_family", None)
-    dist = ActionDist(part_for_space(control_space), part_for_space(decision_space, family))
+    dist, to_env = _parts(control_space, decision_space, head, family)
     obs_dim = int(env.observation_space(env_params).shape[0])
     actor_net = MLP(tuple(hidden), max(dist.num_outputs, 1), 0.01)
     critic_net = MLP(tuple(hidden), 1, 1.0)
-    clip_c, clip_d = _box_clip(control_space), _box_clip(decision_space)
 
     def init(key):
         ka, kc = jax.random.split(key)
@@ -78,5 +155,5 @@ def make_policy(env, env_params, hidden: Sequence[int] = (64, 64), decision_fami
         critic=critic,
         initial_carry=lambda n: (),
         reset_carry=lambda carry, done: carry,
-        action_clip=lambda a: (clip_c(a[0]), clip_d(a[1])),
+        to_env=to_env,
     )

@@ -104,7 +104,7 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
     """
     config.validate()
     algorithm = get_algorithm(config.algo)
-    policy = make_policy(env, env_params, config.hidden, decision_family)
+    policy = make_policy(env, env_params, config.hidden, decision_family, head=config.policy_head)
     default_hyper = hyper_from_config(config, env_params)
     num_envs, num_steps = config.num_envs, config.num_steps
 
