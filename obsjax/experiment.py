@@ -25,7 +25,7 @@ def build_env(config: TrainConfig):
         overrides["kappa"] = config.kappa
     if config.Q is not None:
         overrides["Q"] = config.Q
-    return wrap(config.env, scenario, **overrides)
+    return wrap(config.env, scenario, sensor_preset=config.sensor_preset, **overrides)
 
 
 def build_trainer(config: TrainConfig) -> Trainer:

@@ -41,7 +41,7 @@ from obsjax.agents.config import TrainConfig
 from obsjax.agents.trainer import Metrics, Trainer
 from obsjax.evaluation import make_evaluate, summarize
 from obsjax.experiment import build_trainer
-from obsjax.observation import PRESETS
+from obsjax.observation.presets import get_preset
 
 CONFIG, METRICS, CHECKPOINT, EVAL, BINS = "config.json", "metrics.csv", "checkpoint.msgpack", "eval.json", "bins.npz"
 
@@ -588,7 +588,7 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
 # ---------------------------------------------------------------------------------------------- evaluation
 def default_spec(trainer: Trainer, num_bins: int = 20) -> binning.BinSpec:
     """Bins over the paper's ranges of each sensor (``PRESETS``), else the finite observation bounds."""
-    preset = PRESETS.get(trainer.config.env)
+    preset = get_preset(trainer.config.env, trainer.config.sensor_preset)
     if preset is not None:
         return binning.make_spec(preset.sensor_ranges, num_bins)
     space = trainer.env.observation_space(trainer.hyper.env_params)

@@ -487,3 +487,25 @@ def test_cartpole_state_fields():
     env, params = obsjax.make("CartPole-v1")
     _, s = env.reset(jax.random.PRNGKey(0), params)
     assert isinstance(s, cartpole.EnvState) and {"x", "x_dot", "theta", "theta_dot", "time"} <= set(vars(s))
+
+
+def test_pendulum_components_preset_puts_noise_on_each_observed_component():
+    """A.2's other reading: Q = 0.1 and 0.2 of each observation's range, on cos, sin and theta_dot."""
+    from obsjax.agents import TrainConfig
+    from obsjax.experiment import build_env
+
+    env, params = build_env(TrainConfig(env="Pendulum-v0", scenario="A", sensor_preset="components"))
+    assert env.sensors.names == ("cos_theta", "sin_theta", "theta_dot")
+    np.testing.assert_allclose(np.asarray(params.Q), [0.2, 0.2, 3.2], rtol=1e-6)
+    obs, state = env.reset(jax.random.PRNGKey(0), params)
+    step = jax.vmap(env.step, in_axes=(0, None, None, None))
+    keys = jax.random.split(jax.random.PRNGKey(1), 4000)
+    seen, _, _, _, _, info = step(keys, state, (jnp.array([0.0]), jnp.array([1.0, 0.0, 0.0])), params)
+    delta = np.asarray(seen - info["true_obs"])
+    assert np.all(delta[:, 1:] == 0.0)  # only cos theta is read with noise
+    assert np.abs(delta[:, 0]).max() <= 0.2 + 1e-6 and np.abs(delta[:, 0]).max() > 0.19  # U(-0.2, 0.2)
+    assert abs(delta[:, 0].mean()) < 0.01
+    default, dparams = build_env(TrainConfig(env="Pendulum-v0", scenario="A"))
+    assert default.sensors.names == ("theta", "theta_dot")  # the default reading is unchanged
+    with pytest.raises(ValueError, match="unknown sensor preset 'components' for CartPole-v1"):
+        TrainConfig(env="CartPole-v1", sensor_preset="components").validate()

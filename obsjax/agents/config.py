@@ -29,6 +29,10 @@ from flax import struct
 from obsjax.agents.algorithm import check_settings, setting, traced
 from obsjax.agents.policy import HEADS
 from obsjax.agents.registry import ALGORITHMS, ALGOS, SETTING_OWNER, get_algorithm
+from obsjax.envs import ENV_IDS
+from obsjax.observation.noise import NOISE_MODELS
+from obsjax.observation.presets import get_preset
+from obsjax.observation.scenarios import SCENARIOS, get_scenario
 
 # names of PPO settings before each algorithm owned its config: still read from old config files
 RENAMED = {
@@ -56,6 +60,9 @@ class TrainConfig:
         None, "fixed schedules only: skip probability (random-skip), period k (periodic), beta (fixed-beta)"
     )
     noise: str = setting("uniform", "noise model of noisy readings: uniform (the paper) or gaussian")
+    sensor_preset: str = setting(
+        "default", "what the agent's sensors read (Pendulum: angle, the default, or components: cos, sin, theta_dot)"
+    )
     hidden: tuple[int, ...] = setting((64, 64), "hidden layer sizes of the actor and of the critic")
     policy_head: str = setting(
         "paper",
@@ -102,9 +109,6 @@ class TrainConfig:
 
     def validate(self) -> TrainConfig:
         """Raise ``ValueError`` naming the valid choices on any bad setting. Returns self."""
-        from obsjax.envs import ENV_IDS
-        from obsjax.observation import SCENARIOS
-        from obsjax.observation.noise import NOISE_MODELS
 
         if self.env not in ENV_IDS:
             raise ValueError(f"unknown env {self.env!r}; valid: {', '.join(ENV_IDS)}")
@@ -115,6 +119,7 @@ class TrainConfig:
             raise ValueError(f"algo_config must be a {self.algo} config, got {type(self.algo_config).__name__}")
         if self.noise not in NOISE_MODELS:
             raise ValueError(f"unknown noise {self.noise!r}; valid: {', '.join(NOISE_MODELS)}")
+        get_preset(self.env, self.sensor_preset)  # raises naming the env's valid sensor presets
         if self.policy_head not in HEADS:
             raise ValueError(f"unknown policy_head {self.policy_head!r}; valid: {', '.join(HEADS)}")
         check_settings(self)
@@ -131,8 +136,6 @@ class TrainConfig:
         if not self.hidden or any(h < 1 for h in self.hidden):
             raise ValueError(f"hidden sizes must be positive, got {self.hidden}")
         if self.schedule is not None:
-            from obsjax.observation.scenarios import get_scenario
-
             get_scenario(self.scenario, self.schedule)  # raises on a non-schedule scenario or a bad value
         return self
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from obsjax import envs
 from obsjax.observation.scenarios import Scenario, get_scenario
-from obsjax.observation.sensors import Sensors, pendulum_angle
+from obsjax.observation.sensors import Sensors, identity, pendulum_angle
 from obsjax.observation.wrapper import CostlyObservation
 
 
@@ -70,6 +70,17 @@ _PENDULUM: dict[str, Any] = dict(
     sensors=pendulum_angle,
 )
 
+# Pendulum's other reading of A.2 ("Q^1 = 0.1 and Q^2 = 0.2 for Pendulum", as fractions of each
+# observation's range): noise on each observed component, cos theta and sin theta (range 2, so
+# Q = 0.2 each) and theta_dot (range 16, Q = 3.2); near upright about a third of the angle noise.
+_PENDULUM_COMPONENTS: dict[str, Any] = dict(
+    sensor_ranges=((-1.0, 1.0), (-1.0, 1.0), (-8.0, 8.0)),
+    q_fraction=(0.1, 0.1, 0.2),
+    kappa_A=1.0,
+    kappa_B=0.2,
+    sensors=lambda: identity(("cos_theta", "sin_theta", "theta_dot")),
+)
+
 PRESETS: dict[str, Preset] = {
     "MountainCarContinuous-v0": Preset("MountainCarContinuous-v0", _MC, (0.1, 0.1), 5e-6, 0.5),
     "MountainCarContinuousVertical-v0": Preset(
@@ -87,21 +98,43 @@ PRESETS: dict[str, Preset] = {
 }
 
 
+# named sensor readings beside each env's default (its ``PRESETS`` entry, named "default" here)
+SENSOR_PRESETS: dict[str, dict[str, Preset]] = {
+    env_id: {"default": PRESETS[env_id], "angle": PRESETS[env_id], "components": Preset(env_id, **_PENDULUM_COMPONENTS)}
+    for env_id in ("Pendulum-v0", "Pendulum-v1")
+}
+
+
+def get_preset(env_id: str, sensors: str | None = None) -> Preset | None:
+    """The paper's preset for ``env_id`` with the named sensor reading (None: the default one).
+
+    Pendulum has two: ``angle`` (the default; two sensors, noise on the angle before cos/sin) and
+    ``components`` (noise on cos theta, sin theta and theta_dot). Other envs have only the default."""
+    if sensors is None or sensors == "default":
+        return PRESETS.get(env_id)
+    named = SENSOR_PRESETS.get(env_id, {})
+    if sensors not in named:
+        valid = ", ".join(named) if named else "default (this env has no other sensor preset)"
+        raise ValueError(f"unknown sensor preset {sensors!r} for {env_id}; valid: {valid}")
+    return named[sensors]
+
+
 OVERRIDES = ("Q", "kappa", "lambda_", "sensors", "env_params")
 
 
-def wrap(env_id: str, scenario: str | Scenario, **overrides: Any):
+def wrap(env_id: str, scenario: str | Scenario, sensor_preset: str | None = None, **overrides: Any):
     """``(CostlyObservation, params)``: ``env_id`` in ``scenario`` with the paper's preset for the env.
 
-    Any of ``Q``, ``kappa``, ``lambda_``, ``sensors``, ``env_params`` in ``overrides`` replaces the
-    preset's value. ``obsjax.make(env_id, scenario)`` is the public spelling.
+    ``sensor_preset`` names another of the env's sensor readings (``get_preset``). Any of ``Q``,
+    ``kappa``, ``lambda_``, ``sensors``, ``env_params`` in ``overrides`` replaces the preset's value.
+    ``obsjax.make(env_id, scenario)`` is the public spelling.
     """
     env, env_params = envs.create(env_id)
     scenario = get_scenario(scenario)
     unknown = set(overrides) - set(OVERRIDES)
     if unknown:
         raise ValueError(f"unknown overrides {sorted(unknown)}; valid: {sorted(OVERRIDES)}")
-    preset = PRESETS.get(env_id)
+    preset = get_preset(env_id, sensor_preset)
     settings: dict[str, Any] = {"env_params": env_params}
     if preset is not None:
         settings.update(Q=preset.Q, kappa=preset.kappa(scenario), sensors=preset.sensors() if preset.sensors else None)
