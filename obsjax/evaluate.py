@@ -18,7 +18,15 @@ import pathlib
 import sys
 
 from obsjax.agents.acting import POLICY_MODES
-from obsjax.runs import FolderLock, RunFolderError, evaluate_run, is_run, load_run
+from obsjax.runs import (
+    FolderLock,
+    RunFolderError,
+    add_compilation_cache_flag,
+    enable_compilation_cache,
+    evaluate_run,
+    is_run,
+    load_run,
+)
 
 
 def main(argv=None) -> int:
@@ -34,6 +42,7 @@ def main(argv=None) -> int:
         help="stochastic (stable-baselines' predict default, the paper's) or deterministic",
     )
     parser.add_argument("--bins", type=int, default=20, help="bins per observation variable")
+    add_compilation_cache_flag(parser)
     args = parser.parse_args(argv)
     if args.episodes is not None and args.episodes < 1:
         parser.error("--episodes must be >= 1")
@@ -42,6 +51,7 @@ def main(argv=None) -> int:
     run_dir = pathlib.Path(args.run_dir)
     if not is_run(run_dir):
         parser.error(f"{run_dir}: no config.json and checkpoint.msgpack there (not a run folder)")
+    enable_compilation_cache(args.compilation_cache)
     try:
         with FolderLock(run_dir):  # not while a training process writes it
             _, trainer, state = load_run(run_dir)

@@ -137,7 +137,7 @@ def _train_family_locked(family: Family, folder: pathlib.Path, log):
     done, total = int(np.asarray(state.update)[0]), config.num_updates
     if done:
         log(f"[{family.name}] resuming at update {done}/{total}")
-    run = jax.vmap(family.trainer.run, in_axes=(0, 0, None))
+    run = jax.vmap(family.trainer.run_masked, in_axes=(0, 0, None, None))
 
     def on_compile(n, s):
         log(f"[{family.name}] compiled {n} updates x {family.size} agents in {s:.1f} s")

@@ -13,7 +13,7 @@ import sys
 from obsjax.agents.policy import HEADS
 from obsjax.paper import BUDGET
 from obsjax.reproduction import FULL, QUICK, cell_config, parse_cells, reproduce
-from obsjax.runs import RunFolderError, check_folder_path
+from obsjax.runs import RunFolderError, add_compilation_cache_flag, check_folder_path, enable_compilation_cache
 
 
 def main(argv=None) -> int:
@@ -42,6 +42,7 @@ def main(argv=None) -> int:
         help="action parametrisations: the first fills Table 1 and the figures; each other is trained too where it "
         "differs for a cell, and reported beside it (default: paper factored)",
     )
+    add_compilation_cache_flag(parser)
     args = parser.parse_args(argv)
     base = QUICK if args.quick else FULL
     seeds = args.seeds if args.seeds is not None else base["seeds"]
@@ -55,6 +56,7 @@ def main(argv=None) -> int:
                 cell_config(*c, seeds, BUDGET[c[0]] if steps is None else steps, episodes, args.seed, head)
     except ValueError as error:
         parser.error(str(error))
+    enable_compilation_cache(args.compilation_cache)
     try:
         reproduce(
             pathlib.Path(args.out),

@@ -214,6 +214,31 @@ def _fmt_observation(c: dict | None) -> str:
     return f"fraction {c['observation_fraction']:.2f}"
 
 
+def table1(cells: dict) -> list[str]:
+    """Table 1's markdown rows, ours beside the paper's, from cell summaries keyed (env, scenario);
+    results.md and the README's copy are both made by it (a test checks the README's)."""
+    lines = [
+        "| environment | original (ours) | original (paper) | A (ours) | A (paper) | A: mean beta | B (ours) | B "
+        "(paper) | B: observation fraction |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for env in dict.fromkeys(e for e, _ in CELLS):
+        row = [env]
+        for scenario in TABLE1_COLUMNS:
+            c = cells.get((env, scenario))
+            paper = TABLE1.get((env, scenario))
+            row += [_fmt_cell(c), "-" if paper is None else f"{paper:g}"]
+            if get_scenario(scenario).chooses_accuracy:
+                row.append(_fmt_observation(c))
+        lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
+def table1_from_results(results: dict) -> list[str]:
+    """``table1`` of a results.json."""
+    return table1({(c["env"], c["scenario"]): c for c in results["cells"]})
+
+
 def markdown(cells: dict, figures: dict[int, list[str]], meta: dict, others: dict | None = None) -> str:
     """results.md: Table 1 of the first policy head, every (cell, head) in the per-cell table, the figures."""
     lines = [
@@ -230,20 +255,8 @@ def markdown(cells: dict, figures: dict[int, list[str]], meta: dict, others: dic
         f"## Table 1: average task return (ours, policy head {meta.get('policy_heads', ['paper'])[0]}: mean +- std "
         "over seeds; the paper: one number)",
         "",
-        "| environment | original (ours) | original (paper) | A (ours) | A (paper) | A: mean beta | B (ours) | B "
-        "(paper) | B: observation fraction |",
-        "|---|---|---|---|---|---|---|---|---|",
+        *table1(cells),
     ]
-    envs = list(dict.fromkeys(e for e, _ in CELLS))
-    for env in envs:
-        row = [env]
-        for scenario in TABLE1_COLUMNS:
-            c = cells.get((env, scenario))
-            paper = TABLE1.get((env, scenario))
-            row += [_fmt_cell(c), "-" if paper is None else f"{paper:g}"]
-            if get_scenario(scenario).chooses_accuracy:
-                row.append(_fmt_observation(c))
-        lines.append("| " + " | ".join(row) + " |")
     lines += [
         "",
         "Per cell:",

@@ -277,6 +277,45 @@ def check_trained_with(path: pathlib.Path, meta: dict | None, config: TrainConfi
         raise RunFolderError(f"{path} was trained with other settings than config.json says: {'; '.join(differ)}")
 
 
+# ---------------------------------------------------------------------------------------------- compilation cache
+def default_compilation_cache() -> str:
+    """$OBSJAX_COMPILATION_CACHE, else the user's cache folder: $XDG_CACHE_HOME/obsjax/xla or ~/.cache/obsjax/xla."""
+    if os.environ.get("OBSJAX_COMPILATION_CACHE"):
+        return os.environ["OBSJAX_COMPILATION_CACHE"]
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "obsjax", "xla")
+
+
+def enable_compilation_cache(setting: str | None = None) -> str | None:
+    """Turn on JAX's persistent compilation cache in ``setting`` (a folder; ``"off"`` leaves it off;
+    None: ``default_compilation_cache()``), so that a command run again skips compiling what it
+    compiled before. The cache holds compiled programs only: results are bit for bit the same with
+    it or without. Returns the folder in use, or None."""
+    folder = default_compilation_cache() if setting is None else setting
+    if folder.lower() in ("off", "none", "0", "false", ""):
+        return None
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError:
+        return None  # an unwritable cache folder only costs compile time
+    jax.config.update("jax_compilation_cache_dir", folder)
+    # cache every program that took half a second or more to compile (JAX's default is 1 s); a
+    # lower threshold set before (the tests' 0) is kept
+    if jax.config.jax_persistent_cache_min_compile_time_secs > 0.5:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    return folder
+
+
+def add_compilation_cache_flag(parser) -> None:
+    """``--compilation-cache DIR|off`` for a command's parser."""
+    parser.add_argument(
+        "--compilation-cache",
+        metavar="DIR|off",
+        help="JAX's persistent compilation cache, so a repeated command skips compiling "
+        "(default: $OBSJAX_COMPILATION_CACHE, else ~/.cache/obsjax/xla; off: no cache)",
+    )
+
+
 # ---------------------------------------------------------------------------------------------- keys
 def seed_keys(config: TrainConfig) -> jax.Array:
     """Every seed's training key: seed i uses fold_in(PRNGKey(config.seed), i)."""
@@ -464,26 +503,30 @@ def run_in_chunks(
     members: str = "seeds",
     on_compile: Callable[[int, float], None] | None = None,
 ) -> Iterator[Chunk]:
-    """Run a vmapped ``Trainer.run`` from ``state``'s update count to ``total`` updates, ``chunk`` per call.
+    """Run a vmapped ``Trainer.run_masked`` from ``state``'s update count to ``total`` updates, ``chunk`` per call.
 
-    Each chunk length is compiled once (``on_compile(n, seconds)`` is told). Yields a ``Chunk`` after
-    each call, so the caller can save and report between chunks. If any parameter became non-finite,
-    raises ``TrainingDiverged`` (naming the ``members`` of the batch and the updates) instead, so
-    the caller's last checkpoint at ``ckpt_path`` is never overwritten with it.
+    The program is compiled once, for one chunk length (``on_compile(n, seconds)`` is told); a
+    shorter last chunk runs the same program with the updates past its end masked out, so a run
+    never compiles twice. Yields a ``Chunk`` after each call, so the caller can save and report
+    between chunks. If any parameter became non-finite, raises ``TrainingDiverged`` (naming the
+    ``members`` of the batch and the updates) instead, so the caller's last checkpoint at
+    ``ckpt_path`` is never overwritten with it.
     """
-    compiled: dict[int, Any] = {}
     done = int(np.asarray(state.update)[0])
+    length = min(chunk, max(total - done, 1))
+    compiled = None
     while done < total:
-        n = min(chunk, total - done)
-        if n not in compiled:
+        n = min(length, total - done)
+        if compiled is None:
             t0 = time.perf_counter()
-            compiled[n] = jax.jit(run, static_argnums=2).lower(state, hyper, n).compile()
+            compiled = jax.jit(run, static_argnums=2).lower(state, hyper, length, jnp.int32(n)).compile()
             if on_compile is not None:
-                on_compile(n, time.perf_counter() - t0)
+                on_compile(length, time.perf_counter() - t0)
         t0 = time.perf_counter()
-        new_state, metrics = compiled[n](state, hyper)
+        new_state, metrics = compiled(state, hyper, jnp.int32(n))
         jax.block_until_ready(new_state)
         seconds = time.perf_counter() - t0
+        metrics = jax.tree.map(lambda x, n=n: x[:, :n], metrics)
         finite = np.asarray(metrics.params_finite)
         if not finite.all():
             bad = np.flatnonzero(~finite.all(axis=1)).tolist()
@@ -564,7 +607,7 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
     if not resume and writer.path.exists():
         writer.path.unlink()
 
-    run = jax.vmap(trainer.run, in_axes=(0, None, None))
+    run = jax.vmap(trainer.run_masked, in_axes=(0, None, None, None))
     batch = config.timesteps_per_batch * config.seeds
     t_start = time.perf_counter()
 

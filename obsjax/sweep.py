@@ -18,7 +18,7 @@ from obsjax.envs import ENV_IDS
 from obsjax.frontier import KAPPA_MULTIPLES, QUICK_KAPPA_MULTIPLES, default_kappas, sweep
 from obsjax.observation.scenarios import SWEEPABLE, get_scenario
 from obsjax.paper import BUDGET
-from obsjax.runs import RunFolderError, check_folder_path
+from obsjax.runs import RunFolderError, add_compilation_cache_flag, check_folder_path, enable_compilation_cache
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -63,6 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--quick", action="store_true", help="a fast look: 4 kappas, 2 seeds, 50k env-steps, 100 episodes"
     )
     parser.add_argument("--out", help="output folder (default: runs/sweep_<env>_<scenario>)")
+    add_compilation_cache_flag(parser)
     return parser
 
 
@@ -108,6 +109,7 @@ def main(argv=None) -> int:
         f"{config.num_updates} updates of {config.timesteps_per_batch} env-steps each -> {out}",
         flush=True,
     )
+    enable_compilation_cache(args.compilation_cache)
     try:
         sweep(config, kappas, out, args.baselines, episodes, args.mode, log=lambda s: print(s, flush=True))
     except KeyboardInterrupt:

@@ -33,7 +33,9 @@ from obsjax.runs import (
     RESUMABLE,
     RunFolderError,
     TrainingDiverged,
+    add_compilation_cache_flag,
     check_folder_path,
+    enable_compilation_cache,
     is_run,
     read_run_config,
     train_run,
@@ -107,6 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name, algorithm in ALGORITHMS.items():
         group = parser.add_argument_group(f"{name} settings (with --algo {name})")
         parser.set_defaults(**{f"_{name}": _add_flags(group, algorithm.Config)})
+    add_compilation_cache_flag(parser)
     return parser
 
 
@@ -188,6 +191,7 @@ def main(argv: list[str] | None = None) -> int:
         f"({config.num_envs} envs x {config.num_steps} steps)",
         flush=True,
     )
+    enable_compilation_cache(args.compilation_cache)
     try:
         train_run(config, out, resume=resume, eval_mode=args.eval_mode, log=lambda s: print(s, flush=True))
     except TrainingDiverged as error:

@@ -22,6 +22,7 @@ import jax  # noqa: E402
 import pytest
 
 _CACHE = tempfile.mkdtemp(prefix="obsjax-test-xla-cache-")
+os.environ["OBSJAX_COMPILATION_CACHE"] = _CACHE  # the commands' cache, in tests and their subprocesses
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)

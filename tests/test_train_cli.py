@@ -280,3 +280,50 @@ def test_seeds_sharded_over_two_devices_equal_the_single_device_run(tmp_path):
     for r1, r2 in zip(rows1, rows2):
         for k in r1:
             assert float(r1[k]) == pytest.approx(float(r2[k]), rel=1e-4, abs=1e-6, nan_ok=True), k
+
+
+def test_a_masked_chunk_equals_the_plain_run_and_a_shorter_one():
+    """One compiled chunk length serves a shorter last chunk: the masked updates change nothing."""
+    config = TrainConfig.create(env="CartPole-v1", scenario="B", num_envs=4, timesteps_per_batch=64,
+                                vf_minibatch=32, total_timesteps=256)  # fmt: skip
+    trainer = build_trainer(config)
+    state = trainer.init(jax.random.PRNGKey(0))
+    plain, m_plain = jax.jit(trainer.run, static_argnums=2)(state, None, 3)
+    masked, m_masked = jax.jit(trainer.run_masked, static_argnums=2)(state, None, 3, jnp.int32(3))
+    short, _ = jax.jit(trainer.run, static_argnums=2)(state, None, 2)
+    cut, _ = jax.jit(trainer.run_masked, static_argnums=2)(state, None, 3, jnp.int32(2))
+    for a, b in zip(jax.tree.leaves(plain), jax.tree.leaves(masked)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    for a, b in zip(jax.tree.leaves(short), jax.tree.leaves(cut)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert int(cut.update) == 2
+    np.testing.assert_array_equal(np.asarray(m_plain.value_loss), np.asarray(m_masked.value_loss))
+
+
+def test_a_run_compiles_once_even_with_a_shorter_last_chunk(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli.main([*TINY, "--chunk-updates", "3", "--total-timesteps", "256", "--out", str(out)]) == 0  # 3 + 1
+    printed = capsys.readouterr().out
+    assert printed.count("compiled a chunk") == 1
+    assert [int(r["update"]) for r in _rows(out)] == [1, 2, 3, 4]
+
+
+@pytest.mark.slow
+def test_the_persistent_compilation_cache_changes_nothing_but_compile_time(tmp_path):
+    cache = tmp_path / "cache"
+    args = [sys.executable, "-m", "obsjax.train", *TINY, "--scenario", "A", "--total-timesteps", "128"]
+    outs = {}
+    for name, setting in (("cold", str(cache)), ("warm", str(cache)), ("off", "off")):
+        outs[name] = tmp_path / name
+        proc = subprocess.run([*args, "--out", str(outs[name]), "--compilation-cache", setting], capture_output=True,
+                              text=True, cwd=pathlib.Path(__file__).resolve().parent.parent, timeout=300)  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+    assert any(cache.iterdir())  # the cold run filled it
+    for name in ("warm", "off"):
+        assert _rows(outs[name]) == _rows(outs["cold"])
+        state = (outs[name] / "checkpoint.msgpack").read_bytes()
+        assert state == (outs["cold"] / "checkpoint.msgpack").read_bytes()
+        assert (
+            json.loads((outs[name] / "eval.json").read_text())["seeds"]
+            == json.loads((outs["cold"] / "eval.json").read_text())["seeds"]
+        )

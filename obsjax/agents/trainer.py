@@ -6,6 +6,7 @@ registry, sizes) and returns pure functions:
 - ``init(key, hyper) -> TrainState``;
 - ``update(state, hyper) -> (state, Metrics)``: collect a batch, GAE, one update of the algorithm;
 - ``run(state, hyper, n) -> (state, Metrics[n])``: ``n`` updates as a ``lax.scan`` (one jit);
+- ``run_masked(state, hyper, n, active)``: the same program, taking effect for the first ``active``;
 - ``train(key, hyper=None) -> (state, Metrics[num_updates])``: all of it.
 
 Every function is written for one seed; ``jax.vmap`` over keys (and over ``Hyper`` leaves such as
@@ -74,6 +75,7 @@ class Trainer(NamedTuple):
     update: Any
     run: Any
     train: Any
+    run_masked: Any  # (state, hyper, num_updates, active) -> only the first ``active`` updates take effect
 
 
 def _ring_insert(buffer, count, values, done):
@@ -188,10 +190,22 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
     def run(state: TrainState, hyper: Hyper | None = None, num_updates: int = 1):
         return jax.lax.scan(lambda s, _: update(s, hyper), state, None, length=num_updates)
 
+    def run_masked(state: TrainState, hyper: Hyper | None, num_updates: int, active):
+        """``run`` where only the first ``active`` (traced) of the ``num_updates`` updates take effect;
+        the rest leave the state as it was (their metrics are to be ignored). One compiled chunk
+        length then serves a shorter last chunk too."""
+
+        def body(s, i):
+            new, metrics = update(s, hyper)
+            keep = i < active
+            return jax.tree.map(lambda a, b: jnp.where(keep, a, b), new, s), metrics
+
+        return jax.lax.scan(body, state, jnp.arange(num_updates))
+
     def train(key, hyper: Hyper | None = None):
         return run(init(key, hyper), hyper, config.num_updates)
 
-    return Trainer(config, env, policy, default_hyper, init, update, run, train)
+    return Trainer(config, env, policy, default_hyper, init, update, run, train, run_masked)
 
 
 def make_train(config: TrainConfig, env, env_params, decision_family: str | None = None):
