@@ -301,7 +301,8 @@ def enable_compilation_cache(setting: str | None = None) -> str | None:
     jax.config.update("jax_compilation_cache_dir", folder)
     # cache every program that took half a second or more to compile (JAX's default is 1 s); a
     # lower threshold set before (the tests' 0) is kept
-    if jax.config.jax_persistent_cache_min_compile_time_secs > 0.5:
+    threshold = jax.config.jax_persistent_cache_min_compile_time_secs  # type: ignore[attr-defined]
+    if threshold > 0.5:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     return folder
 

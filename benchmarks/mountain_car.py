@@ -1,0 +1,135 @@
+"""Mountain Car success rate, obsjax against sb3-contrib's TRPO at the paper's settings, side by side.
+
+    python benchmarks/mountain_car.py [--seeds 32] [--sb3-seeds 16] [--steps 200000] [--scenario none]
+
+A seed *succeeds* when its 100-episode mean task return is >= 90 (``obsjax.paper.SUCCESS``).
+obsjax trains every seed in one vmapped call (Table 3's TRPO, 1024-step batches from one env);
+sb3-contrib trains its seeds one by one (two processes at a time) with the same settings where
+sb3-contrib has them (it has no entropy term, so obsjax's ``entcoeff`` is 0 here too; the line
+search halves the step as hill-a's does). Writes ``mountain_car.json`` and ``mountain_car.md`` into
+``--out``. Without the bench extra (torch, stable-baselines3, sb3-contrib) the sb3 side is
+skipped with a message.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
+
+from benchmarks.machine import summary  # noqa: E402
+from benchmarks.versus_sb3 import PAPER_TRPO, comparison_packages  # noqa: E402
+from obsjax.agents import TrainConfig  # noqa: E402
+from obsjax.paper import SUCCESS  # noqa: E402
+
+ENV = "MountainCarContinuous-v0"
+THRESHOLD = SUCCESS[ENV]
+
+
+def obsjax_returns(seeds: int, steps: int, scenario: str, episodes: int, head: str) -> dict:
+    import jax
+
+    from obsjax.evaluation import make_evaluate
+    from obsjax.experiment import build_trainer
+    from obsjax.runs import evaluation_key, seed_keys
+
+    settings = {k: v for k, v in PAPER_TRPO.items() if k not in ("gamma", "lam")}
+    config = TrainConfig.create(env=ENV, scenario=scenario, seeds=seeds, total_timesteps=steps, policy_head=head,
+                                gamma=PAPER_TRPO["gamma"], lam=PAPER_TRPO["lam"], **settings).validate()  # fmt: skip
+    trainer = build_trainer(config)
+    t0 = time.perf_counter()
+    state, _ = jax.block_until_ready(jax.jit(jax.vmap(trainer.train))(seed_keys(config)))
+    train_s = time.perf_counter() - t0
+    evaluate = jax.jit(jax.vmap(make_evaluate(trainer.env, trainer.policy, episodes), in_axes=(0, 0, None)))
+    keys = jax.numpy.stack([evaluation_key(config.seed, i) for i in range(seeds)])
+    stats = evaluate(state.params["actor"], keys, trainer.hyper.env_params)
+    returns = np.asarray(stats.task_return).mean(axis=1).tolist()
+    return {"returns": returns, "train_s": train_s, "policy_head": head}
+
+
+def _sb3_one(args) -> float:
+    seed, steps, episodes = args
+    import torch
+    from sb3_contrib import TRPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    torch.set_num_threads(1)
+    p = PAPER_TRPO
+    model = TRPO(
+        "MlpPolicy",
+        make_vec_env(ENV, n_envs=1, seed=seed),
+        learning_rate=p["vf_stepsize"], n_steps=1024, batch_size=p["vf_minibatch"], gamma=p["gamma"],
+        cg_max_steps=p["cg_iters"], cg_damping=p["cg_damping"], line_search_shrinking_factor=0.5,
+        line_search_max_iter=p["linesearch_tries"], n_critic_updates=p["vf_iters"], gae_lambda=p["lam"],
+        normalize_advantage=True, target_kl=p["max_kl"], sub_sampling_factor=p["fvp_subsample"],
+        policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=torch.nn.Tanh),
+        seed=seed, device="cpu", verbose=0,
+    )  # fmt: skip
+    model.learn(total_timesteps=steps)
+    returns, _ = evaluate_policy(model, make_vec_env(ENV, n_envs=1, seed=10_000 + seed), n_eval_episodes=episodes,
+                                 deterministic=False, return_episode_rewards=True)  # fmt: skip
+    return float(np.mean(returns))
+
+
+def sb3_returns(seeds: int, steps: int, episodes: int, workers: int = 2) -> dict:
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(workers) as pool:
+        returns = list(pool.map(_sb3_one, [(s, steps, episodes) for s in range(seeds)]))
+    return {"returns": returns, "train_s": time.perf_counter() - t0}
+
+
+def rate(returns) -> float:
+    return float(np.mean([r >= THRESHOLD for r in returns]))
+
+
+def markdown(results: dict) -> str:
+    lines = [f"Mountain Car ({results['scenario']}) success rate (100-episode mean >= {THRESHOLD:g}) at "
+             f"{results['steps']:,} env-steps, Table 3's TRPO. Machine: {results['machine']}.", "",
+             "| agent | seeds | successes | rate | median return | train s |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for name, r in results["agents"].items():
+        if r is None:
+            continue
+        ret = r["returns"]
+        lines.append(f"| {name} | {len(ret)} | {sum(v >= THRESHOLD for v in ret)} | {rate(ret):.0%} | "
+                     f"{np.median(ret):.1f} | {r['train_s']:.0f} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=32, help="obsjax seeds (one vmapped call)")
+    parser.add_argument("--sb3-seeds", type=int, default=16, help="sb3-contrib seeds (0: skip)")
+    parser.add_argument("--steps", type=int, default=200_000, help="env-steps per seed")
+    parser.add_argument("--episodes", type=int, default=100, help="evaluation episodes per seed")
+    parser.add_argument("--scenario", default="none", help="observation scenario of the obsjax agents")
+    parser.add_argument("--heads", nargs="+", default=["paper"], help="obsjax policy heads to measure")
+    parser.add_argument("--out", default="benchmarks/results", help="folder for the JSON and markdown")
+    args = parser.parse_args(argv)
+    agents: dict = {}
+    for head in args.heads:
+        agents[f"obsjax ({head} head)"] = obsjax_returns(args.seeds, args.steps, args.scenario, args.episodes, head)
+        print(f"obsjax {head}: {rate(agents[f'obsjax ({head} head)']['returns']):.0%}", flush=True)
+    packages = comparison_packages()
+    if args.sb3_seeds and all(packages[n] for n in ("torch", "stable_baselines3", "sb3_contrib")):
+        agents["sb3-contrib TRPO (original task)"] = sb3_returns(args.sb3_seeds, args.steps, args.episodes)
+    elif args.sb3_seeds:
+        print("sb3-contrib is not installed (pip install -e '.[bench]'): its side is skipped", flush=True)
+    results = {"machine": summary(), "steps": args.steps, "scenario": args.scenario, "agents": agents}
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "mountain_car.json").write_text(json.dumps(results, indent=2))
+    (out / "mountain_car.md").write_text(markdown(results))
+    print(markdown(results))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
