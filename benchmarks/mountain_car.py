@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import pathlib
 import sys
 import time
@@ -81,7 +82,8 @@ def _sb3_one(args) -> float:
 
 def sb3_returns(seeds: int, steps: int, episodes: int, workers: int = 2) -> dict:
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(workers) as pool:
+    # spawned, not forked: this process has started JAX's threads, and a fork of them can deadlock
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         returns = list(pool.map(_sb3_one, [(s, steps, episodes) for s in range(seeds)]))
     return {"returns": returns, "train_s": time.perf_counter() - t0}
 
