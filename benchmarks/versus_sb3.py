@@ -50,7 +50,7 @@ from obsjax.experiment import build_trainer  # noqa: E402
 ENVS = ("CartPole-v1", "Pendulum-v1", "MountainCarContinuous-v0")
 BUDGET = {"CartPole-v1": 100_352, "Pendulum-v1": 200_704, "MountainCarContinuous-v0": 100_352}  # 98 and 196 batches
 SB3_EVAL_EPISODES = {"CartPole-v1": 1000, "Pendulum-v1": 200, "MountainCarContinuous-v0": 100}
-PAPER_TRPO = dict(
+PAPER_TRPO: dict[str, Any] = dict(
     gamma=0.98,
     lam=0.9,
     max_kl=0.000193,
@@ -63,7 +63,7 @@ PAPER_TRPO = dict(
     linesearch_tries=10,
     entcoeff=0.0,
 )
-PPO = dict(
+PPO: dict[str, Any] = dict(
     gamma=0.98, lam=0.9, lr=3e-4, epochs=10, minibatch=64, clip_eps=0.2, ent_coef=0.0, vf_coef=0.5, max_grad_norm=0.5
 )
 
@@ -162,7 +162,7 @@ def sb3_train(env: str, algo: str, budget: int) -> dict:
             )
 
     vec = make_vec_env(env, n_envs=1, seed=0)
-    kwargs = dict(
+    kwargs: dict[str, Any] = dict(
         policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=torch.nn.Tanh),
         seed=0,
         device="cpu",
@@ -172,7 +172,7 @@ def sb3_train(env: str, algo: str, budget: int) -> dict:
         from sb3_contrib import TRPO
 
         p = PAPER_TRPO
-        model = TRPO(
+        model: Any = TRPO(
             "MlpPolicy",
             vec,
             learning_rate=p["vf_stepsize"],

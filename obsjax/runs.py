@@ -278,6 +278,9 @@ def check_trained_with(path: pathlib.Path, meta: dict | None, config: TrainConfi
 
 
 # ---------------------------------------------------------------------------------------------- compilation cache
+_CACHE_OFF = ("off", "false", "0", "")
+
+
 def default_compilation_cache() -> str:
     """$OBSJAX_COMPILATION_CACHE, else the user's cache folder: $XDG_CACHE_HOME/obsjax/xla or ~/.cache/obsjax/xla."""
     if os.environ.get("OBSJAX_COMPILATION_CACHE"):
@@ -292,7 +295,7 @@ def enable_compilation_cache(setting: str | None = None) -> str | None:
     compiled before. The cache holds compiled programs only: results are bit for bit the same with
     it or without. Returns the folder in use, or None."""
     folder = default_compilation_cache() if setting is None else setting
-    if folder.lower() in ("off", "none", "0", "false", ""):
+    if folder.lower() in _CACHE_OFF:
         return None
     try:
         os.makedirs(folder, exist_ok=True)

@@ -36,9 +36,9 @@ def test_b_bit_is_a_box_dimension_thresholded_at_one_half_with_one_meaning_skip(
 
 def test_the_log_prob_is_of_the_unclipped_unrounded_sample():
     env, params, policy = _policy("Pendulum-v0", "B", "paper")
-    actor = policy.init(jax.random.PRNGKey(0))["actor"]
+    actor = jax.jit(policy.init)(jax.random.PRNGKey(0))["actor"]
     obs = jnp.zeros((64, 3))
-    _, env_action, (raw, log_prob) = policy_actor(policy, actor)((), obs, jax.random.PRNGKey(3))
+    _, env_action, (raw, log_prob) = jax.jit(policy_actor(policy, actor))((), obs, jax.random.PRNGKey(3))
     _, dist = policy.actor(actor, (), obs)
     (mean_c, logstd_c), (mean_d, logstd_d) = dist
     expected = stats.norm.logpdf(np.asarray(raw[0]), np.asarray(mean_c), np.exp(np.asarray(logstd_c))).sum(-1)
@@ -50,8 +50,8 @@ def test_the_log_prob_is_of_the_unclipped_unrounded_sample():
 
 def test_a_fresh_paper_policy_samples_with_probability_phi_of_one_half():
     _, _, policy = _policy("Pendulum-v0", "B", "paper")
-    actor = policy.init(jax.random.PRNGKey(0))["actor"]
-    _, env_action, _ = policy_actor(policy, actor)((), jnp.zeros((40_000, 3)), jax.random.PRNGKey(5))
+    actor = jax.jit(policy.init)(jax.random.PRNGKey(0))["actor"]
+    _, env_action, _ = jax.jit(policy_actor(policy, actor))((), jnp.zeros((40_000, 3)), jax.random.PRNGKey(5))
     take = float(jnp.mean(env_action[1] == 0))
     assert take == pytest.approx(stats.norm.cdf(0.5), abs=0.01)  # 0.69, not a Bernoulli's 0.5
 

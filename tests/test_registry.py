@@ -115,7 +115,7 @@ def test_a_registered_algorithm_trains_and_gets_flags():
         env, params = build_env(config)
         trainer = make_trainer(config, env, params)
         state, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(0))
-        initial = trainer.init(jax.random.PRNGKey(0))
+        initial = jax.jit(trainer.init)(jax.random.PRNGKey(0))
         for a, b in zip(jax.tree.leaves(state.params), jax.tree.leaves(initial.params)):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))  # step_scale 0: it stood still
         assert metrics.update.tolist() == [1, 2]

@@ -317,10 +317,8 @@ def test_metrics_csv_torn_garbage_and_missing(trained, tmp_path, capsys):
     code, line = _call(train_cli.main, ["--resume", str(run), "--total-timesteps", "192"], capsys)
     assert code == 2 and "metrics.csv: corrupt or incomplete" in line
     (run / "metrics.csv").unlink()
-    out = subprocess.run([sys.executable, "-m", "obsjax.train", "--resume", str(run), "--total-timesteps", "192"],
-                         capture_output=True, text=True, cwd=ROOT, timeout=300)  # fmt: skip
-    assert out.returncode == 0, out.stderr
-    assert "metrics.csv was missing; a new one starts with update 3" in out.stdout
+    assert train_cli.main(["--resume", str(run), "--total-timesteps", "192"]) == 0
+    assert "metrics.csv was missing; a new one starts with update 3" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("damage", [lambda b: b[: len(b) // 2], lambda b: b"PK\x03\x04garbage"], ids=["cut", "garbage"])

@@ -79,7 +79,7 @@ def test_evaluation_runs_on_any_env_wrapped_or_not():
     logged = LogWrapper(plain)
     assert steps_itself(wrapped) and steps_itself(plain) and not steps_itself(logged)
     policy = make_policy(wrapped, wparams, (8,))
-    actor = policy.init(jax.random.PRNGKey(1))["actor"]
+    actor = jax.jit(policy.init)(jax.random.PRNGKey(1))["actor"]
     key = jax.random.PRNGKey(2)
     ref = make_evaluate(wrapped, policy, 16)(actor, key, wparams)
     for env in (plain, logged):
