@@ -44,9 +44,11 @@ def _rows(run: pathlib.Path):
 @pytest.mark.slow
 def test_smoke_run_writes_the_run_folder(tmp_path, capsys):
     out = tmp_path / "run"
-    assert cli.main([*TINY, "--scenario", "B", "--total-timesteps", "256", "--seeds", "2", "--out", str(out)]) == 0
+    args = [*TINY, "--scenario", "B", "--total-timesteps", "256", "--seeds", "2", "--chunk-updates", "3"]
+    assert cli.main([*args, "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "env-steps/s" in printed and "obs fraction" in printed and "compiled" in printed
+    assert "env-steps/s" in printed and "obs fraction" in printed
+    assert printed.count("compiled a chunk") == 1  # 3 + 1 updates: the last chunk reuses the program, masked
     config = json.loads((out / "config.json").read_text())
     assert config["scenario"] == "B" and config["resolved"]["kappa"] == pytest.approx(0.04)
     rows = _rows(out)
@@ -298,14 +300,6 @@ def test_a_masked_chunk_equals_the_plain_run_and_a_shorter_one():
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert int(cut.update) == 2
     np.testing.assert_array_equal(np.asarray(m_plain.value_loss), np.asarray(m_masked.value_loss))
-
-
-def test_a_run_compiles_once_even_with_a_shorter_last_chunk(tmp_path, capsys):
-    out = tmp_path / "run"
-    assert cli.main([*TINY, "--chunk-updates", "3", "--total-timesteps", "256", "--out", str(out)]) == 0  # 3 + 1
-    printed = capsys.readouterr().out
-    assert printed.count("compiled a chunk") == 1
-    assert [int(r["update"]) for r in _rows(out)] == [1, 2, 3, 4]
 
 
 @pytest.mark.slow
