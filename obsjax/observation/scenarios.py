@@ -384,6 +384,21 @@ def _match_beta(learned: list[tuple[float, float]]) -> list[float]:
     return [float(min(max(v, 0.0), 1.0)) for v in sorted({round(b, 3) for _, b in learned})]
 
 
+def _fixed_schedule(name: str, acquire, default: np.ndarray, matched, **declared) -> Scenario:
+    """A fixed schedule: no decision (an empty one), its setting the traced param ``schedule``."""
+    return Scenario(
+        name=name,
+        decision_space=_no_decision,
+        decision_shape=lambda n: (0,),
+        decision_dtype=jnp.float32,
+        acquire=acquire,
+        decision_family=None,
+        matched_schedules=matched,
+        param_defaults={"schedule": default},
+        **declared,
+    )
+
+
 def random_skip(p_skip: float = 0.5) -> Scenario:
     """Baseline: no decision; each step the sample is skipped with probability ``p_skip`` (traced
     param ``schedule``) and taken exactly otherwise, hold-last and cost as Scenario B."""
@@ -392,17 +407,7 @@ def random_skip(p_skip: float = 0.5) -> Scenario:
     def acquire(key, decision, obs, held, params, sensors, t):
         return _take_or_hold(jax.random.uniform(key) >= params.schedule, obs, held, 0.0, params, sensors)
 
-    return Scenario(
-        name="random-skip",
-        decision_space=_no_decision,
-        decision_shape=lambda n: (0,),
-        decision_dtype=jnp.float32,
-        acquire=acquire,
-        decision_family=None,
-        cost_weight="kappa_B",
-        matched_schedules=_match_skip_probability,
-        param_defaults={"schedule": default},
-    )
+    return _fixed_schedule("random-skip", acquire, default, _match_skip_probability, cost_weight="kappa_B")
 
 
 def periodic(every: float = 2) -> Scenario:
@@ -415,18 +420,8 @@ def periodic(every: float = 2) -> Scenario:
         k = jnp.maximum(jnp.round(params.schedule), 1.0).astype(jnp.int32)
         return _take_or_hold(jnp.mod(jnp.asarray(t, jnp.int32), k) == 0, obs, held, 0.0, params, sensors)
 
-    return Scenario(
-        name="periodic",
-        decision_space=_no_decision,
-        decision_shape=lambda n: (0,),
-        decision_dtype=jnp.float32,
-        acquire=acquire,
-        decision_family=None,
-        cost_weight="kappa_B",
-        matched_schedules=_match_period,
-        param_defaults={"schedule": default},
-        uses_key=False,
-        needs_step_count=True,
+    return _fixed_schedule(
+        "periodic", acquire, default, _match_period, cost_weight="kappa_B", uses_key=False, needs_step_count=True
     )
 
 
@@ -443,20 +438,10 @@ def fixed_beta(
         seen = _fresh(key, obs, b, params, sensors, noise)
         return Acquisition(seen, b, jnp.ones(sensors.n, bool), cost.cost(b, params))
 
-    return Scenario(
-        name="fixed-beta",
-        decision_space=_no_decision,
-        decision_shape=lambda n: (0,),
-        decision_dtype=jnp.float32,
-        acquire=acquire,
-        decision_family=None,
-        cost_weight="kappa_A",
-        shows="beta",
-        per_sensor=True,
+    return _fixed_schedule(
+        "fixed-beta", acquire, default, _match_beta, cost_weight="kappa_A", shows="beta", per_sensor=True,
         frontier_axis="mean_beta",
-        matched_schedules=_match_beta,
-        param_defaults={"schedule": default},
-    )
+    )  # fmt: skip
 
 
 _BY_NAME: dict[str, Callable[..., Scenario]] = {
