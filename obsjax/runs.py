@@ -34,7 +34,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from flax import serialization
+from flax import serialization, traverse_util
 
 from obsjax import binning
 from obsjax.agents.config import TrainConfig
@@ -217,9 +217,10 @@ def load_checkpoint(path: str | os.PathLike, template: Any) -> Any:
     the first that differs."""
     path = pathlib.Path(path)
     _, state_dict = _read_checkpoint(path)
-    expected = serialization.to_state_dict(template)
-    flat_expected = dict(_flatten(expected))
-    flat_saved = dict(_flatten(state_dict))
+    if not isinstance(state_dict, dict):
+        raise RunFolderError(f"{path}: corrupt or incomplete (no state)")
+    flat_expected = traverse_util.flatten_dict(serialization.to_state_dict(template), sep="/")
+    flat_saved = traverse_util.flatten_dict(state_dict, sep="/")
     for key, leaf in flat_expected.items():
         if key not in flat_saved:
             raise RunFolderError(f"{path}: corrupt or incomplete (no {key})")
@@ -233,12 +234,6 @@ def load_checkpoint(path: str | os.PathLike, template: Any) -> Any:
         return serialization.from_state_dict(template, state_dict)
     except Exception as error:
         raise RunFolderError(f"{path}: corrupt or incomplete ({type(error).__name__}: {error})") from None
-
-
-def _flatten(tree: Any, prefix: str = "") -> list[tuple[str, Any]]:
-    if isinstance(tree, dict):
-        return [item for k, v in tree.items() for item in _flatten(v, f"{prefix}/{k}" if prefix else str(k))]
-    return [(prefix, tree)]
 
 
 def trained_settings(config: TrainConfig) -> dict[str, Any]:
