@@ -341,11 +341,13 @@ def test_vmap_over_4096_envs_equals_a_plain_loop():
     reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
     step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
     obs, state = reset(keys, params)
+    next_keys = jax.jit(jax.vmap(lambda k: jax.random.split(k)[0]))
+    sample = jax.jit(jax.vmap(space.sample))
     outs = []
     actions_seq = []
     for _ in range(20):
-        keys = jax.vmap(lambda k: jax.random.split(k)[0])(keys)
-        actions = jax.vmap(space.sample)(keys)
+        keys = next_keys(keys)
+        actions = sample(keys)
         obs, state, r, term, trunc, info = step(keys, state, actions, params)
         outs.append((obs, r, term, trunc, info["sampled"]))
         actions_seq.append((keys, actions))

@@ -61,6 +61,11 @@ def test_fisher_vector_product_equals_explicit_fisher():
     # part and integrating the Gaussian by quadrature.
     nodes, weights = np.polynomial.hermite_e.hermegauss(24)
     F = np.zeros((theta.size, theta.size))
+
+    @jax.jit  # one compiled gradient for all 4 x 24 x 3 points
+    def grad_logp(th, o, a_c, k):
+        return jax.grad(lambda th: dist.log_prob(dist_params(unravel(th), o), (a_c, k)))(th)
+
     for i in range(obs.shape[0]):
         p = jax.tree.map(lambda x, i=i: x[i], old)
         mean, logstd = p[0]
@@ -68,12 +73,7 @@ def test_fisher_vector_product_equals_explicit_fisher():
         for node, w in zip(nodes, weights / weights.sum()):
             a_c = mean + jnp.exp(logstd) * node
             for k in range(3):
-
-                def logp(th, a_c=a_c, k=k, i=i):
-                    q = dist_params(unravel(th), obs[i])
-                    return dist.log_prob(q, (a_c, jnp.int32(k)))
-
-                g = np.asarray(jax.grad(logp)(theta), np.float64)
+                g = np.asarray(grad_logp(theta, obs[i], a_c, jnp.int32(k)), np.float64)
                 F += w * probs[k] * np.outer(g, g)
     F /= obs.shape[0]
     v = np.asarray(jax.random.normal(jax.random.PRNGKey(2), theta.shape), np.float64)
