@@ -97,6 +97,7 @@ def make_evaluate(
         k_reset, k_run = jax.random.split(key)
         obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_reset, num_episodes), env_params)
         n = sensors.n if sensors is not None else obs.shape[-1]
+        true_dim = getattr(env, "obs_dim", obs.shape[-1])  # the env's own observation, before any features
         zeros = jnp.zeros(num_episodes)
         empty = binning.zeros(bins, n) if bins is not None else None
         act = policy_actor(policy, actor_params, mode)
@@ -106,7 +107,7 @@ def make_evaluate(
             policy.initial_carry(num_episodes),
             jnp.ones(num_episodes, bool),
             EpisodeStats(zeros, zeros, zeros, jnp.zeros((num_episodes, n)), jnp.zeros((num_episodes, n))),
-            obs,  # the true observation now (the first one is exact)
+            obs[..., :true_dim],  # the true observation now (the first one is exact; memory features cut off)
             (empty, empty),
         )
 

@@ -18,14 +18,22 @@ from obsjax.observation.scenarios import get_scenario
 
 def build_env(config: TrainConfig):
     """The wrapped environment of ``config``: its env id and scenario (with the config's noise model
-    and schedule), the paper's presets unless ``kappa`` or ``Q`` are set. Returns ``(env, params)``."""
+    and schedule), the paper's presets unless ``kappa`` or ``Q`` are set, with the config's memory
+    features if any (``observation.memory``). Returns ``(env, params)``."""
     scenario = get_scenario(config.scenario, config.schedule, noise=config.noise)
     overrides: dict[str, Any] = {}
     if config.kappa is not None:
         overrides["kappa"] = config.kappa
     if config.Q is not None:
         overrides["Q"] = config.Q
-    return wrap(config.env, scenario, sensor_preset=config.sensor_preset, **overrides)
+    return wrap(
+        config.env,
+        scenario,
+        sensor_preset=config.sensor_preset,
+        features=config.features,
+        age_max=config.age_max,
+        **overrides,
+    )
 
 
 def build_trainer(config: TrainConfig) -> Trainer:

@@ -266,47 +266,11 @@ def plot_frontier(
 
     key, xlabel, higher_is_cheaper = axis(scenario)
     fig, ax = plt.subplots(figsize=(7.5, 5.0), constrained_layout=True)
-    learned = [p for p in points if p["family"] == "learned"]
-    groups = _group(learned, key)
-    ax.scatter(
-        [p[key] for p in learned],
-        [p["task_return_mean"] for p in learned],
-        s=10,
-        color="C0",
-        alpha=0.3,
-        label="learned: each seed",
-    )
-    xs, ys = [g["x"] for g in groups], [g["return"] for g in groups]
-    ax.errorbar(
-        xs,
-        ys,
-        xerr=[g["x_std"] for g in groups],
-        yerr=[g["return_std"] for g in groups],
-        fmt="o",
-        color="C0",
-        capsize=3,
-        label="learned: mean +- std over seeds, one per kappa",
-    )
-    for g in groups:
-        ax.annotate(
-            f"{g['kappa']:.3g}",
-            (g["x"], g["return"]),
-            textcoords="offset points",
-            xytext=(5, 4),
-            fontsize=7,
-            color="C0",
-        )
-    front = pareto(xs, ys, cheaper_is_higher_x=higher_is_cheaper)
-    front_sorted = sorted(front, key=lambda i: xs[i])
-    ax.plot(
-        [xs[i] for i in front_sorted],
-        [ys[i] for i in front_sorted],
-        "-",
-        color="C0",
-        lw=1.5,
-        label="learned: Pareto frontier",
-    )
-    at_paper = [g for g in groups if np.isclose(g["kappa"], paper_kappa)]
+    learned_families = [f for f in dict.fromkeys(p["family"] for p in points) if base_family(f) == "learned"]
+    for color, family in zip(("C0", "C4", "C1", "C5"), learned_families):
+        _plot_learned(ax, [p for p in points if p["family"] == family], family, key, color, higher_is_cheaper)
+    at_paper = [g for g in _group([p for p in points if p["family"] == "learned"], key)]
+    at_paper = [g for g in at_paper if np.isclose(g["kappa"], paper_kappa)]
     if at_paper:
         g = at_paper[0]
         ax.plot(
@@ -317,7 +281,7 @@ def plot_frontier(
             color="gold",
             mec="k",
             ls="none",
-            label=f"at the paper's kappa ({paper_kappa:g})",
+            label=f"the paper's agent at its kappa ({paper_kappa:g})",
         )
     paper = PAPER_RETURN.get((env, scenario))
     if paper is not None:
@@ -327,10 +291,13 @@ def plot_frontier(
         "periodic": ("C2", "^", "periodic: a sample every k steps"),
         "fixed-beta": ("C3", "s", "fixed beta for every sensor, at the learned mean"),
     }
-    for name, (color, marker, label) in styles.items():
-        fam = [p for p in points if p["family"] == name]
-        if not fam:
+    for name in dict.fromkeys(p["family"] for p in points):
+        if base_family(name) not in styles:
             continue
+        color, marker, label = styles[base_family(name)]
+        if name != base_family(name):
+            label += " (with " + ", ".join(name.split("+")[1:]) + ")"
+        fam = [p for p in points if p["family"] == name]
         gs = sorted(_group(fam, key), key=lambda g: g["x"])
         ax.errorbar(
             [g["x"] for g in gs],
@@ -351,6 +318,29 @@ def plot_frontier(
     save_figure(fig, target, dpi=110)
     plt.close(fig)
     return target
+
+
+def _plot_learned(ax, learned: list[dict], family: str, key: str, color: str, higher_is_cheaper: bool) -> None:
+    """One learned family: each seed, the mean +- std per kappa (labelled) and its Pareto frontier."""
+    who = "learned (the paper's agent)" if family == "learned" else family.replace("+", " + ", 1).replace("+", ", ")
+    groups = _group(learned, key)
+    ax.scatter([p[key] for p in learned], [p["task_return_mean"] for p in learned], s=10, color=color, alpha=0.3)
+    xs, ys = [g["x"] for g in groups], [g["return"] for g in groups]
+    ax.errorbar(
+        xs,
+        ys,
+        xerr=[g["x_std"] for g in groups],
+        yerr=[g["return_std"] for g in groups],
+        fmt="o",
+        color=color,
+        capsize=3,
+        label=f"{who}: mean +- std over seeds (dots: each seed), one per kappa",
+    )
+    for g in groups:
+        where = (g["x"], g["return"])
+        ax.annotate(f"{g['kappa']:.3g}", where, textcoords="offset points", xytext=(5, 4), fontsize=7, color=color)
+    front = sorted(pareto(xs, ys, cheaper_is_higher_x=higher_is_cheaper), key=lambda i: xs[i])
+    ax.plot([xs[i] for i in front], [ys[i] for i in front], "-", color=color, lw=1.5, label=f"{who}: Pareto frontier")
 
 
 def markdown(points: list[dict], env: str, scenario: str, meta: dict) -> str:
@@ -383,6 +373,16 @@ def baseline_settings(name: str, learned: list[dict]) -> list[dict]:
     return [{"kappa": 0.0, "schedule": v} for v in values]
 
 
+def family_name(base: str, config: TrainConfig) -> str:
+    """A family's name (and folder): ``learned`` or a schedule's name, ``+feature`` for each memory feature."""
+    return "+".join((base, *config.features))
+
+
+def base_family(name: str) -> str:
+    """``learned`` or the schedule's name of a family name (``periodic+age`` -> ``periodic``)."""
+    return name.split("+")[0]
+
+
 def sweep(
     config: TrainConfig,
     kappas,
@@ -391,15 +391,22 @@ def sweep(
     episodes: int = 1000,
     mode: str = "stochastic",
     log=print,
+    features=(),
 ) -> dict:
     """Train and evaluate the learned family over ``kappas`` and each baseline; write the outputs.
 
+    With ``features`` (``observation.memory.FEATURES``) an agent with those memory features is
+    trained over the same kappas beside the paper's memoryless agent (family ``learned+<features>``),
+    and the baselines get the same features (``periodic+age``, ...), matched to both learned
+    families' observation rates: learned and fixed schedules then see the same inputs.
     ``out`` is locked for the call (one writer at a time)."""
+    if config.features:
+        raise ValueError("sweep's config is the paper's memoryless agent; pass memory features as features=")
     with FolderLock(out):
-        return _sweep_locked(config, kappas, out, baselines, episodes, mode, log)
+        return _sweep_locked(config, kappas, out, baselines, episodes, mode, log, tuple(features))
 
 
-def _sweep_locked(config, kappas, out, baselines, episodes, mode, log) -> dict:
+def _sweep_locked(config, kappas, out, baselines, episodes, mode, log, features) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     baselines = get_scenario(config.scenario).baselines if baselines is None else tuple(baselines)
     t0 = time.perf_counter()
@@ -414,12 +421,17 @@ def _sweep_locked(config, kappas, out, baselines, episodes, mode, log) -> dict:
             )
     learned: list[dict[str, Any]] = [{"kappa": float(k), "schedule": None} for k in kappas]
     points = run_family(Family("learned", config, learned), out, episodes, mode, log)
+    if features:  # the agent with memory, on the same kappa grid, beside the paper's
+        memory = config.replace(features=tuple(features))
+        points += run_family(Family(family_name("learned", memory), memory, learned), out, episodes, mode, log)
+        config = memory  # the baselines get the same inputs: only the observing decision differs
     learned_points = list(points)
     for name in baselines:
         settings = baseline_settings(name, learned_points)
         base_config = config.replace(scenario=name, schedule=settings[0]["schedule"], kappa=0.0)
-        points += run_family(Family(name, base_config, settings), out, episodes, mode, log)
+        points += run_family(Family(family_name(name, base_config), base_config, settings), out, episodes, mode, log)
     meta = {
+        "features": list(features),
         "env": config.env,
         "scenario": config.scenario,
         "seeds": config.seeds,

@@ -16,6 +16,7 @@ from obsjax.agents.config import TrainConfig
 from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
 from obsjax.frontier import KAPPA_MULTIPLES, QUICK_KAPPA_MULTIPLES, default_kappas, sweep
+from obsjax.observation.memory import FEATURES
 from obsjax.observation.scenarios import SWEEPABLE, get_scenario
 from obsjax.paper import BUDGET
 from obsjax.runs import RunFolderError, add_compilation_cache_flag, check_folder_path, enable_compilation_cache
@@ -50,6 +51,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="fixed schedules to compare (default: the scenario's: "
         + "; ".join(f"{s}: {' '.join(get_scenario(s).baselines)}" for s in SWEEPABLE)
         + ")",
+    )
+    parser.add_argument(
+        "--features",
+        nargs="+",
+        choices=FEATURES,
+        default=(),
+        help="also train an agent with these memory features (beyond the paper) over the same kappas; the "
+        "baselines then get them too (default: none, the paper's memoryless agent only)",
     )
     parser.add_argument("--algo", choices=tuple(ALGORITHMS), default="trpo", help="training algorithm (default trpo)")
     parser.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
@@ -111,7 +120,16 @@ def main(argv=None) -> int:
     )
     enable_compilation_cache(args.compilation_cache)
     try:
-        sweep(config, kappas, out, args.baselines, episodes, args.mode, log=lambda s: print(s, flush=True))
+        sweep(
+            config,
+            kappas,
+            out,
+            args.baselines,
+            episodes,
+            args.mode,
+            log=lambda s: print(s, flush=True),
+            features=tuple(args.features),
+        )
     except KeyboardInterrupt:
         print("\ninterrupted; finished chunks are saved. Rerun the same command to continue.", file=sys.stderr)
         return 130

@@ -27,7 +27,7 @@ from obsjax.agents.policy import HEADS
 from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
 from obsjax.experiment import build_env
-from obsjax.observation import SCENARIOS
+from obsjax.observation import FEATURES, SCENARIOS
 from obsjax.runs import (
     CHECKPOINT,
     RESUMABLE,
@@ -44,7 +44,13 @@ from obsjax.runs import (
 
 
 def _choices() -> dict[str, tuple[str, ...]]:
-    return {"env": ENV_IDS, "scenario": SCENARIOS, "algo": tuple(ALGORITHMS), "policy_head": HEADS}
+    return {
+        "env": ENV_IDS,
+        "scenario": SCENARIOS,
+        "algo": tuple(ALGORITHMS),
+        "policy_head": HEADS,
+        "features": FEATURES,
+    }
 
 
 def _flag(name: str) -> str:
@@ -138,7 +144,7 @@ def resolve_config(args: argparse.Namespace) -> TrainConfig:
             flags = ", ".join(_flag(k) for k in given)
             raise ValueError(f"{flags}: settings of {name}, but --algo is {config.algo}")
         changes.update(given)
-    for key in ("Q", "hidden"):
+    for key in ("Q", "hidden", "features"):
         if key in changes:
             changes[key] = tuple(changes[key])
     config = config.replace(**changes).validate()

@@ -45,12 +45,14 @@ def _rows(run: pathlib.Path):
 def test_smoke_run_writes_the_run_folder(tmp_path, capsys):
     out = tmp_path / "run"
     args = [*TINY, "--scenario", "B", "--total-timesteps", "256", "--seeds", "2", "--chunk-updates", "3"]
+    args += ["--features", "last-action", "age"]  # memory features (observation.memory) ride along
     assert cli.main([*args, "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "env-steps/s" in printed and "obs fraction" in printed
     assert printed.count("compiled a chunk") == 1  # 3 + 1 updates: the last chunk reuses the program, masked
     config = json.loads((out / "config.json").read_text())
     assert config["scenario"] == "B" and config["resolved"]["kappa"] == pytest.approx(0.04)
+    assert config["features"] == ["age", "last-action"]  # in FEATURES order
     rows = _rows(out)
     assert len(rows) == 4 * 2  # updates x seeds
     assert {"task_return", "shaped_return", "obs_fraction", "kl", "entropy", "value_loss", "mean_beta_theta"} <= set(

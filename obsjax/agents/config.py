@@ -30,6 +30,7 @@ from obsjax.agents.algorithm import check_settings, setting, traced
 from obsjax.agents.policy import HEADS
 from obsjax.agents.registry import ALGORITHMS, ALGOS, SETTING_OWNER, get_algorithm
 from obsjax.envs import ENV_IDS
+from obsjax.observation.memory import FEATURES, check_features
 from obsjax.observation.noise import NOISE_MODELS
 from obsjax.observation.presets import get_preset
 from obsjax.observation.scenarios import SCENARIOS, get_scenario
@@ -63,6 +64,12 @@ class TrainConfig:
     sensor_preset: str = setting(
         "default", "what the agent's sensors read (Pendulum: angle, the default, or components: cos, sin, theta_dot)"
     )
+    features: tuple[str, ...] = setting(
+        (),
+        "memory features appended to the observation (beyond the paper): any of age (steps since each "
+        "sensor's last fresh reading, scaled by --age-max), flag (fresh or held), last-action",
+    )
+    age_max: int = setting(10, "memory feature age: the steps at which the scaled age reads 1", low=1)
     hidden: tuple[int, ...] = setting((64, 64), "hidden layer sizes of the actor and of the critic")
     policy_head: str = setting(
         "paper",
@@ -82,6 +89,9 @@ class TrainConfig:
     algo_config: Any = None
 
     def __post_init__(self):
+        if isinstance(self.features, (tuple, list)):  # one spelling of a set of features: FEATURES order
+            order = {f: i for i, f in enumerate(FEATURES)}
+            object.__setattr__(self, "features", tuple(sorted(self.features, key=lambda f: order.get(f, len(order)))))
         if self.algo_config is None and self.algo in ALGORITHMS:
             object.__setattr__(self, "algo_config", get_algorithm(self.algo).Config())
 
@@ -135,6 +145,7 @@ class TrainConfig:
         algorithm.check(self.algo_config, self.timesteps_per_batch)
         if not self.hidden or any(h < 1 for h in self.hidden):
             raise ValueError(f"hidden sizes must be positive, got {self.hidden}")
+        check_features(self.features, self.age_max)  # raises naming the valid features
         if self.schedule is not None:
             get_scenario(self.scenario, self.schedule)  # raises on a non-schedule scenario or a bad value
         return self
@@ -186,7 +197,7 @@ class TrainConfig:
                 other = ALGORITHMS[SETTING_OWNER[k]].Config()
                 if d[k] == getattr(other, k):
                     del d[k]
-        for key in ("Q", "hidden"):
+        for key in ("Q", "hidden", "features"):
             if isinstance(d.get(key), list):
                 d[key] = tuple(d[key])
         return cls().replace(**d)

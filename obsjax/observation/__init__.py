@@ -1,7 +1,8 @@
 """The costly-observation layer: noise models, observation scenarios, costs, and the wrapper."""
 
-from obsjax.observation import costs, noise, scenarios, sensors
+from obsjax.observation import costs, memory, noise, scenarios, sensors
 from obsjax.observation.costs import CostModel, additive, awgn_power, inaccuracy_bonus
+from obsjax.observation.memory import FEATURES, MemoryFeatures, MemoryState
 from obsjax.observation.noise import NoiseModel, gaussian, uniform
 from obsjax.observation.presets import PRESETS, Preset
 from obsjax.observation.scenarios import (
@@ -31,6 +32,9 @@ __all__ = [
     "Acquisition",
     "CostModel",
     "CostlyObservation",
+    "FEATURES",
+    "MemoryFeatures",
+    "MemoryState",
     "MultiBinary",
     "NoiseModel",
     "ObsParams",
@@ -48,6 +52,7 @@ __all__ = [
     "identity",
     "inaccuracy_bonus",
     "levels",
+    "memory",
     "noise",
     "none",
     "pendulum_angle",

@@ -26,13 +26,14 @@ and keep the choice a parameter (``CostlyObservation(..., Q=...)`` or ``make(...
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from obsjax import envs
+from obsjax.observation.memory import AGE_MAX, MemoryFeatures, check_features
 from obsjax.observation.scenarios import Scenario, get_scenario
 from obsjax.observation.sensors import Sensors, identity, pendulum_angle
 from obsjax.observation.wrapper import CostlyObservation
@@ -122,13 +123,23 @@ def get_preset(env_id: str, sensors: str | None = None) -> Preset | None:
 OVERRIDES = ("Q", "kappa", "lambda_", "sensors", "env_params")
 
 
-def wrap(env_id: str, scenario: str | Scenario, sensor_preset: str | None = None, **overrides: Any):
-    """``(CostlyObservation, params)``: ``env_id`` in ``scenario`` with the paper's preset for the env.
+def wrap(
+    env_id: str,
+    scenario: str | Scenario,
+    sensor_preset: str | None = None,
+    features: Sequence[str] = (),
+    age_max: int = AGE_MAX,
+    **overrides: Any,
+):
+    """``(env, params)``: ``env_id`` in ``scenario`` with the paper's preset for the env.
 
     ``sensor_preset`` names another of the env's sensor readings (``get_preset``). Any of ``Q``,
     ``kappa``, ``lambda_``, ``sensors``, ``env_params`` in ``overrides`` replaces the preset's value.
+    ``features`` (any of ``memory.FEATURES``: ``age``, ``flag``, ``last-action``) wraps the
+    ``CostlyObservation`` in ``MemoryFeatures`` (beyond the paper; none by default).
     ``obsjax.make(env_id, scenario)`` is the public spelling.
     """
+    features = check_features(features, age_max)  # before any env is built
     env, env_params = envs.create(env_id)
     scenario = get_scenario(scenario)
     unknown = set(overrides) - set(OVERRIDES)
@@ -140,4 +151,6 @@ def wrap(env_id: str, scenario: str | Scenario, sensor_preset: str | None = None
         settings.update(Q=preset.Q, kappa=preset.kappa(scenario), sensors=preset.sensors() if preset.sensors else None)
     settings.update(overrides)
     wrapped = CostlyObservation(env, scenario, **settings)
+    if features:
+        return MemoryFeatures(wrapped, features, age_max), wrapped.default_params
     return wrapped, wrapped.default_params

@@ -1,0 +1,107 @@
+"""Memory features (``observation.memory``): age, fresh/held flag and previous action, checked
+against plain Python bookkeeping of recorded steps, across resets and per sensor."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import obsjax
+from obsjax.agents import TrainConfig
+from obsjax.observation import FEATURES, MemoryFeatures
+
+
+def _record(env, params, steps: int, seed: int = 0):
+    """Step ``env`` with uniformly random actions (gymnax auto-reset); every step's arrays."""
+    space = env.action_space(params)
+
+    def body(carry, key):
+        obs, state = carry
+        k_act, k_env = jax.random.split(key)
+        action = space.sample(k_act)
+        nobs, state, _, term, trunc, info = env.step(k_env, state, action, params)
+        return (nobs, state), (obs, action, nobs, term | trunc, info["sampled"], info["memory"])
+
+    obs, state = env.reset(jax.random.PRNGKey(seed), params)
+    keys = jax.random.split(jax.random.PRNGKey(seed + 1), steps)
+    _, rec = jax.jit(lambda c, k: jax.lax.scan(body, c, k))((obs, state), keys)
+    return obs, jax.tree.map(np.asarray, rec)
+
+
+@pytest.mark.parametrize("env_id, scenario", [("CartPole-v1", "B"), ("Pendulum-v0", "component-skip")])
+def test_age_and_flag_equal_a_plain_count_across_resets(env_id, scenario):
+    age_max = 4
+    env, params = obsjax.make(env_id, scenario, features=("age", "flag"), age_max=age_max)
+    n, d = env.n, env.obs_dim
+    first, (_, _, nobs, done, sampled, memory) = _record(env, params, 400)
+    np.testing.assert_array_equal(np.asarray(first[d:]), np.r_[np.zeros(n), np.ones(n)])  # a reset: fresh
+    assert done.sum() >= 2  # the record crosses episode ends
+    if scenario == "component-skip":  # the sensors really are held one by one
+        assert (sampled[:, 0] != sampled[:, 1]).any()
+    age = np.zeros(n, int)
+    for t in range(len(done)):
+        age = np.where(sampled[t], 0, age + 1)
+        np.testing.assert_allclose(memory[t], np.r_[np.minimum(age, age_max) / age_max, sampled[t]], atol=1e-7)
+        np.testing.assert_allclose(nobs[t][d:], memory[t] if not done[t] else np.r_[np.zeros(n), np.ones(n)])
+        if done[t]:
+            age = np.zeros(n, int)  # the next episode starts fresh
+    assert (age_max * memory[:, :n]).max() == age_max  # ages reached the cap
+
+
+def test_previous_action_lags_one_step_and_resets_at_an_episode_start():
+    env, params = obsjax.make("CartPole-v1", "B", features=("last-action",))
+    assert env.feature_names == ("prev_control", "prev_decision")
+    first, (obs, action, _, done, _, _) = _record(env, params, 300)
+    d = env.obs_dim
+    np.testing.assert_array_equal(np.asarray(first[d:]), [0, 0])
+    control, decision = action
+    for t in range(1, len(done)):
+        expected = [0, 0] if done[t - 1] else [control[t - 1], decision[t - 1]]
+        np.testing.assert_array_equal(obs[t][d:], expected)  # what the agent sees at t: the action at t - 1
+    assert done.sum() >= 2 and len(set(control.tolist())) == 2 and len(set(decision.tolist())) == 2
+
+
+def test_previous_action_of_a_box_is_clipped_and_scaled_and_levels_are_one_hot():
+    env, params = obsjax.make("Pendulum-v0", "A", features=("last-action",))
+    assert env.feature_names == ("prev_control", "prev_decision0", "prev_decision1")
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    obs, *_ = env.step(jax.random.PRNGKey(1), state, (jnp.array([5.0]), jnp.array([0.25, -3.0])), params)
+    np.testing.assert_allclose(np.asarray(obs[3:]), [1.0, -0.5, -1.0])  # torque 5 -> 2 -> 1; beta 0.25 -> -0.5
+    env, params = obsjax.make("CartPole-v1", obsjax.observation.levels((0.0, 0.5, 1.0)), features=("last-action",))
+    assert env.feature_names == ("prev_control", "prev_decision=0", "prev_decision=1", "prev_decision=2")
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    obs, *_ = env.step(jax.random.PRNGKey(1), state, (jnp.int32(1), jnp.int32(2)), params)
+    np.testing.assert_array_equal(np.asarray(obs[4:]), [1, 0, 0, 1])
+
+
+def test_the_features_are_declared_and_everything_else_is_the_wrapped_envs():
+    env, params = obsjax.make("Pendulum-v0", "B", features=FEATURES)
+    plain, _ = obsjax.make("Pendulum-v0", "B")
+    space = env.observation_space(params)
+    assert space.shape == (len(env.obs_names),) == (3 + 2 + 2 + 2,)
+    assert env.obs_names[:3] == ("cos_theta", "sin_theta", "theta_dot") and env.obs_names[3] == "age_theta"
+    assert env.decision_family == plain.decision_family and env.n == plain.n == 2
+    assert env.scenario.name == "B" and env.sensors.names == plain.sensors.names
+    _, (obs, _, _, _, _, _) = _record(env, params, 50)
+    assert np.all(obs >= np.asarray(space.low) - 1e-6) and np.all(obs <= np.asarray(space.high) + 1e-6)
+    # the sensors read the observation part only: Pendulum's angle and angular velocity
+    np.testing.assert_allclose(np.asarray(env.sensors.read(jnp.asarray(obs))), np.asarray(plain.sensors.read(obs[:, :3])))
+
+
+@pytest.mark.parametrize(
+    "settings, message",
+    [
+        ({"features": ("age", "clock")}, "unknown memory features ['clock']; valid: age, flag, last-action"),
+        ({"features": ("age",), "age_max": 0}, "age_max must be >= 1"),
+        ({"features": ("age", "age")}, "memory features repeated"),
+    ],
+)
+def test_bad_features_are_refused_before_anything_is_built(settings, message):
+    with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        TrainConfig.create(**settings).validate()
+    with pytest.raises(ValueError, match="unknown memory features"):
+        obsjax.make("CartPole-v1", "B", features=("clock",))
+    with pytest.raises(ValueError, match="wraps a CostlyObservation"):
+        MemoryFeatures(obsjax.make("CartPole-v1")[0], ("age",))
