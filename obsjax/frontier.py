@@ -214,12 +214,12 @@ def run_family(family: Family, out: pathlib.Path, episodes: int, mode: str, log=
 
 
 def _group(points: list[dict], key: str) -> list[dict]:
-    """Mean +- std over seeds for each setting of one family, in grid order."""
+    """Mean +- std over seeds for each setting of each family, in grid order."""
     groups: dict[tuple, list[dict]] = {}
-    for p in points:
-        groups.setdefault((p["kappa"], p.get("schedule")), []).append(p)
+    for p in points:  # (points of several families: grouped per family too)
+        groups.setdefault((p.get("family"), p["kappa"], p.get("schedule")), []).append(p)
     out = []
-    for (kappa, schedule), ps in groups.items():
+    for (_, kappa, schedule), ps in groups.items():
         ret = np.array([p["task_return_mean"] for p in ps])
         x = np.array([p[key] for p in ps])
         out.append(

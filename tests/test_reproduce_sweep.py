@@ -95,6 +95,8 @@ def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
         "6",
         "--baselines",
         "random-skip",
+        "--features",
+        "age",
         "--out",
         str(out),
     ]
@@ -102,23 +104,25 @@ def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
     result = json.loads((out / "sweep.json").read_text())
     points = result["points"]
     families = [p["family"] for p in points]
-    assert families.count("learned") == 4  # 2 kappas x 2 seeds, trained in one call
-    assert set(families) == {"learned", "random-skip"}
-    learned = [p for p in points if p["family"] == "learned"]
+    assert families.count("learned") == families.count("learned+age") == 4  # 2 kappas x 2 seeds, one call each
+    assert set(families) == {"learned", "learned+age", "random-skip+age"}  # the baseline sees the same age
+    assert json.loads((out / "random-skip+age" / "grid.json").read_text())["config"]["features"] == ["age"]
+    assert json.loads((out / "learned" / "grid.json").read_text())["config"]["features"] == []
+    learned = [p for p in points if p["family"] in ("learned", "learned+age")]
     assert sorted({p["kappa"] for p in learned}) == [0.0, 0.04]
-    # the random-skip baseline is set to the learned rates
-    rates = sorted({round(1 - p["observation_fraction"], 3) for p in learned})
-    groups = frontier._group(learned, "observation_fraction")
-    assert sorted({p["schedule"] for p in points if p["family"] == "random-skip"}) == sorted(
+    # the random-skip baseline is set to both learned families' rates (the mean over seeds of each kappa)
+    groups = frontier._group([p for p in learned if p["family"] == "learned"], "observation_fraction")
+    groups += frontier._group([p for p in learned if p["family"] == "learned+age"], "observation_fraction")
+    assert sorted({p["schedule"] for p in points if p["family"] == "random-skip+age"}) == sorted(
         {round(1 - g["observation_fraction"], 3) for g in groups}
     )
-    assert rates  # (per-seed rates differ; the baseline uses the mean over seeds)
     w, h = _png_size(out / "frontier.png")
     assert w >= 600 and h >= 400
-    assert "| learned | 0.04 |" in (out / "sweep.md").read_text()
+    md = (out / "sweep.md").read_text()
+    assert "| learned | 0.04 |" in md and "| learned+age | 0.04 |" in md
     capsys.readouterr()
     assert sweep.main(args) == 0
-    assert capsys.readouterr().out.count("finished earlier: skipped") == 2
+    assert capsys.readouterr().out.count("finished earlier: skipped") == 3
     # another evaluation mode would relabel the points (and the baselines match them as evaluated): refused
     before = (out / "sweep.json").read_text()
     assert sweep.main([*args, "--mode", "deterministic"]) == 2
@@ -145,7 +149,7 @@ def test_a_family_evaluated_otherwise_is_evaluated_again_not_relabelled(tmp_path
 
 
 def test_sweep_rejects_bad_input_before_writing(tmp_path):
-    for bad in (["--baselines", "fixed-beta"], ["--kappas", "-1"], ["--scenario", "levels"]):
+    for bad in (["--baselines", "fixed-beta"], ["--kappas", "-1"], ["--scenario", "levels"], ["--features", "clock"]):
         with pytest.raises(SystemExit):
             sweep.main(["--out", str(tmp_path / "x"), *bad])
     assert not (tmp_path / "x").exists()
