@@ -60,6 +60,7 @@ class TrainConfig:
     schedule: float | None = setting(
         None, "fixed schedules only: skip probability (random-skip), period k (periodic), beta (fixed-beta)"
     )
+    timer_max: int = setting(10, "timer scenario only: the longest delay K the agent may choose, in steps", low=1)
     noise: str = setting("uniform", "noise model of noisy readings: uniform (the paper) or gaussian")
     sensor_preset: str = setting(
         "default", "what the agent's sensors read (Pendulum: angle, the default, or components: cos, sin, theta_dot)"

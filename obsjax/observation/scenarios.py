@@ -21,6 +21,9 @@ name               decision                        cost c
 ``levels``         level index k (int)             kappa * weight_k
 ``component-skip`` skip bit per sensor (int, (n,)) kappa * mean_i(taken_i)
 ``random-skip``    none: skips with probability p   kappa if a sample is taken
+``timer``          delay index k (int): next sample kappa if a sample is taken
+                   k + 1 steps on; read only when
+                   a fresh reading was just seen
 ``periodic``       none: samples every k-th step    kappa if a sample is taken
 ``fixed-beta``     none: beta fixed for all sensors as A
 =================  ==============================  =============================================
@@ -107,6 +110,9 @@ class Scenario:
     # (n sensors, params) -> the decision that reads every sensor exactly at full cost; None: zeros
     # of the decision's shape and dtype (beta 0 in A, "take" for the skip bits)
     fallback: Callable[[int, Any], Any] | None = None
+    # a scenario that remembers something between steps (the timer's countdown): () -> its value at
+    # an episode's start; ``acquire`` then also takes ``carry=`` and returns ``(Acquisition, carry)``
+    initial_carry: Callable[[], Any] | None = None
 
     def __post_init__(self):
         checks = {
@@ -159,7 +165,7 @@ SHOWS = ("beta", "skip")
 FRONTIER_AXES = ("observation_fraction", "mean_beta")
 
 
-LEARNED = ("none", "A", "B", "levels", "component-skip")
+LEARNED = ("none", "A", "B", "levels", "component-skip", "timer")
 # Fixed observation schedules: the agent makes no decision; the baselines of ``python -m obsjax.sweep``
 SCHEDULES = ("random-skip", "periodic", "fixed-beta")
 SCENARIOS = LEARNED + SCHEDULES
@@ -358,6 +364,51 @@ def component_skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> 
     )
 
 
+TIMER_MAX = 10  # the timer scenario's longest delay, in steps, by default
+
+
+def timer(max_delay: int = TIMER_MAX) -> Scenario:
+    """Beyond the paper, after Bellinger et al.'s multi-step observationless agent: commit to when
+    the next sample comes.
+
+    When the agent sees a fresh reading (an episode's first observation, or the step after a
+    sample), its decision k in {0, ..., K - 1} (``Discrete(K)``, K = ``max_delay``) is a delay of
+    d = k + 1 steps: the next d - 1 outcomes are held and the d-th is sampled, exactly. While the
+    timer runs no decision is read: whatever the agent outputs then changes nothing and costs
+    nothing. Cost: kappa per sample, as Scenario B, so a constant delay d is ``periodic`` with k = d.
+    An invalid decision (not a whole number in [0, K)) is the fallback delay 1: a sample now, at full cost.
+    The countdown is the wrapper state's ``carry``: the steps left until the next sample, 0 when a
+    decision is read.
+    """
+    if int(max_delay) != max_delay or max_delay < 1:
+        raise ValueError(f"the timer's max_delay K must be an integer >= 1, got {max_delay}")
+    K = int(max_delay)
+
+    def acquire(key, decision, obs, held, params, sensors, t, carry):
+        ready = carry == 0  # a fresh reading was just seen: the decision is read
+        wait = jnp.where(ready, decision + 1, carry) - 1  # steps left after this one
+        take = wait == 0
+        return _take_or_hold(take, obs, held, 0.0, params, sensors), wait.astype(jnp.int32)
+
+    def valid(decision, params):
+        d = jnp.asarray(decision, jnp.float32)
+        return jnp.isfinite(d) & (d == jnp.round(d)) & (d >= 0) & (d < K)
+
+    return Scenario(
+        name="timer",
+        decision_space=lambda n: gspaces.Discrete(K),
+        decision_shape=lambda n: (),
+        decision_dtype=jnp.int32,
+        acquire=acquire,
+        decision_family="categorical",
+        cost_weight="kappa_B",
+        baselines=("random-skip", "periodic"),
+        uses_key=False,
+        valid=valid,
+        initial_carry=lambda: jnp.int32(0),
+    )
+
+
 def _schedule_value(name: str, value: float, low: float, high: float) -> np.ndarray:
     value = float(value)
     if not low <= value <= high:
@@ -450,6 +501,7 @@ _BY_NAME: dict[str, Callable[..., Scenario]] = {
     "B": skip,
     "levels": levels,
     "component-skip": component_skip,
+    "timer": timer,
     "random-skip": random_skip,
     "periodic": periodic,
     "fixed-beta": fixed_beta,
@@ -466,15 +518,23 @@ def check_scenario_name(name: str) -> str:
     return name
 
 
-def get_scenario(scenario: str | Scenario, schedule: float | None = None, noise: str | None = None) -> Scenario:
+def get_scenario(
+    scenario: str | Scenario,
+    schedule: float | None = None,
+    noise: str | None = None,
+    timer_max: int | None = None,
+) -> Scenario:
     """A scenario by name (one of ``SCENARIOS``, with its defaults), or the scenario itself.
 
     ``schedule`` sets a fixed schedule's p_skip, period or beta (only for ``SCHEDULES``); ``noise``
     names the noise model of the scenarios that read with noise (A, B, levels, component-skip,
-    fixed-beta; ignored by the others, which read exactly)."""
+    fixed-beta; ignored by the others, which read exactly); ``timer_max`` is the timer's longest
+    delay K (ignored by the other scenarios)."""
     if isinstance(scenario, Scenario):
-        if schedule is not None or noise is not None:
-            raise ValueError("schedule and noise apply to a scenario given by name, not to a Scenario object")
+        if schedule is not None or noise is not None or timer_max is not None:
+            raise ValueError(
+                "schedule, noise and timer_max apply to a scenario given by name, not to a Scenario object"
+            )
         return scenario
     if not isinstance(scenario, str):
         raise ValueError(
@@ -488,6 +548,8 @@ def get_scenario(scenario: str | Scenario, schedule: float | None = None, noise:
         kwargs[_SCHEDULE_ARG[scenario]] = schedule
     if noise is not None and scenario in _TAKES_NOISE:
         kwargs["noise"] = noise
+    if timer_max is not None and scenario == "timer":
+        kwargs["max_delay"] = timer_max
     return _BY_NAME[scenario](**kwargs)
 
 

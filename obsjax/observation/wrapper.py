@@ -60,6 +60,14 @@ class ObsState:
     held_obs: jax.Array  # the last acquired observation, shown on a skip
 
 
+@struct.dataclass
+class CarryObsState(ObsState):
+    """The state of a scenario that remembers something between steps (``Scenario.initial_carry``:
+    the timer's countdown). A subclass, so that the other scenarios' states (and checkpoints) are as before."""
+
+    carry: Any = None
+
+
 def _nonneg_scalar(name: str, value: Any) -> np.ndarray:
     arr = np.asarray(value, dtype=np.float32)
     if arr.shape != ():
@@ -239,7 +247,20 @@ class CostlyObservation(environment.Environment):
             key_env, state.env_state, control, params.env_params
         )
         t = getattr(env_state, "time", 0)
-        got = self.scenario.acquire(key_obs, decision, obs, state.held_obs, params, self.sensors, t)
+        carry = None
+        if self.scenario.initial_carry is None:
+            got = self.scenario.acquire(key_obs, decision, obs, state.held_obs, params, self.sensors, t)
+        else:
+            got, carry = self.scenario.acquire(
+                key_obs,
+                decision,
+                obs,
+                state.held_obs,
+                params,
+                self.sensors,
+                t,
+                carry=state.carry,  # type: ignore[attr-defined]
+            )
         reward = jnp.asarray(reward, jnp.float32)
         info = {
             **info,
@@ -251,11 +272,17 @@ class CostlyObservation(environment.Environment):
             **flags,
         }
         shaped = reward - got.cost.astype(jnp.float32)
-        return got.seen, ObsState(env_state=env_state, held_obs=got.seen), shaped, terminated, info
+        return got.seen, self._state(env_state, got.seen, carry), shaped, terminated, info
+
+    def _state(self, env_state, held_obs, carry) -> ObsState:
+        if self.scenario.initial_carry is None:
+            return ObsState(env_state=env_state, held_obs=held_obs)
+        return CarryObsState(env_state=env_state, held_obs=held_obs, carry=carry)
 
     def reset_env(self, key, params: ObsParams):
         obs, env_state = self._env.reset_env(key, params.env_params)
-        return obs, ObsState(env_state=env_state, held_obs=obs)
+        carry = None if self.scenario.initial_carry is None else self.scenario.initial_carry()
+        return obs, self._state(env_state, obs, carry)
 
     def is_truncated(self, state: ObsState, params: ObsParams) -> jax.Array:
         return self._env.is_truncated(state.env_state, params.env_params)
