@@ -251,16 +251,9 @@ class CostlyObservation(environment.Environment):
         if self.scenario.initial_carry is None:
             got = self.scenario.acquire(key_obs, decision, obs, state.held_obs, params, self.sensors, t)
         else:
-            got, carry = self.scenario.acquire(
-                key_obs,
-                decision,
-                obs,
-                state.held_obs,
-                params,
-                self.sensors,
-                t,
-                carry=state.carry,  # type: ignore[attr-defined]
-            )
+            acquire: Any = self.scenario.acquire  # (..., carry=) -> (Acquisition, carry)
+            previous = state.carry  # type: ignore[attr-defined]  # a CarryObsState (see _state)
+            got, carry = acquire(key_obs, decision, obs, state.held_obs, params, self.sensors, t, carry=previous)
         reward = jnp.asarray(reward, jnp.float32)
         info = {
             **info,
