@@ -21,7 +21,7 @@ def build_env(config: TrainConfig):
     and schedule), the paper's presets unless ``kappa`` or ``Q`` are set, with the config's memory
     features if any (``observation.memory``). Returns ``(env, params)``."""
     scenario = get_scenario(config.scenario, config.schedule, noise=config.noise, timer_max=config.timer_max)
-    overrides: dict[str, Any] = {}
+    overrides: dict[str, Any] = {"fill": config.fill}
     if config.kappa is not None:
         overrides["kappa"] = config.kappa
     if config.Q is not None:

@@ -28,6 +28,7 @@ from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
 from obsjax.experiment import build_env
 from obsjax.observation import FEATURES, SCENARIOS
+from obsjax.observation.wrapper import FILLS
 from obsjax.runs import (
     CHECKPOINT,
     RESUMABLE,
@@ -50,6 +51,7 @@ def _choices() -> dict[str, tuple[str, ...]]:
         "algo": tuple(ALGORITHMS),
         "policy_head": HEADS,
         "features": FEATURES,
+        "fill": FILLS,
     }
 
 

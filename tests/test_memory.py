@@ -1,5 +1,6 @@
-"""Memory features (``observation.memory``): age, fresh/held flag and previous action, checked
-against plain Python bookkeeping of recorded steps, across resets and per sensor."""
+"""Memory and belief: the memory features (``observation.memory``: age, fresh/held flag, previous
+action), checked against plain Python bookkeeping of recorded steps, across resets and per
+sensor; and the predict fill, checked against the env's own dynamics."""
 
 from __future__ import annotations
 
@@ -87,7 +88,8 @@ def test_the_features_are_declared_and_everything_else_is_the_wrapped_envs():
     _, (obs, _, _, _, _, _) = _record(env, params, 50)
     assert np.all(obs >= np.asarray(space.low) - 1e-6) and np.all(obs <= np.asarray(space.high) + 1e-6)
     # the sensors read the observation part only: Pendulum's angle and angular velocity
-    np.testing.assert_allclose(np.asarray(env.sensors.read(jnp.asarray(obs))), np.asarray(plain.sensors.read(obs[:, :3])))
+    readings = env.sensors.read(jnp.asarray(obs))
+    np.testing.assert_allclose(np.asarray(readings), np.asarray(plain.sensors.read(obs[:, :3])))
 
 
 @pytest.mark.parametrize(
@@ -105,3 +107,53 @@ def test_bad_features_are_refused_before_anything_is_built(settings, message):
         obsjax.make("CartPole-v1", "B", features=("clock",))
     with pytest.raises(ValueError, match="wraps a CostlyObservation"):
         MemoryFeatures(obsjax.make("CartPole-v1")[0], ("age",))
+
+
+# ---------------------------------------------------------------- the predict fill
+
+
+def test_predict_fill_steps_the_last_acquired_observation_with_the_recorded_controls():
+    from obsjax.observation import scenarios
+
+    noisy_b = scenarios.skip(beta_f=0.5)  # noisy samples, so the belief differs from the truth
+    env, params = obsjax.make("Pendulum-v0", noisy_b, fill="predict")
+    inner, inner_params = env.unwrapped, params.env_params
+    space = env.action_space(params)
+
+    def body(carry, key):
+        obs, state = carry
+        k_act, k_env = jax.random.split(key)
+        action = space.sample(k_act)
+        nobs, state, _, _, _, info = env.step(k_env, state, action, params)
+        return (nobs, state), (obs, action, nobs, info["sampled"][0], info["true_obs"])
+
+    obs, state = env.reset(jax.random.PRNGKey(0), params)
+    _, (seen_before, (control, _), seen, sampled, true) = jax.jit(lambda c, k: jax.lax.scan(body, c, k))(
+        (obs, state), jax.random.split(jax.random.PRNGKey(1), 150)
+    )
+    step = jax.jit(lambda o, u: inner.step_env(jax.random.PRNGKey(0), inner.state_from_obs(o), u, inner_params)[0])
+    skipped = np.flatnonzero(~np.asarray(sampled))
+    assert 40 < len(skipped) < 110  # (150 steps: inside the first 200-step episode, no reset)
+    for t in skipped:  # a skip shows the previous belief one step on under this step's control
+        np.testing.assert_allclose(np.asarray(seen[t]), np.asarray(step(seen_before[t], control[t])), atol=1e-5)
+    assert float(np.abs(np.asarray(seen)[skipped] - np.asarray(true)[skipped]).max()) > 0.05  # a belief, not the truth
+    # hold would have shown the previous observation itself
+    assert not np.allclose(np.asarray(seen)[skipped], np.asarray(seen_before)[skipped])
+
+
+def test_predict_fill_with_exact_samples_is_the_exact_observation():
+    env, params = obsjax.make("CartPole-v1", "B", fill="predict")
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    for t in range(8):  # skip every step: the known model carries the exact state along
+        obs, state, _, term, _, info = env.step(jax.random.PRNGKey(t), state, (jnp.int32(t % 2), jnp.int32(1)), params)
+        assert not bool(info["sampled"][0]) and not bool(term)
+        np.testing.assert_allclose(np.asarray(obs), np.asarray(info["true_obs"]), atol=1e-6)
+
+
+def test_bad_fills_are_refused_naming_the_choices():
+    with pytest.raises(ValueError, match="unknown fill 'kalmann'; valid: hold, predict"):
+        obsjax.make("CartPole-v1", "B", fill="kalmann")
+    with pytest.raises(ValueError, match="unknown fill"):
+        TrainConfig.create(fill="kalmann").validate()
+    with pytest.raises(ValueError, match="state_from_obs"):  # a height shows two positions
+        obsjax.make("MountainCarContinuousVertical-v0", "B", fill="predict")

@@ -34,6 +34,7 @@ from obsjax.observation.memory import FEATURES, check_features
 from obsjax.observation.noise import NOISE_MODELS
 from obsjax.observation.presets import get_preset
 from obsjax.observation.scenarios import SCENARIOS, get_scenario
+from obsjax.observation.wrapper import FILLS
 
 # names of PPO settings before each algorithm owned its config: still read from old config files
 RENAMED = {
@@ -71,6 +72,11 @@ class TrainConfig:
         "sensor's last fresh reading, scaled by --age-max), flag (fresh or held), last-action",
     )
     age_max: int = setting(10, "memory feature age: the steps at which the scaled age reads 1", low=1)
+    fill: str = setting(
+        "hold",
+        "what a skipped sensor shows: hold (the last acquired reading, the paper) or predict (that reading "
+        "advanced by the env's own dynamics with the controls since; beyond the paper)",
+    )
     hidden: tuple[int, ...] = setting((64, 64), "hidden layer sizes of the actor and of the critic")
     policy_head: str = setting(
         "paper",
@@ -131,6 +137,8 @@ class TrainConfig:
         if self.noise not in NOISE_MODELS:
             raise ValueError(f"unknown noise {self.noise!r}; valid: {', '.join(NOISE_MODELS)}")
         get_preset(self.env, self.sensor_preset)  # raises naming the env's valid sensor presets
+        if self.fill not in FILLS:
+            raise ValueError(f"unknown fill {self.fill!r}; valid: {', '.join(FILLS)}")
         if self.policy_head not in HEADS:
             raise ValueError(f"unknown policy_head {self.policy_head!r}; valid: {', '.join(HEADS)}")
         check_settings(self)

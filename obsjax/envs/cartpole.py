@@ -80,6 +80,10 @@ class CartPole(environment.Environment[EnvState, EnvParams]):
     def get_obs(self, state: EnvState, params=None, key=None) -> jax.Array:
         return jnp.stack([state.x, state.x_dot, state.theta, state.theta_dot]).astype(jnp.float32)
 
+    def state_from_obs(self, obs: jax.Array, params: EnvParams | None = None) -> EnvState:
+        """The state an observation shows (the inverse of ``get_obs``; ``time`` 0): for the predict fill."""
+        return EnvState(x=obs[0], x_dot=obs[1], theta=obs[2], theta_dot=obs[3], time=0)
+
     def is_terminated(self, state: EnvState, params: EnvParams) -> jax.Array:
         out_x = jnp.abs(state.x) > params.x_threshold
         out_theta = jnp.abs(state.theta) > params.theta_threshold_radians

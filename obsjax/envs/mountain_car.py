@@ -81,6 +81,10 @@ class MountainCarContinuous(environment.Environment[EnvState, EnvParams]):
     def get_obs(self, state: EnvState, params=None, key=None) -> jax.Array:
         return jnp.stack([state.position, state.velocity]).astype(jnp.float32)
 
+    def state_from_obs(self, obs: jax.Array, params: EnvParams | None = None) -> EnvState:
+        """The state an observation shows (the inverse of ``get_obs``; ``time`` 0): for the predict fill."""
+        return EnvState(position=obs[0], velocity=obs[1], time=0)
+
     def is_terminated(self, state: EnvState, params: EnvParams) -> jax.Array:
         return jnp.logical_and(state.position >= params.goal_position, state.velocity >= params.goal_velocity)
 
@@ -122,6 +126,9 @@ class MountainCarVertical(MountainCarContinuous):
 
     def get_obs(self, state: EnvState, params=None, key=None) -> jax.Array:
         return jnp.stack([height(state.position), state.velocity]).astype(jnp.float32)
+
+    # a height has two positions on the hill, so no observation shows the state: no predict fill
+    state_from_obs = None  # type: ignore[assignment]
 
     @property
     def name(self) -> str:

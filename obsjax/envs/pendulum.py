@@ -90,6 +90,10 @@ class Pendulum(environment.Environment[EnvState, EnvParams]):
     def get_obs(self, state: EnvState, params=None, key=None) -> jax.Array:
         return jnp.stack([jnp.cos(state.theta), jnp.sin(state.theta), state.theta_dot]).astype(jnp.float32)
 
+    def state_from_obs(self, obs: jax.Array, params: EnvParams | None = None) -> EnvState:
+        """The state an observation shows (theta = atan2(sin, cos); ``last_u`` and ``time`` 0): for the predict fill."""
+        return EnvState(theta=jnp.arctan2(obs[1], obs[0]), theta_dot=obs[2], last_u=jnp.zeros(()), time=0)
+
     def is_terminated(self, state: EnvState, params: EnvParams) -> jax.Array:
         return jnp.asarray(False)
 

@@ -120,7 +120,7 @@ def get_preset(env_id: str, sensors: str | None = None) -> Preset | None:
     return named[sensors]
 
 
-OVERRIDES = ("Q", "kappa", "lambda_", "sensors", "env_params")
+OVERRIDES = ("Q", "kappa", "lambda_", "sensors", "env_params", "fill")
 
 
 def wrap(
@@ -134,7 +134,8 @@ def wrap(
     """``(env, params)``: ``env_id`` in ``scenario`` with the paper's preset for the env.
 
     ``sensor_preset`` names another of the env's sensor readings (``get_preset``). Any of ``Q``,
-    ``kappa``, ``lambda_``, ``sensors``, ``env_params`` in ``overrides`` replaces the preset's value.
+    ``kappa``, ``lambda_``, ``sensors``, ``env_params`` in ``overrides`` replaces the preset's value;
+    ``fill`` (``hold``, the default, or ``predict``) is what a skipped sensor shows.
     ``features`` (any of ``memory.FEATURES``: ``age``, ``flag``, ``last-action``) wraps the
     ``CostlyObservation`` in ``MemoryFeatures`` (beyond the paper; none by default).
     ``obsjax.make(env_id, scenario)`` is the public spelling.

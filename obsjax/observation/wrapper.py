@@ -18,6 +18,10 @@ auto-reset.
 
 Episode starts: the first observation of every episode is the exact one, given free (a reset
 pays no reward, so there is nothing to charge it to). Hold-last memory restarts from it.
+
+Skipped sensors show the last acquired observation (``fill="hold"``, the paper), or that
+observation advanced by the env's own dynamics (``fill="predict"``): the shown observation is
+then a belief, and ``info["true_obs"]`` stays the exact one.
 """
 
 from __future__ import annotations
@@ -33,6 +37,8 @@ from jax.experimental import checkify
 
 from obsjax.observation.scenarios import Scenario, get_scenario
 from obsjax.observation.sensors import Sensors, identity
+
+FILLS = ("hold", "predict")  # what a skipped sensor shows (CostlyObservation's ``fill``)
 
 
 @struct.dataclass
@@ -112,6 +118,12 @@ class CostlyObservation(environment.Environment):
         lambda_: weight of an additive cost (eq. 8), >= 0.
         sensors: the sensor model; defaults to one sensor per observation component.
         env_params: the wrapped environment's params; defaults to its ``default_params``.
+        fill: what a skipped sensor shows (``FILLS``): ``hold``, the last acquired observation (the
+            paper), or ``predict``, the last one advanced by the environment's own dynamics with
+            the controls taken since (what an agent with a known model would believe; the env
+            must rebuild a state from an observation, ``state_from_obs``). With exact samples and
+            deterministic dynamics, as here, ``predict`` shows the true observation: it then tells
+            what observing is worth to an agent that knows its model perfectly.
         checked: raise, through ``jax.experimental.checkify``, on an invalid decision or a
             non-finite action, naming the env step (run the step under ``checkify.checkify``).
             Unchecked (the default), such an action is flagged in ``info`` (``invalid_decision``,
@@ -133,9 +145,18 @@ class CostlyObservation(environment.Environment):
         sensors: Sensors | None = None,
         env_params: Any = None,
         checked: bool = False,
+        fill: str = "hold",
     ):
         super().__init__()
         _check_inner(env)
+        if fill not in FILLS:
+            raise ValueError(f"unknown fill {fill!r}; valid: {', '.join(FILLS)}")
+        if fill == "predict" and getattr(env, "state_from_obs", None) is None:
+            raise ValueError(
+                f"fill 'predict' needs an env that rebuilds its state from an observation (state_from_obs); "
+                f"{getattr(env, 'name', type(env).__name__)} has none"
+            )
+        self.fill = fill
         self.checked = bool(checked)
         self._env = env
         self.scenario = get_scenario(scenario)
@@ -247,13 +268,14 @@ class CostlyObservation(environment.Environment):
             key_env, state.env_state, control, params.env_params
         )
         t = getattr(env_state, "time", 0)
+        held = state.held_obs if self.fill == "hold" else self._predict(state.held_obs, control, params)
         carry = None
         if self.scenario.initial_carry is None:
-            got = self.scenario.acquire(key_obs, decision, obs, state.held_obs, params, self.sensors, t)
+            got = self.scenario.acquire(key_obs, decision, obs, held, params, self.sensors, t)
         else:
             acquire: Any = self.scenario.acquire  # (..., carry=) -> (Acquisition, carry)
             previous = state.carry  # type: ignore[attr-defined]  # a CarryObsState (see _state)
-            got, carry = acquire(key_obs, decision, obs, state.held_obs, params, self.sensors, t, carry=previous)
+            got, carry = acquire(key_obs, decision, obs, held, params, self.sensors, t, carry=previous)
         reward = jnp.asarray(reward, jnp.float32)
         info = {
             **info,
@@ -266,6 +288,12 @@ class CostlyObservation(environment.Environment):
         }
         shaped = reward - got.cost.astype(jnp.float32)
         return got.seen, self._state(env_state, got.seen, carry), shaped, terminated, info
+
+    def _predict(self, obs: jax.Array, control: Any, params: ObsParams) -> jax.Array:
+        """``obs`` one step on by the wrapped env's dynamics under ``control`` (the predict fill)."""
+        belief = self._env.state_from_obs(obs, params.env_params)
+        predicted, *_ = self._env.step_env(jax.random.PRNGKey(0), belief, control, params.env_params)
+        return jnp.asarray(predicted, obs.dtype)
 
     def _state(self, env_state, held_obs, carry) -> ObsState:
         if self.scenario.initial_carry is None:
