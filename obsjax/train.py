@@ -23,7 +23,7 @@ from typing import Any
 from obsjax.agents.acting import POLICY_MODES
 from obsjax.agents.algorithm import parse_text
 from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
-from obsjax.agents.policy import HEADS
+from obsjax.agents.policy import HEADS, NETWORKS
 from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
 from obsjax.experiment import build_env
@@ -52,6 +52,7 @@ def _choices() -> dict[str, tuple[str, ...]]:
         "policy_head": HEADS,
         "features": FEATURES,
         "fill": FILLS,
+        "policy": NETWORKS,
     }
 
 

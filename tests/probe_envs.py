@@ -80,3 +80,44 @@ class HoldProbe(_SignBase):
 class StaticProbe(_SignBase):
     continuous = True
     resample = False
+
+
+@struct.dataclass
+class CueParams(environment.EnvParams):
+    max_steps_in_episode: int = 3
+
+
+class CueProbe(environment.Environment):
+    """A task only memory solves: the first observation shows a cue in {-1, +1}, every later one 0;
+    the last of the episode's 3 steps pays 1 if the action (1: +, 0: -) matches the cue. Without
+    memory the last step's observation says nothing of the cue, so any memoryless policy is right
+    half the time (return 0.5); with memory, 1."""
+
+    obs_names = ("cue",)
+
+    @property
+    def default_params(self):
+        return CueParams()
+
+    def step_env(self, key, state, action, params):
+        new = State(sign=state.sign, time=state.time + 1)
+        last = new.time >= params.max_steps_in_episode
+        reward = jnp.where(last & ((action == 1) == (state.sign > 0)), 1.0, 0.0).astype(jnp.float32)
+        return jnp.zeros(1, jnp.float32), new, reward, jnp.asarray(False), {}
+
+    def reset_env(self, key, params):
+        state = State(sign=jnp.where(jax.random.bernoulli(key), 1.0, -1.0).astype(jnp.float32), time=0)
+        return state.sign[None], state
+
+    def is_terminated(self, state, params):
+        return jnp.asarray(False)
+
+    def action_space(self, params=None):
+        return spaces.Discrete(2)
+
+    def observation_space(self, params):
+        return spaces.Box(-1.0, 1.0, (1,), jnp.float32)
+
+    @property
+    def name(self):
+        return "CueProbe"

@@ -106,6 +106,10 @@ class Trajectory(NamedTuple):
     ep_task_return: jax.Array
     ep_shaped_return: jax.Array
     ep_length: jax.Array
+    # the policy's carry before this step, and after acting on ``obs`` (the GRU's state h_t, which its
+    # critic reads); () for an MLP
+    carry: Any = ()
+    memory: Any = ()
 
 
 def init_runner(policy, env, env_params, key, num_envs: int) -> RunnerState:
@@ -129,6 +133,8 @@ def collect(policy, env, actor_params, runner: RunnerState, key, env_params, num
         shaped = runner.ep_shaped_return + reward
         length = runner.ep_length + 1
         out = Trajectory(
+            carry=runner.carry,
+            memory=carry,
             obs=runner.obs,
             actions=action,
             log_prob=log_prob,

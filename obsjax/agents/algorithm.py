@@ -145,14 +145,63 @@ def traced(config: Any) -> Any:
     return jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), config)
 
 
-class Batch(NamedTuple):
-    """One update's data, flattened time-major (index t * num_envs + n)."""
+class Sequences(NamedTuple):
+    """A recurrent policy's view of a batch: time-major (T, N, ...), one sequence per env."""
 
     obs: jax.Array
     actions: Any
     log_prob: jax.Array
     advantages: jax.Array
     targets: jax.Array
+    memory: Any  # the policy's state after each step (its critic reads it)
+    starts: jax.Array  # (T, N): an episode begins at this step (the carry is zeroed before it)
+    carry: Any  # (T, N, ...): the policy's carry before each step, as collected
+
+
+class Batch(NamedTuple):
+    """One update's data, flattened time-major (index t * num_envs + n).
+
+    For a recurrent policy also ``memory`` (its state after each step, which its critic reads) and
+    ``sequences``, the same data unflattened; both None for an MLP."""
+
+    obs: jax.Array
+    actions: Any
+    log_prob: jax.Array
+    advantages: jax.Array
+    targets: jax.Array
+    memory: Any = None
+    sequences: Sequences | None = None
+
+
+def batch_dist_params(policy, actor_params, batch: Batch) -> Any:
+    """The policy's distribution parameters at every sample of ``batch`` (flat, time-major): for a
+    recurrent policy replayed over each env's whole sequence from the carry stored at the batch start."""
+    if not policy.recurrent:
+        return policy.actor(actor_params, (), batch.obs)[1]
+    seq = batch.sequences
+    if seq is None:
+        raise ValueError("a recurrent policy's batch needs its sequences (Batch.sequences)")
+    out = policy.sequence_actor(actor_params, jax.tree.map(lambda c: c[0], seq.carry), seq.obs, seq.starts)
+    return jax.tree.map(lambda x: x.reshape((x.shape[0] * x.shape[1],) + x.shape[2:]), out)
+
+
+def segments(seq: Sequences, length: int) -> Sequences:
+    """``seq`` (T, N, ...) cut into T / length segments per env: (length, T / length * N, ...), each
+    segment's carry its first step's stored one (shape (T / length * N, ...))."""
+    T, N = seq.starts.shape
+    if T % length:
+        raise ValueError(f"the sequence length {length} must divide the steps per env in a batch ({T})")
+    k = T // length
+
+    def cut(x):  # (T, N, ...) -> (length, k * N, ...): segment j of env n is column j * N + n
+        return x.reshape((k, length, N) + x.shape[2:]).swapaxes(0, 1).reshape((length, k * N) + x.shape[2:])
+
+    cut_seq = jax.tree.map(cut, seq._replace(carry=()))
+
+    def first(c):  # the carry before each segment's first step: (k * N, ...)
+        return c.reshape((k, length, N) + c.shape[2:])[:, 0].reshape((k * N,) + c.shape[2:])
+
+    return cut_seq._replace(carry=jax.tree.map(first, seq.carry))
 
 
 class UpdateStats(NamedTuple):

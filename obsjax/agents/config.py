@@ -27,7 +27,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from obsjax.agents.algorithm import check_settings, setting, traced
-from obsjax.agents.policy import HEADS
+from obsjax.agents.policy import HEADS, NETWORKS
 from obsjax.agents.registry import ALGORITHMS, ALGOS, SETTING_OWNER, get_algorithm
 from obsjax.envs import ENV_IDS
 from obsjax.observation.memory import FEATURES, check_features
@@ -78,6 +78,11 @@ class TrainConfig:
         "advanced by the env's own dynamics with the controls since; beyond the paper)",
     )
     hidden: tuple[int, ...] = setting((64, 64), "hidden layer sizes of the actor and of the critic")
+    policy: str = setting(
+        "mlp",
+        "network: mlp (the paper's) or gru (beyond the paper: a recurrent actor, its state read by the critic)",
+    )
+    gru_size: int = setting(64, "policy gru only: units of the actor's GRU cell", low=1)
     policy_head: str = setting(
         "paper",
         "action distribution: paper (one Box Gaussian with discrete parts rounded, or MultiDiscrete, as the "
@@ -139,6 +144,8 @@ class TrainConfig:
         get_preset(self.env, self.sensor_preset)  # raises naming the env's valid sensor presets
         if self.fill not in FILLS:
             raise ValueError(f"unknown fill {self.fill!r}; valid: {', '.join(FILLS)}")
+        if self.policy not in NETWORKS:
+            raise ValueError(f"unknown policy {self.policy!r}; valid: {', '.join(NETWORKS)}")
         if self.policy_head not in HEADS:
             raise ValueError(f"unknown policy_head {self.policy_head!r}; valid: {', '.join(HEADS)}")
         check_settings(self)

@@ -53,3 +53,25 @@ class MLP(nn.Module):
             x = nn.Dense(h, kernel_init=orthogonal(np.sqrt(2.0)), bias_init=nn.initializers.zeros)(x)
             x = jnp.tanh(x)
         return nn.Dense(self.out_dim, kernel_init=orthogonal(self.out_scale), bias_init=nn.initializers.zeros)(x)
+
+
+class RecurrentMLP(nn.Module):
+    """A tanh embedding of ``hidden[0]`` units, a GRU cell of ``gru`` units, then tanh layers of
+    ``hidden[1:]`` and a linear output; ``(h, x) -> (h', y)``, over any leading batch dims.
+
+    Every kernel is orthogonal (``orthogonal``, no LAPACK QR): the embedding and hidden layers at
+    sqrt(2), the GRU's input and recurrent kernels at 1, the output at ``out_scale``."""
+
+    hidden: Sequence[int]
+    gru: int
+    out_dim: int
+    out_scale: float
+
+    @nn.compact
+    def __call__(self, h: jax.Array, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+        x = jnp.tanh(nn.Dense(self.hidden[0], kernel_init=orthogonal(np.sqrt(2.0)), bias_init=nn.initializers.zeros)(x))
+        h, y = nn.GRUCell(self.gru, kernel_init=orthogonal(1.0), recurrent_kernel_init=orthogonal(1.0))(h, x)
+        for size in self.hidden[1:]:
+            y = jnp.tanh(nn.Dense(size, kernel_init=orthogonal(np.sqrt(2.0)), bias_init=nn.initializers.zeros)(y))
+        out = nn.Dense(self.out_dim, kernel_init=orthogonal(self.out_scale), bias_init=nn.initializers.zeros)(y)
+        return h, out

@@ -18,8 +18,18 @@ Two heads (``HEADS``), i.e. two ways to parametrise the action distribution:
 - ``"factored"``: each part in its natural family, as the scenario declares it (a Bernoulli for
   B's bit, a categorical for a level, a Gaussian for beta): beyond the paper.
 
-The interface is ready for a recurrent policy: ``actor(params, carry, obs) -> (carry, dist)`` and
-``reset_carry(carry, done)`` are threaded through the rollout; today's MLP carry is empty.
+Two networks (``NETWORKS``):
+
+- ``"mlp"`` (the paper's): separate tanh MLPs for actor and critic; the carry is empty.
+- ``"gru"`` (beyond the paper): the actor embeds the observation (a tanh layer of ``hidden[0]``
+  units), runs a GRU cell of ``gru_size`` units over the episode, and maps its output through the
+  rest of ``hidden`` to the distribution's parameters. The carry is the GRU state h_t, zeroed at
+  every episode start (``reset_carry``). The critic is an MLP on the observation and the actor's
+  GRU state after it, V(o_t, h_t), with the state's gradient stopped: it reads the actor's memory
+  of the episode without training it, so TRPO's trust region over the actor holds, and its fit
+  uses the states stored at collection, as plain minibatches. ``sequence_actor`` replays a batch
+  of sequences from their first carries (resetting where an episode starts); the algorithms
+  evaluate surrogate, KL and Fisher-vector products through it.
 """
 
 from __future__ import annotations
@@ -31,19 +41,24 @@ import jax
 import jax.numpy as jnp
 
 from obsjax.agents.distributions import ActionDist, categorical, categoricals, diag_gaussian, empty, part_for_space
-from obsjax.agents.networks import MLP
+from obsjax.agents.networks import MLP, RecurrentMLP
 
 HEADS = ("paper", "factored")
+NETWORKS = ("mlp", "gru")
 
 
 class Policy(NamedTuple):
     dist: ActionDist
     init: Callable[[jax.Array], dict]  # key -> {"actor": ..., "critic": ...}
     actor: Callable[[Any, Any, jax.Array], tuple[Any, Any]]  # (actor params, carry, obs) -> (carry, dist params)
-    critic: Callable[[Any, jax.Array], jax.Array]  # (critic params, obs) -> value
+    critic: Callable[..., jax.Array]  # (critic params, obs, memory=None) -> value; memory: the actor's carry after obs
     initial_carry: Callable[[int], Any]  # batch size -> carry
     reset_carry: Callable[[Any, jax.Array], Any]  # (carry, done) -> carry
     to_env: Callable[[Any], Any]  # sampled action -> action sent to the env
+    recurrent: bool = False
+    # (actor params, carry0 (B, ...), obs (S, B, ...), starts (S, B)) -> dist params (S, B, ...): a replay of
+    # B sequences of S steps, the carry zeroed before each step where ``starts`` (an episode begins)
+    sequence_actor: Callable[..., Any] | None = None
 
 
 def _box_clip(space):
@@ -114,7 +129,13 @@ def _parts(control_space, decision_space, head: str, family: str | None):
 
 
 def make_policy(
-    env, env_params, hidden: Sequence[int] = (64, 64), decision_family: str | None = None, head: str = "factored"
+    env,
+    env_params,
+    hidden: Sequence[int] = (64, 64),
+    decision_family: str | None = None,
+    head: str = "factored",
+    network: str = "mlp",
+    gru_size: int = 64,
 ) -> Policy:
     """The policy for any env with a Tuple (control, decision) action space (``CostlyObservation``).
 
@@ -125,10 +146,14 @@ def make_policy(
     Box parts of a sampled action are clipped to their space's bounds before they reach the env,
     as stable-baselines clips Box actions; the unclipped sample is what log-probs are taken of.
     """
+    if network not in NETWORKS:
+        raise ValueError(f"unknown network {network!r}; valid: {', '.join(NETWORKS)}")
     control_space, decision_space = env.action_space(env_params).spaces
     family = decision_family if decision_family is not None else getattr(env, "decision_family", None)
     dist, to_env = _parts(control_space, decision_space, head, family)
     obs_dim = int(env.observation_space(env_params).shape[0])
+    if network == "gru":
+        return _gru_policy(dist, to_env, obs_dim, tuple(hidden), int(gru_size))
     actor_net = MLP(tuple(hidden), max(dist.num_outputs, 1), 0.01)
     critic_net = MLP(tuple(hidden), 1, 1.0)
 
@@ -145,7 +170,7 @@ def make_policy(
         out = actor_net.apply(params["net"], obs)[..., : dist.num_outputs]
         return carry, dist.from_outputs(out, params["logstd"])
 
-    def critic(params, obs):
+    def critic(params, obs, memory=None):
         return critic_net.apply(params, obs)[..., 0]
 
     return Policy(
@@ -156,4 +181,54 @@ def make_policy(
         initial_carry=lambda n: (),
         reset_carry=lambda carry, done: carry,
         to_env=to_env,
+    )
+
+
+def _gru_policy(dist: ActionDist, to_env, obs_dim: int, hidden: tuple[int, ...], gru_size: int) -> Policy:
+    """The ``"gru"`` network (see the module docs): a recurrent actor, a critic reading its state."""
+    if gru_size < 1:
+        raise ValueError(f"gru_size must be >= 1, got {gru_size}")
+    actor_net = RecurrentMLP(hidden, gru_size, max(dist.num_outputs, 1), 0.01)
+    critic_net = MLP(hidden, 1, 1.0)
+
+    def initial_carry(n):
+        return jnp.zeros((n, gru_size), jnp.float32)
+
+    def init(key):
+        ka, kc = jax.random.split(key)
+        logstd = tuple(jnp.zeros((d,)) for d in dist.logstd_dims)
+        return {
+            "actor": {"net": actor_net.init(ka, jnp.zeros((gru_size,)), jnp.zeros((obs_dim,))), "logstd": logstd},
+            "critic": critic_net.init(kc, jnp.zeros((obs_dim + gru_size,))),
+        }
+
+    def actor(params, carry, obs):
+        carry, out = actor_net.apply(params["net"], carry, obs)
+        return carry, dist.from_outputs(out[..., : dist.num_outputs], params["logstd"])
+
+    def critic(params, obs, memory=None):
+        if memory is None:
+            raise ValueError("the GRU policy's critic reads the actor's state: pass memory=")
+        return critic_net.apply(params, jnp.concatenate([obs, jax.lax.stop_gradient(memory)], -1))[..., 0]
+
+    def reset_carry(carry, done):
+        return jnp.where(jnp.asarray(done)[..., None], 0.0, carry)
+
+    def sequence_actor(params, carry0, obs, starts):
+        def body(carry, x):
+            o, start = x
+            return actor(params, reset_carry(carry, start), o)
+
+        return jax.lax.scan(body, carry0, (obs, starts))[1]
+
+    return Policy(
+        dist=dist,
+        init=init,
+        actor=actor,
+        critic=critic,
+        initial_carry=initial_carry,
+        reset_carry=reset_carry,
+        to_env=to_env,
+        recurrent=True,
+        sequence_actor=sequence_actor,
     )

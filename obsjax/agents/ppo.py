@@ -7,20 +7,22 @@ the minibatch:
 
 Defaults (as stable-baselines3's PPO): lr 3e-4, 10 epochs, minibatches of 64, eps 0.2, ent_coef 0,
 vf_coef 0.5, gradient norm clipped at 0.5, Adam eps 1e-5. Actor and critic are separate networks
-updated by one optimiser over both. ``Config`` holds the settings; ``ALGORITHM`` is what
+updated by one optimiser over both. With a recurrent policy the minibatches are whole segments of
+``seq_len`` steps (purejaxrl's ``ppo_rnn`` cuts whole env sequences; segments also serve one env),
+each replayed from the carry stored at its first step. ``Config`` holds the settings; ``ALGORITHM`` is what
 ``agents/registry.py`` lists.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import optax
 from flax import struct
 
-from obsjax.agents.algorithm import Algorithm, UpdateStats, setting, shuffled_minibatches
+from obsjax.agents.algorithm import Algorithm, UpdateStats, segments, setting, shuffled_minibatches
 
 
 @struct.dataclass
@@ -34,6 +36,10 @@ class Config:
     ent_coef: float = setting(0.0, "PPO: entropy coefficient", traced=True, low=0)
     vf_coef: float = setting(0.5, "PPO: value-loss coefficient", traced=True, low=0)
     max_grad_norm: float = setting(0.5, "PPO: global gradient-norm clip", low=0)
+    seq_len: int = setting(
+        16, "PPO with a recurrent policy: minibatches are segments of this many steps (must divide the steps per env)",
+        low=1,
+    )  # fmt: skip
 
 
 class PPOStats(NamedTuple):
@@ -47,20 +53,43 @@ def optimizer(max_grad_norm: float):
     return optax.chain(optax.clip_by_global_norm(max_grad_norm), optax.scale_by_adam(eps=1e-5))
 
 
-def ppo_step(policy, params, opt_state, batch, key, hp: Config, *, epochs: int, minibatch: int, max_grad_norm: float):
+def ppo_step(
+    policy, params, opt_state, batch, key, hp: Config, *, epochs: int, minibatch: int, max_grad_norm: float,
+    seq_len: int = 16,
+):  # fmt: skip
     """``epochs`` of clipped-PPO minibatch steps (``hp``: the traced ``Config``). Returns ``(params, opt_state, "
     "PPOStats)``."""
     dist = policy.dist
     tx = optimizer(max_grad_norm)
-    size = batch.targets.shape[0]
+    if policy.recurrent:  # minibatches of whole segments, each replayed from its stored first carry
+        data: Any = segments(batch.sequences, seq_len)
+        size = data.starts.shape[1]
+        minibatch = max(minibatch // seq_len, 1)  # segments per minibatch
+
+        def take(i):
+            return jax.tree.map(lambda x: x[:, i], data._replace(carry=()))._replace(
+                carry=jax.tree.map(lambda c: c[i], data.carry)
+            )
+
+        def dist_of(actor_params, mb):
+            return policy.sequence_actor(actor_params, mb.carry, mb.obs, mb.starts)
+
+    else:
+        data, size = batch, batch.targets.shape[0]
+
+        def take(i):
+            return jax.tree.map(lambda x: x[i], data)
+
+        def dist_of(actor_params, mb):
+            return policy.actor(actor_params, (), mb.obs)[1]
 
     def loss_fn(params, mb):
-        p = policy.actor(params["actor"], (), mb.obs)[1]
+        p = dist_of(params["actor"], mb)
         logp = dist.log_prob(p, mb.actions)
         ratio = jnp.exp(logp - mb.log_prob)
         adv = (mb.advantages - mb.advantages.mean()) / (mb.advantages.std() + 1e-8)
         pg = -jnp.mean(jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - hp.clip_eps, 1 + hp.clip_eps) * adv))
-        v_loss = jnp.mean((policy.critic(params["critic"], mb.obs) - mb.targets) ** 2)
+        v_loss = jnp.mean((policy.critic(params["critic"], mb.obs, mb.memory) - mb.targets) ** 2)
         entropy = jnp.mean(dist.entropy(p))
         loss = pg + hp.vf_coef * v_loss - hp.ent_coef * entropy
         approx_kl = jnp.mean((ratio - 1) - (logp - mb.log_prob))
@@ -73,7 +102,7 @@ def ppo_step(policy, params, opt_state, batch, key, hp: Config, *, epochs: int, 
 
         def mb_step(carry, i):
             params, opt_state = carry
-            mb = jax.tree.map(lambda x: x[i], batch)
+            mb = take(i)
             (_, stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, mb)
             updates, opt_state = tx.update(grads, opt_state)
             params = jax.tree.map(lambda p, u: p - hp.lr * u, params, updates)
@@ -103,6 +132,7 @@ def update(policy, params, opt_state, batch, key, config: Config):
         epochs=config.epochs,
         minibatch=config.minibatch,
         max_grad_norm=config.max_grad_norm,
+        seq_len=config.seq_len,
     )
     return params, opt_state, UpdateStats(stats.kl, stats.entropy, stats.value_loss, jnp.asarray(True))
 

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from obsjax.agents.acting import RunnerState, collect, init_runner
-from obsjax.agents.algorithm import Batch
+from obsjax.agents.algorithm import Batch, Sequences
 from obsjax.agents.config import Hyper, TrainConfig, hyper_from_config
 from obsjax.agents.gae import gae
 from obsjax.agents.policy import Policy, make_policy
@@ -76,6 +76,7 @@ class Trainer(NamedTuple):
     run: Any
     train: Any
     run_masked: Any  # (state, hyper, num_updates, active) -> only the first ``active`` updates take effect
+    make_batch: Any = None  # (params, trajectory, hyper) -> the Batch an update trains on (GAE done)
 
 
 def _ring_insert(buffer, count, values, done):
@@ -106,7 +107,15 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
     """
     config.validate()
     algorithm = get_algorithm(config.algo)
-    policy = make_policy(env, env_params, config.hidden, decision_family, head=config.policy_head)
+    policy = make_policy(
+        env,
+        env_params,
+        config.hidden,
+        decision_family,
+        head=config.policy_head,
+        network=config.policy,
+        gru_size=config.gru_size,
+    )
     default_hyper = hyper_from_config(config, env_params)
     num_envs, num_steps = config.num_envs, config.num_steps
 
@@ -129,21 +138,32 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
         )
 
     def make_batch(params, traj, hyper) -> Batch:
-        values = policy.critic(params["critic"], traj.obs)  # (T, N)
-        next_values = policy.critic(params["critic"], traj.final_obs)
         done = traj.terminated | traj.truncated
+        if policy.recurrent:  # the critic reads the actor's state after each observation
+            memory = traj.memory
+            next_memory = policy.actor(params["actor"], traj.memory, traj.final_obs)[0]
+        else:
+            memory = next_memory = None
+        values = policy.critic(params["critic"], traj.obs, memory)  # (T, N)
+        next_values = policy.critic(params["critic"], traj.final_obs, next_memory)
         terminated = done if config.truncation_as_termination else traj.terminated
         adv, targets = jax.vmap(gae, in_axes=(1, 1, 1, 1, 1, None, None), out_axes=1)(
             traj.reward, values, next_values, terminated, done, hyper.gamma, hyper.lam
         )
         size = num_steps * num_envs
         flat = lambda x: x.reshape((size,) + x.shape[2:])  # noqa: E731 (time-major: index t * N + n)
+        sequences = None
+        if policy.recurrent:
+            starts = jnp.concatenate([jnp.zeros_like(done[:1]), done[:-1]])  # the step after an episode's end
+            sequences = Sequences(traj.obs, traj.actions, traj.log_prob, adv, targets, memory, starts, traj.carry)
         return Batch(
             obs=flat(traj.obs),
             actions=jax.tree.map(flat, traj.actions),
             log_prob=flat(traj.log_prob),
             advantages=flat(adv),
             targets=flat(targets),
+            memory=None if memory is None else flat(memory),
+            sequences=sequences,
         )
 
     def update(state: TrainState, hyper: Hyper | None = None):
@@ -205,7 +225,7 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
     def train(key, hyper: Hyper | None = None):
         return run(init(key, hyper), hyper, config.num_updates)
 
-    return Trainer(config, env, policy, default_hyper, init, update, run, train, run_masked)
+    return Trainer(config, env, policy, default_hyper, init, update, run, train, run_masked, make_batch)
 
 
 def make_train(config: TrainConfig, env, env_params, decision_family: str | None = None):

@@ -11,6 +11,10 @@ One update, on a batch whose advantages A are standardised:
                  mean KL <= 1.5 max_kl over the whole batch and does not decrease L is taken;
                  if none is, theta stays theta_old.
 
+With a recurrent policy (``policy.recurrent``) every distribution above, the Fisher's subsample
+included, comes from a replay of each env's whole sequence from the carry stored at the batch
+start (``agents.algorithm.batch_dist_params``); the value fit reads the stored states.
+
 The line search is a fixed-length evaluation of all tries followed by choosing the first
 acceptable one (no divergent ``while_loop``), so it vmaps over seeds. The value function is then
 fitted by Adam over shuffled minibatches of ``vf_minibatch`` (partial minibatch dropped) for
@@ -30,7 +34,7 @@ import optax
 from flax import struct
 from jax.flatten_util import ravel_pytree
 
-from obsjax.agents.algorithm import Algorithm, UpdateStats, setting, shuffled_minibatches
+from obsjax.agents.algorithm import Algorithm, UpdateStats, batch_dist_params, setting, shuffled_minibatches
 
 
 @struct.dataclass
@@ -125,13 +129,26 @@ def policy_step(policy, actor_params, batch, hp: Config, *, cg_iters: int, fvp_s
     theta0, unravel = ravel_pytree(actor_params)
     adv = standardize(batch.advantages)
 
-    def dist_params(theta, obs):
-        return policy.actor(unravel(theta), (), obs)[1]
+    if policy.recurrent:  # every sample's distribution through a replay of each env's whole sequence
 
-    old = jax.lax.stop_gradient(dist_params(theta0, batch.obs))
+        def dist_all(theta):
+            return batch_dist_params(policy, unravel(theta), batch)
+
+        def dist_sub(theta):
+            return jax.tree.map(lambda x: x[::fvp_subsample], dist_all(theta))
+
+    else:
+
+        def dist_all(theta):
+            return policy.actor(unravel(theta), (), batch.obs)[1]
+
+        def dist_sub(theta):
+            return policy.actor(unravel(theta), (), batch.obs[::fvp_subsample])[1]
+
+    old = jax.lax.stop_gradient(dist_all(theta0))
 
     def objective(theta):
-        p = dist_params(theta, batch.obs)
+        p = dist_all(theta)
         ratio = jnp.exp(dist.log_prob(p, batch.actions) - batch.log_prob)
         return jnp.mean(ratio * adv) + hp.entcoeff * jnp.mean(dist.entropy(p)), p
 
@@ -139,11 +156,10 @@ def policy_step(policy, actor_params, batch, hp: Config, *, cg_iters: int, fvp_s
         f, p = objective(theta)
         return f, jnp.mean(dist.kl(old, p))
 
-    sub_obs = batch.obs[::fvp_subsample]
     sub_old = jax.tree.map(lambda x: x[::fvp_subsample], old)
 
     def mean_kl_sub(theta):
-        return jnp.mean(dist.kl(sub_old, dist_params(theta, sub_obs)))
+        return jnp.mean(dist.kl(sub_old, dist_sub(theta)))
 
     (f0, p0), g = jax.value_and_grad(objective, has_aux=True)(theta0)
 
@@ -166,8 +182,8 @@ def value_step(policy, critic_params, opt_state, batch, key, lr, *, epochs: int,
     tx = optax.scale_by_adam(b1=0.9, b2=0.999, eps=1e-8)
     size = batch.targets.shape[0]
 
-    def loss_fn(params, obs, target):
-        return jnp.mean((policy.critic(params, obs) - target) ** 2)
+    def loss_fn(params, obs, target, memory):
+        return jnp.mean((policy.critic(params, obs, memory) - target) ** 2)
 
     def epoch(carry, key):
         params, opt_state = carry
@@ -175,7 +191,8 @@ def value_step(policy, critic_params, opt_state, batch, key, lr, *, epochs: int,
 
         def mb(carry, i):
             params, opt_state = carry
-            loss, grads = jax.value_and_grad(loss_fn)(params, batch.obs[i], batch.targets[i])
+            memory = None if batch.memory is None else batch.memory[i]  # (a recurrent policy's state)
+            loss, grads = jax.value_and_grad(loss_fn)(params, batch.obs[i], batch.targets[i], memory)
             updates, opt_state = tx.update(grads, opt_state)
             params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
             return (params, opt_state), loss

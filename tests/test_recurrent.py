@@ -1,0 +1,90 @@
+"""The recurrent (GRU) policy: its carry across episode ends, the sequence replay the algorithms
+train through, and a probe task that memory solves and no memoryless policy can."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import obsjax
+from obsjax.agents import TrainConfig
+from obsjax.agents.acting import collect
+from obsjax.agents.algorithm import batch_dist_params, segments
+from obsjax.agents.policy import make_policy
+from obsjax.agents.trainer import make_trainer
+from obsjax.observation import CostlyObservation
+from tests.probe_envs import CueProbe
+
+
+def _gru(env_id="CartPole-v1", scenario="B"):
+    env, params = obsjax.make(env_id, scenario)
+    return env, params, make_policy(env, params, (16,), head="paper", network="gru", gru_size=8)
+
+
+def test_a_replayed_sequence_equals_acting_step_by_step():
+    env, params, policy = _gru("Pendulum-v0", "B")
+    net = policy.init(jax.random.PRNGKey(0))["actor"]
+    T, B = 12, 3
+    obs = jax.random.normal(jax.random.PRNGKey(1), (T, B, 3))
+    starts = jax.random.bernoulli(jax.random.PRNGKey(2), 0.25, (T, B))
+    carry0 = jax.random.normal(jax.random.PRNGKey(3), (B, 8))
+    replay = policy.sequence_actor(net, carry0, obs, starts)
+    carry, actor = carry0, jax.jit(policy.actor)
+    for t in range(T):  # one step at a time, zeroing the carry where an episode starts
+        carry = policy.reset_carry(carry, starts[t])
+        carry, step = actor(net, carry, obs[t])
+        for a, b in zip(jax.tree.leaves(step), jax.tree.leaves(jax.tree.map(lambda x, t=t: x[t], replay))):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-6)
+    # the carry matters: a replay from another carry differs before the first reset
+    other = policy.sequence_actor(net, jnp.zeros_like(carry0), obs, starts)
+    assert not np.allclose(np.asarray(jax.tree.leaves(other)[0][0]), np.asarray(jax.tree.leaves(replay)[0][0]))
+
+
+def test_the_carry_resets_on_done_and_the_batch_replays_the_collected_log_probs():
+    env = CostlyObservation(CueProbe(), "none")  # 3-step episodes
+    params = env.default_params
+    config = TrainConfig.create(policy="gru", gru_size=8, hidden=(16,), num_envs=4, timesteps_per_batch=48,
+                                vf_minibatch=16, total_timesteps=48)  # fmt: skip
+    trainer = make_trainer(config, env, params)
+    state = trainer.init(jax.random.PRNGKey(0))
+    policy = trainer.policy
+    runner, traj = collect(policy, env, state.params["actor"], state.runner, jax.random.PRNGKey(1), params, 12)
+    done = np.asarray(traj.terminated | traj.truncated)
+    carry = np.asarray(traj.carry)  # (T, N, H): before each step
+    assert done.sum() == 4 * 4  # every third step of each env
+    np.testing.assert_array_equal(carry[1:][done[:-1]], 0.0)  # zeroed after an episode's end
+    assert np.all(np.abs(carry[1:][~done[:-1]]).sum(-1) > 0)  # and carried otherwise
+    np.testing.assert_array_equal(np.asarray(runner.carry), 0.0)  # the batch ended with every episode
+    # the whole-sequence replay from the stored first carry gives back the collected log-probs
+    batch = trainer.make_batch(state.params, traj, trainer.hyper)
+    replayed = policy.dist.log_prob(batch_dist_params(policy, state.params["actor"], batch), batch.actions)
+    np.testing.assert_allclose(np.asarray(replayed), np.asarray(batch.log_prob), rtol=1e-5, atol=1e-5)
+    # and so does each segment replayed from its own stored first carry (PPO's minibatches)
+    seg = segments(batch.sequences, 4)
+    p = policy.sequence_actor(state.params["actor"], seg.carry, seg.obs, seg.starts)
+    np.testing.assert_allclose(np.asarray(policy.dist.log_prob(p, seg.actions)), np.asarray(seg.log_prob), atol=1e-5)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["ppo", "trpo"])
+def test_a_gru_learns_a_cue_that_no_memoryless_policy_can_use(algo):
+    env = CostlyObservation(CueProbe(), "none")
+    common = dict(num_envs=8, timesteps_per_batch=96, total_timesteps=96 * 40, hidden=(16,), gamma=0.99)
+    settings = {"ppo": dict(seq_len=12, minibatch=24), "trpo": dict(max_kl=0.01, vf_minibatch=32)}[algo]
+    returns = {}
+    for network in ("gru", "mlp") if algo == "ppo" else ("gru",):
+        config = TrainConfig.create(algo=algo, policy=network, gru_size=8, **common, **settings)
+        _, metrics = jax.jit(make_trainer(config, env, env.default_params).train)(jax.random.PRNGKey(0))
+        returns[network] = float(np.asarray(metrics.task_return)[-1])  # mean of the last 100 episodes
+    assert returns["gru"] >= 0.9
+    if "mlp" in returns:  # its last observation is 0 whatever the cue: right half the time at best
+        assert returns["mlp"] <= 0.65
+
+
+def test_bad_recurrent_settings_are_refused_before_compile():
+    with pytest.raises(ValueError, match="unknown policy 'lstm'; valid: mlp, gru"):
+        TrainConfig.create(policy="lstm").validate()
+    with pytest.raises(ValueError, match="gru_size must be >= 1"):
+        TrainConfig.create(policy="gru", gru_size=0).validate()
