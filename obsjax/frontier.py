@@ -374,8 +374,14 @@ def baseline_settings(name: str, learned: list[dict]) -> list[dict]:
 
 
 def family_name(base: str, config: TrainConfig) -> str:
-    """A family's name (and folder): ``learned`` or a schedule's name, ``+feature`` for each memory feature."""
-    return "+".join((base, *config.features))
+    """A family's name (and folder): ``learned`` or a schedule's name, then ``+`` each memory
+    feature, the network if not the MLP and the fill if not hold (``learned+age+gru+predict``)."""
+    parts = [base, *config.features]
+    if config.policy != "mlp":
+        parts.append(config.policy)
+    if config.fill != "hold":
+        parts.append(config.fill)
+    return "+".join(parts)
 
 
 def base_family(name: str) -> str:
@@ -391,22 +397,31 @@ def sweep(
     episodes: int = 1000,
     mode: str = "stochastic",
     log=print,
-    features=(),
+    memory: dict[str, Any] | None = None,
 ) -> dict:
     """Train and evaluate the learned family over ``kappas`` and each baseline; write the outputs.
 
-    With ``features`` (``observation.memory.FEATURES``) an agent with those memory features is
-    trained over the same kappas beside the paper's memoryless agent (family ``learned+<features>``),
-    and the baselines get the same features (``periodic+age``, ...), matched to both learned
-    families' observation rates: learned and fixed schedules then see the same inputs.
-    ``out`` is locked for the call (one writer at a time)."""
-    if config.features:
-        raise ValueError("sweep's config is the paper's memoryless agent; pass memory features as features=")
+    ``memory`` (config changes among ``MEMORY_SETTINGS``: ``features``, ``policy``, ``fill``) adds
+    an agent with memory, trained over the same kappas beside the paper's memoryless one (family
+    ``learned+age``, ``learned+gru``, ...); the baselines then get the same memory (``periodic+age``,
+    ...), matched to both learned families' observation rates, so that learned and fixed schedules
+    see the same inputs. ``out`` is locked for the call (one writer at a time)."""
+    unknown = sorted(set(memory or {}) - set(MEMORY_SETTINGS))
+    if unknown:
+        raise ValueError(f"unknown memory settings {unknown}; valid: {', '.join(MEMORY_SETTINGS)}")
+    memory = {k: v for k, v in (memory or {}).items() if v != getattr(TrainConfig(), k)}
+    if not {"features", "policy", "fill"} & set(memory):  # age_max and gru_size alone change no agent
+        memory = {}
+    if any(getattr(config, k) != getattr(TrainConfig(), k) for k in MEMORY_SETTINGS):
+        raise ValueError("sweep's config is the paper's memoryless agent; pass an agent's memory as memory=")
     with FolderLock(out):
-        return _sweep_locked(config, kappas, out, baselines, episodes, mode, log, tuple(features))
+        return _sweep_locked(config, kappas, out, baselines, episodes, mode, log, memory)
 
 
-def _sweep_locked(config, kappas, out, baselines, episodes, mode, log, features) -> dict:
+MEMORY_SETTINGS = ("features", "age_max", "policy", "gru_size", "fill")
+
+
+def _sweep_locked(config, kappas, out, baselines, episodes, mode, log, memory) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     baselines = get_scenario(config.scenario).baselines if baselines is None else tuple(baselines)
     t0 = time.perf_counter()
@@ -421,17 +436,18 @@ def _sweep_locked(config, kappas, out, baselines, episodes, mode, log, features)
             )
     learned: list[dict[str, Any]] = [{"kappa": float(k), "schedule": None} for k in kappas]
     points = run_family(Family("learned", config, learned), out, episodes, mode, log)
-    if features:  # the agent with memory, on the same kappa grid, beside the paper's
-        memory = config.replace(features=tuple(features))
-        points += run_family(Family(family_name("learned", memory), memory, learned), out, episodes, mode, log)
-        config = memory  # the baselines get the same inputs: only the observing decision differs
+    if memory:  # the agent with memory, on the same kappa grid, beside the paper's
+        remembering = config.replace(**memory).validate()
+        name = family_name("learned", remembering)
+        points += run_family(Family(name, remembering, learned), out, episodes, mode, log)
+        config = remembering  # the baselines get the same inputs: only the observing decision differs
     learned_points = list(points)
     for name in baselines:
         settings = baseline_settings(name, learned_points)
         base_config = config.replace(scenario=name, schedule=settings[0]["schedule"], kappa=0.0)
         points += run_family(Family(family_name(name, base_config), base_config, settings), out, episodes, mode, log)
     meta = {
-        "features": list(features),
+        "memory": {k: list(v) if isinstance(v, tuple) else v for k, v in memory.items()},
         "env": config.env,
         "scenario": config.scenario,
         "seeds": config.seeds,

@@ -13,11 +13,13 @@ import sys
 
 from obsjax.agents.acting import POLICY_MODES
 from obsjax.agents.config import TrainConfig
+from obsjax.agents.policy import NETWORKS
 from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
 from obsjax.frontier import KAPPA_MULTIPLES, QUICK_KAPPA_MULTIPLES, default_kappas, sweep
 from obsjax.observation.memory import FEATURES
 from obsjax.observation.scenarios import SWEEPABLE, get_scenario
+from obsjax.observation.wrapper import FILLS
 from obsjax.paper import BUDGET
 from obsjax.runs import RunFolderError, add_compilation_cache_flag, check_folder_path, enable_compilation_cache
 
@@ -60,6 +62,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="also train an agent with these memory features (beyond the paper) over the same kappas; the "
         "baselines then get them too (default: none, the paper's memoryless agent only)",
     )
+    parser.add_argument(
+        "--policy",
+        choices=NETWORKS,
+        default="mlp",
+        help="the network of that agent with memory: gru adds a recurrent one (default mlp: the paper's)",
+    )
+    parser.add_argument("--gru-size", type=int, default=64, help="units of its GRU cell (default 64)")
+    parser.add_argument(
+        "--fill",
+        choices=FILLS,
+        default="hold",
+        help="what a skipped sensor shows that agent: predict adds one that believes the env's dynamics (default hold)",
+    )
+    parser.add_argument("--timer-max", type=int, default=10, help="--scenario timer: the longest delay K (default 10)")
     parser.add_argument("--algo", choices=tuple(ALGORITHMS), default="trpo", help="training algorithm (default trpo)")
     parser.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     parser.add_argument(
@@ -106,6 +122,7 @@ def main(argv=None) -> int:
             total_timesteps=budget,
             chunk_updates=args.chunk_updates,
             eval_episodes=episodes,
+            timer_max=args.timer_max,
         ).validate()
     except ValueError as error:
         parser.error(str(error))
@@ -128,7 +145,12 @@ def main(argv=None) -> int:
             episodes,
             args.mode,
             log=lambda s: print(s, flush=True),
-            features=tuple(args.features),
+            memory={
+                "features": tuple(args.features),
+                "policy": args.policy,
+                "gru_size": args.gru_size,
+                "fill": args.fill,
+            },
         )
     except KeyboardInterrupt:
         print("\ninterrupted; finished chunks are saved. Rerun the same command to continue.", file=sys.stderr)

@@ -149,7 +149,8 @@ def test_a_family_evaluated_otherwise_is_evaluated_again_not_relabelled(tmp_path
 
 
 def test_sweep_rejects_bad_input_before_writing(tmp_path):
-    for bad in (["--baselines", "fixed-beta"], ["--kappas", "-1"], ["--scenario", "levels"], ["--features", "clock"]):
+    bad_inputs = (["--baselines", "fixed-beta"], ["--kappas", "-1"], ["--scenario", "levels"], ["--features", "clock"])
+    for bad in (*bad_inputs, ["--policy", "lstm"], ["--fill", "kalmann"]):
         with pytest.raises(SystemExit):
             sweep.main(["--out", str(tmp_path / "x"), *bad])
     assert not (tmp_path / "x").exists()
