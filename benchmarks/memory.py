@@ -1,0 +1,166 @@
+"""What memory costs and what it buys (issue 11): training speed side by side, then the frontiers.
+
+    python benchmarks/memory.py speed [--out benchmarks/results/memory]
+    python benchmarks/memory.py frontier --env CartPole-v1 [--seeds 5] [--total-timesteps N] [--features ...]
+
+``speed``: env-steps/s of TRPO and PPO at the paper's batch (1024 steps from one env, 1 seed and
+16 seeds vmapped) on CartPole B for the paper's MLP, the MLP with every memory feature, and the
+GRU, measured one after another in one process (a compiled chunk after a warm-up; compile
+apart). The goal: the MLP with memory features at >= 90% of the plain MLP's rate.
+
+``frontier``: ``python -m obsjax.sweep`` for the env's Scenario B with the paper's agent, an agent
+with memory (``--features``, ``--policy``, ``--fill``, default every feature on the MLP) and both
+baselines given the same memory, over 7 kappas x ``--seeds`` seeds with 1000 evaluation episodes
+each; then the goals of issue 11 checked on the points (``goals.md``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+from typing import Any
+
+import jax
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
+
+from benchmarks.machine import describe  # noqa: E402
+from obsjax.agents import TrainConfig  # noqa: E402
+from obsjax.experiment import build_trainer  # noqa: E402
+from obsjax.observation.memory import FEATURES  # noqa: E402
+
+AGENTS: dict[str, dict[str, Any]] = {
+    "mlp (the paper's)": {},
+    "mlp + age, flag, last-action": {"features": FEATURES},
+    "gru (64 units)": {"policy": "gru"},
+}
+# issue 11's goals on Scenario B: (task return at least, at an observation fraction at most)
+GOALS = {
+    "CartPole-v1": [(497.0, 0.25), (480.0, 0.15)],
+    "Pendulum-v0": [(-160.0, 0.30)],
+    "MountainCarContinuous-v0": [(94.0, 0.10)],
+}
+
+
+def speed(out: pathlib.Path, updates: int = 10) -> dict:
+    rows: list[dict[str, Any]] = []
+    for algo in ("trpo", "ppo"):
+        for name, changes in AGENTS.items():
+            for seeds in (1, 16):
+                config = TrainConfig.create(env="CartPole-v1", scenario="B", algo=algo, **changes)
+                trainer = build_trainer(config)
+                keys = jax.random.split(jax.random.PRNGKey(0), seeds)
+                state = jax.jit(jax.vmap(trainer.init))(keys)
+                run = jax.jit(jax.vmap(lambda s, trainer=trainer: trainer.run(s, None, updates)))
+                t0 = time.perf_counter()
+                state, _ = jax.block_until_ready(run(state))  # compile, and a first chunk
+                compile_s = time.perf_counter() - t0
+                t0 = time.perf_counter()
+                jax.block_until_ready(run(state))
+                rate = seeds * updates * config.timesteps_per_batch / (time.perf_counter() - t0)
+                rows.append(
+                    {"algo": algo, "agent": name, "seeds": seeds, "env_steps_per_s": rate, "compile_s": compile_s}
+                )
+                print(
+                    f"{algo} | {name} | {seeds} seed(s) | {rate:,.0f} env-steps/s | first chunk {compile_s:.1f} s",
+                    flush=True,
+                )
+    result: dict[str, Any] = {
+        "machine": describe(),
+        "date": time.strftime("%Y-%m-%d %H:%M"),
+        "updates": updates,
+        "rows": rows,
+    }
+    lines = [
+        f"Training speed on CartPole-v1 B at the paper's batch (1024 env-steps per update, one env), {updates} updates "
+        f"per timed chunk, measured {result['date']} on {result['machine']['cpu']}.",
+        "",
+        "| algo | agent | seeds | env-steps/s | x the paper's MLP | first chunk s (compile included) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        base = next(
+            b for b in rows if b["algo"] == r["algo"] and b["seeds"] == r["seeds"] and b["agent"] == "mlp (the paper's)"
+        )
+        lines.append(
+            f"| {r['algo']} | {r['agent']} | {r['seeds']} | {r['env_steps_per_s']:,.0f} | "
+            f"{r['env_steps_per_s'] / base['env_steps_per_s']:.2f} | {r['compile_s']:.1f} |"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "speed.json").write_text(json.dumps(result, indent=1))
+    (out / "speed.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return result
+
+
+def goals(points: list[dict], env: str) -> list[str]:
+    """Each goal of ``env``: the best learned point meeting the fraction limit, and whether it meets the return."""
+    lines = []
+    by_setting: dict[tuple, list[dict]] = {}
+    for p in points:
+        by_setting.setdefault((p["family"], p["kappa"], p.get("schedule")), []).append(p)
+    means = [
+        (
+            fam,
+            kappa,
+            sched,
+            sum(q["task_return_mean"] for q in ps) / len(ps),
+            sum(q["observation_fraction"] for q in ps) / len(ps),
+        )
+        for (fam, kappa, sched), ps in by_setting.items()
+    ]
+    for target, fraction in GOALS.get(env, []):
+        for family in dict.fromkeys(m[0] for m in means):
+            eligible = [m for m in means if m[0] == family and m[4] <= fraction]
+            if not eligible:
+                lines.append(f"- {family}: no setting at <= {fraction:.0%} observations")
+                continue
+            best = max(eligible, key=lambda m: m[3])
+            where = f"kappa {best[1]:g}" if best[2] is None else f"schedule {best[2]:g}"
+            verdict = "met" if best[3] >= target else "missed"
+            goal = f">= {target:g} at <= {fraction:.0%}"
+            lines.append(f"- {goal}: {family} best {best[3]:.1f} at {best[4]:.1%} ({where}): {verdict}")
+    return lines
+
+
+def frontier(args) -> None:
+    from obsjax.frontier import default_kappas, sweep
+
+    config = TrainConfig(
+        env=args.env, scenario="B", seeds=args.seeds, total_timesteps=args.total_timesteps, chunk_updates=25
+    ).validate()
+    memory = {"features": tuple(args.features), "policy": args.policy, "fill": args.fill}
+    out = pathlib.Path(args.out) / f"frontier_{args.env}"
+    result = sweep(config, default_kappas(args.env, "B"), out, None, 1000, "stochastic", memory=memory)
+    lines = [f"{args.env} B, {args.seeds} seeds x {args.total_timesteps:,} env-steps, 1000 episodes each:", ""]
+    lines += goals(result["points"], args.env)
+    (out / "goals.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="part", required=True)
+    sp = sub.add_parser("speed", help="training speed of the paper's MLP, the MLP with memory features and the GRU")
+    sp.add_argument("--out", default="benchmarks/results/memory")
+    fp = sub.add_parser("frontier", help="the Scenario B frontier with an agent with memory, and the goals")
+    fp.add_argument("--env", default="CartPole-v1", choices=sorted(GOALS))
+    fp.add_argument("--seeds", type=int, default=5)
+    fp.add_argument("--total-timesteps", type=int, default=1_000_000)
+    fp.add_argument("--features", nargs="*", default=list(FEATURES), choices=FEATURES)
+    fp.add_argument("--policy", default="mlp", choices=("mlp", "gru"))
+    fp.add_argument("--fill", default="hold", choices=("hold", "predict"))
+    fp.add_argument("--out", default="benchmarks/results/memory")
+    args = parser.parse_args(argv)
+    if args.part == "speed":
+        speed(pathlib.Path(args.out))
+    else:
+        frontier(args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
