@@ -151,9 +151,78 @@ def test_predict_fill_with_exact_samples_is_the_exact_observation():
 
 
 def test_bad_fills_are_refused_naming_the_choices():
-    with pytest.raises(ValueError, match="unknown fill 'kalmann'; valid: hold, predict"):
+    with pytest.raises(ValueError, match="unknown fill 'kalmann'; valid: hold, predict, kalman"):
         obsjax.make("CartPole-v1", "B", fill="kalmann")
     with pytest.raises(ValueError, match="unknown fill"):
         TrainConfig.create(fill="kalmann").validate()
     with pytest.raises(ValueError, match="state_from_obs"):  # a height shows two positions
         obsjax.make("MountainCarContinuousVertical-v0", "B", fill="predict")
+
+
+# ---------------------------------------------------------------- the Kalman fill
+
+
+def _squared_errors(env_id, fill, beta, steps=300):
+    env, params = obsjax.make(env_id, "A", fill=fill)
+    control_space = env.control_space(params)
+
+    def body(carry, key):
+        obs, state = carry
+        k_act, k_env = jax.random.split(key)
+        action = (control_space.sample(k_act), jnp.full(env.n, beta))
+        nobs, state, _, term, trunc, info = env.step(k_env, state, action, params)
+        err = jnp.where(term | trunc, jnp.nan, jnp.sum((nobs - info["true_obs"]) ** 2))
+        return (nobs, state), err
+
+    obs, state = env.reset(jax.random.PRNGKey(0), params)
+    _, err = jax.jit(lambda c, k: jax.lax.scan(body, c, k))(
+        (obs, state), jax.random.split(jax.random.PRNGKey(1), steps)
+    )
+    return np.asarray(err)
+
+
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "Pendulum-v0"])
+def test_the_kalman_estimate_beats_the_raw_noisy_reading(env_id):
+    raw, filtered = _squared_errors(env_id, "hold", 0.8), _squared_errors(env_id, "kalman", 0.8)
+    assert np.nanmean(filtered) < 0.1 * np.nanmean(raw)  # the same keys: the same readings, filtered
+    assert np.nanmean(_squared_errors(env_id, "kalman", 0.0)) < 1e-8  # exact readings are believed
+
+
+def test_the_kalman_fill_in_b_is_exact_on_samples_and_the_prediction_between():
+    kalman, params = obsjax.make("CartPole-v1", "B", fill="kalman")
+    predict, _ = obsjax.make("CartPole-v1", "B", fill="predict")
+    keys = jax.random.split(jax.random.PRNGKey(2), 12)
+    (_, sk), (_, sp) = kalman.reset(keys[0], params), predict.reset(keys[0], params)
+    for t, key in enumerate(keys[1:]):
+        action = (jnp.int32(t % 2), jnp.int32(t % 3 != 0))  # a sample every third step
+        ok, sk, *_, info = kalman.step(key, sk, action, params)
+        op, sp, *_ = predict.step(key, sp, action, params)
+        np.testing.assert_allclose(np.asarray(ok), np.asarray(op), atol=1e-5)
+        if bool(info["sampled"][0]):
+            np.testing.assert_allclose(np.asarray(ok), np.asarray(info["true_obs"]), atol=1e-6)
+
+
+def test_the_kalman_steps_equal_a_hand_written_filter():
+    from obsjax.observation.scenarios import Acquisition
+
+    env, params = obsjax.make("Pendulum-v0", "A", fill="kalman")
+    prior = jnp.asarray([np.cos(0.4), np.sin(0.4), 1.5], jnp.float32)
+    P = jnp.asarray(np.diag([0.02, 0.03, 0.5]) + 0.01, jnp.float32)  # an uncertain belief
+    u = jnp.asarray([0.7])
+    # prediction: the mean through the dynamics, the covariance through a finite-difference Jacobian
+    mean, cov = env._kalman_predict(prior, P, u, params)
+    step = lambda x: np.asarray(env._predict(jnp.asarray(x, jnp.float32), u, params), np.float64)  # noqa: E731
+    F = np.stack([(step(prior + h) - step(prior - h)) / 2e-3 for h in np.eye(3, dtype=np.float32) * 1e-3], 1)
+    np.testing.assert_allclose(np.asarray(mean), step(prior), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(cov), F @ np.asarray(P) @ F.T + 1e-6 * np.eye(3), rtol=2e-2, atol=1e-4)
+    # update: angle read at beta 0.5, angular velocity held (no information)
+    z = jnp.asarray([np.cos(0.55), np.sin(0.55), 9.0], jnp.float32)
+    got = Acquisition(z, jnp.asarray([0.5, 1.0]), jnp.asarray([True, False]), jnp.asarray(0.0))
+    post, post_cov = env._kalman_update(prior, P, got, params)
+    var_angle = (float(params.Q[0]) * 0.5) ** 2 / 3  # uniform noise of half-width Q beta
+    J = np.array([[-np.sin(0.4)], [np.cos(0.4)], [0.0]])  # d perturb / d angle at the prior
+    R = var_angle * J @ J.T + 1e8 * np.diag([0, 0, 1.0]) + 1e-8 * np.eye(3)
+    K = np.asarray(P) @ np.linalg.inv(np.asarray(P) + R)
+    np.testing.assert_allclose(np.asarray(post), np.asarray(prior) + K @ (np.asarray(z) - np.asarray(prior)), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(post_cov), (np.eye(3) - K) @ np.asarray(P), atol=1e-5)
+    assert abs(float(post[2]) - 1.5) < 0.05  # the held theta_dot reading (9.0) moved nothing

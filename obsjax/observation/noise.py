@@ -18,6 +18,8 @@ import jax.numpy as jnp
 class NoiseModel(NamedTuple):
     name: str
     sample: Callable[[jax.Array, jax.Array, jax.Array], jax.Array]
+    # (beta, Q) -> the variance of each sensor's delta (what the Kalman fill weighs a reading by)
+    variance: Callable[[jax.Array, jax.Array], jax.Array] | None = None
 
 
 def uniform() -> NoiseModel:
@@ -26,7 +28,7 @@ def uniform() -> NoiseModel:
     def sample(key, beta, Q):
         return Q * beta * jax.random.uniform(key, jnp.shape(beta), minval=-1.0, maxval=1.0)
 
-    return NoiseModel("uniform", sample)
+    return NoiseModel("uniform", sample, lambda beta, Q: (Q * beta) ** 2 / 3.0)
 
 
 GAUSSIAN_PARAMETRIZATIONS = ("std", "variance")
@@ -49,7 +51,7 @@ def gaussian(parametrization: str = "std") -> NoiseModel:
     def sample(key, beta, Q):
         return Q * scale(beta) * jax.random.normal(key, jnp.shape(beta))
 
-    return NoiseModel(f"gaussian-{parametrization}", sample)
+    return NoiseModel(f"gaussian-{parametrization}", sample, lambda beta, Q: (Q * scale(beta)) ** 2)
 
 
 NOISE_MODELS: dict[str, Callable[[], NoiseModel]] = {

@@ -113,6 +113,8 @@ class Scenario:
     # a scenario that remembers something between steps (the timer's countdown): () -> its value at
     # an episode's start; ``acquire`` then also takes ``carry=`` and returns ``(Acquisition, carry)``
     initial_carry: Callable[[], Any] | None = None
+    # the noise model of its noisy readings (None: every reading it takes is exact), for the Kalman fill
+    noise: NoiseModel | None = None
 
     def __post_init__(self):
         checks = {
@@ -242,6 +244,7 @@ def continuous(
 
     return Scenario(
         name="A",
+        noise=noise,
         decision_space=lambda n: gspaces.Box(lo, hi, (n,), jnp.float32),
         decision_shape=lambda n: (n,),
         decision_dtype=jnp.float32,
@@ -263,13 +266,15 @@ def skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> Scenario:
     kappa when a sample is taken, 0 otherwise (r~ = r + kappa_B g, g = -1 for a sample, A.2).
     """
     beta_f = _check_beta("beta_f", beta_f)
-    reading = _fixed_accuracy(beta_f, get_noise_model(noise))
+    noise = get_noise_model(noise)
+    reading = _fixed_accuracy(beta_f, noise)
 
     def acquire(key, decision, obs, held, params, sensors, t):
         return _take_or_hold(decision == 0, reading(key, obs, params, sensors), held, beta_f, params, sensors)
 
     return Scenario(
         name="B",
+        noise=noise,
         decision_space=lambda n: gspaces.Discrete(2),
         decision_shape=lambda n: (),
         decision_dtype=jnp.int32,
@@ -321,6 +326,7 @@ def levels(
 
     return Scenario(
         name="levels",
+        noise=noise,
         decision_space=lambda n: gspaces.Discrete(num_levels),
         decision_shape=lambda n: (),
         decision_dtype=jnp.int32,
@@ -340,7 +346,8 @@ def component_skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> 
     and the paper's kappa_B carries over.
     """
     beta_f = _check_beta("beta_f", beta_f)
-    reading = _fixed_accuracy(beta_f, get_noise_model(noise))
+    noise = get_noise_model(noise)
+    reading = _fixed_accuracy(beta_f, noise)
 
     def acquire(key, decision, obs, held, params, sensors, t):
         take = decision == 0
@@ -352,6 +359,7 @@ def component_skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> 
 
     return Scenario(
         name="component-skip",
+        noise=noise,
         decision_space=MultiBinary,
         decision_shape=lambda n: (n,),
         decision_dtype=jnp.int32,
@@ -491,7 +499,7 @@ def fixed_beta(
 
     return _fixed_schedule(
         "fixed-beta", acquire, default, _match_beta, cost_weight="kappa_A", shows="beta", per_sensor=True,
-        frontier_axis="mean_beta",
+        frontier_axis="mean_beta", noise=noise,
     )  # fmt: skip
 
 

@@ -20,8 +20,9 @@ Episode starts: the first observation of every episode is the exact one, given f
 pays no reward, so there is nothing to charge it to). Hold-last memory restarts from it.
 
 Skipped sensors show the last acquired observation (``fill="hold"``, the paper), or that
-observation advanced by the env's own dynamics (``fill="predict"``): the shown observation is
-then a belief, and ``info["true_obs"]`` stays the exact one.
+observation advanced by the env's own dynamics (``fill="predict"``), or the agent is shown an
+extended Kalman filter's estimate from every reading so far (``fill="kalman"``): the shown
+observation is then a belief, and ``info["true_obs"]`` stays the exact one.
 """
 
 from __future__ import annotations
@@ -38,7 +39,9 @@ from jax.experimental import checkify
 from obsjax.observation.scenarios import Scenario, get_scenario
 from obsjax.observation.sensors import Sensors, identity
 
-FILLS = ("hold", "predict")  # what a skipped sensor shows (CostlyObservation's ``fill``)
+FILLS = ("hold", "predict", "kalman")  # what the agent is shown (CostlyObservation's ``fill``)
+KALMAN_PROCESS_VAR = 1e-6  # the Kalman fill's process noise per step: the dynamics are the env's own
+KALMAN_EPS = 1e-8  # added to the reading covariance, which is singular where a sensor fixes a direction
 
 
 @struct.dataclass
@@ -68,8 +71,9 @@ class ObsState:
 
 @struct.dataclass
 class CarryObsState(ObsState):
-    """The state of a scenario that remembers something between steps (``Scenario.initial_carry``:
-    the timer's countdown). A subclass, so that the other scenarios' states (and checkpoints) are as before."""
+    """The state of a wrapper that remembers more between steps: ``carry["scenario"]`` (the
+    timer's countdown, ``Scenario.initial_carry``) and ``carry["filter"]`` (the Kalman fill's
+    covariance). A subclass, so that other states (and checkpoints) are as before."""
 
     carry: Any = None
 
@@ -123,7 +127,11 @@ class CostlyObservation(environment.Environment):
             the controls taken since (what an agent with a known model would believe; the env
             must rebuild a state from an observation, ``state_from_obs``). With exact samples and
             deterministic dynamics, as here, ``predict`` shows the true observation: it then tells
-            what observing is worth to an agent that knows its model perfectly.
+            what observing is worth to an agent that knows its model perfectly. ``kalman``: an
+            extended Kalman filter on the same dynamics weighs every reading by its noise (the
+            scenario's noise model at the applied beta; exact readings are believed, held ones
+            carry no information) and shows its estimate: for Scenario A, what an agent with a
+            known model makes of noisy readings. ``info["true_obs"]`` stays exact.
         checked: raise, through ``jax.experimental.checkify``, on an invalid decision or a
             non-finite action, naming the env step (run the step under ``checkify.checkify``).
             Unchecked (the default), such an action is flagged in ``info`` (``invalid_decision``,
@@ -151,9 +159,9 @@ class CostlyObservation(environment.Environment):
         _check_inner(env)
         if fill not in FILLS:
             raise ValueError(f"unknown fill {fill!r}; valid: {', '.join(FILLS)}")
-        if fill == "predict" and getattr(env, "state_from_obs", None) is None:
+        if fill != "hold" and getattr(env, "state_from_obs", None) is None:
             raise ValueError(
-                f"fill 'predict' needs an env that rebuilds its state from an observation (state_from_obs); "
+                f"fill {fill!r} needs an env that rebuilds its state from an observation (state_from_obs); "
                 f"{getattr(env, 'name', type(env).__name__)} has none"
             )
         self.fill = fill
@@ -268,14 +276,23 @@ class CostlyObservation(environment.Environment):
             key_env, state.env_state, control, params.env_params
         )
         t = getattr(env_state, "time", 0)
-        held = state.held_obs if self.fill == "hold" else self._predict(state.held_obs, control, params)
-        carry = None
+        carry = dict(state.carry) if isinstance(state, CarryObsState) else {}
+        if self.fill == "hold":
+            held = state.held_obs
+        elif self.fill == "predict":
+            held = self._predict(state.held_obs, control, params)
+        else:  # kalman: the prediction step; the held (and shown, for a skip) observation is the prior mean
+            held, prior_cov = self._kalman_predict(state.held_obs, carry["filter"], control, params)
         if self.scenario.initial_carry is None:
             got = self.scenario.acquire(key_obs, decision, obs, held, params, self.sensors, t)
         else:
             acquire: Any = self.scenario.acquire  # (..., carry=) -> (Acquisition, carry)
-            previous = state.carry  # type: ignore[attr-defined]  # a CarryObsState (see _state)
-            got, carry = acquire(key_obs, decision, obs, held, params, self.sensors, t, carry=previous)
+            got, carry["scenario"] = acquire(
+                key_obs, decision, obs, held, params, self.sensors, t, carry=carry["scenario"]
+            )
+        if self.fill == "kalman":  # the update step: the readings taken this step, weighed by their noise
+            mean, carry["filter"] = self._kalman_update(held, prior_cov, got, params)
+            got = got._replace(seen=mean)
         reward = jnp.asarray(reward, jnp.float32)
         info = {
             **info,
@@ -295,14 +312,45 @@ class CostlyObservation(environment.Environment):
         predicted, *_ = self._env.step_env(jax.random.PRNGKey(0), belief, control, params.env_params)
         return jnp.asarray(predicted, obs.dtype)
 
-    def _state(self, env_state, held_obs, carry) -> ObsState:
-        if self.scenario.initial_carry is None:
+    def _kalman_predict(self, mean: jax.Array, cov: jax.Array, control: Any, params: ObsParams):
+        """The extended Kalman filter's prediction: the mean through the env's dynamics, the
+        covariance through their Jacobian F, P- = F P F^T + ``KALMAN_PROCESS_VAR`` I."""
+        step = lambda x: self._predict(x, control, params)  # noqa: E731
+        prior, F = step(mean), jax.jacfwd(step)(mean)
+        return prior, F @ cov @ F.T + KALMAN_PROCESS_VAR * jnp.eye(mean.shape[0])
+
+    def _kalman_update(self, prior: jax.Array, prior_cov: jax.Array, got, params: ObsParams):
+        """The update with this step's observation z (``got.seen``: fresh readings, and the prior
+        where a sensor was held): R = J diag(var) J^T + eps I, J = d perturb / d delta at 0, var the
+        noise model's variance at each sensor's beta (held sensors: no information, var 1e8);
+        K = P- (P- + R)^-1, mean = prior + K (z - prior), P = (I - K) P-."""
+        n = self.sensors.n
+        noise = self.scenario.noise
+        if noise is None or noise.variance is None:
+            var = jnp.zeros(n)
+        else:
+            var = noise.variance(jnp.where(got.sampled, got.beta, 0.0), params.Q)
+        var = jnp.where(got.sampled, var, 1e8)
+        J = jax.jacfwd(lambda d: self.sensors.perturb(prior, d))(jnp.zeros(n, prior.dtype))
+        R = J @ jnp.diag(var) @ J.T + KALMAN_EPS * jnp.eye(prior.shape[0])
+        S = prior_cov + R
+        K = jnp.linalg.solve(S.T, prior_cov.T).T  # P- S^-1, S symmetric
+        mean = prior + K @ (got.seen - prior)
+        cov = (jnp.eye(prior.shape[0]) - K) @ prior_cov
+        return mean.astype(prior.dtype), 0.5 * (cov + cov.T)
+
+    def _state(self, env_state, held_obs, carry: dict) -> ObsState:
+        if not carry:
             return ObsState(env_state=env_state, held_obs=held_obs)
         return CarryObsState(env_state=env_state, held_obs=held_obs, carry=carry)
 
     def reset_env(self, key, params: ObsParams):
         obs, env_state = self._env.reset_env(key, params.env_params)
-        carry = None if self.scenario.initial_carry is None else self.scenario.initial_carry()
+        carry = {}
+        if self.scenario.initial_carry is not None:
+            carry["scenario"] = self.scenario.initial_carry()
+        if self.fill == "kalman":  # the first observation is exact: the belief starts certain
+            carry["filter"] = jnp.zeros((obs.shape[0], obs.shape[0]), jnp.float32)
         return obs, self._state(env_state, obs, carry)
 
     def is_truncated(self, state: ObsState, params: ObsParams) -> jax.Array:
