@@ -8,7 +8,7 @@ import pytest
 
 from obsjax.agents import TrainConfig, make_trainer
 from obsjax.observation import CostlyObservation
-from tests.probe_envs import HoldProbe, SignProbe, StaticProbe
+from tests.probe_envs import HoldProbe, StaticProbe
 
 pytestmark = pytest.mark.slow  # end-to-end: trains and runs entry points
 
@@ -25,19 +25,13 @@ def _train(env, algo, updates, **kw):
 
 
 @pytest.mark.parametrize("algo", ["trpo", "ppo"])
-def test_learns_to_read_the_sign(algo):
-    env = CostlyObservation(SignProbe(), "none")
-    m = _train(env, algo, 40)
-    assert m.task_return[0] < 7.0  # random: 5
-    assert m.task_return[-1] > 9.0  # optimal: 10
-    if algo == "trpo":  # every accepted step respects the trust region's tolerance
-        assert m.accepted.mean() > 0.5 and np.all(m.kl[m.accepted] <= 1.5 * FAST_ALGO["trpo"]["max_kl"])
-
-
-@pytest.mark.parametrize("algo", ["trpo", "ppo"])
 def test_hybrid_action_learns_when_to_observe(algo):
     """Control and observation decision together: sample when the sign changes, skip when it does not."""
     fresh = _train(CostlyObservation(HoldProbe(), "B", Q=[1.0], kappa=0.3), algo, 60)
     static = _train(CostlyObservation(StaticProbe(), "B", Q=[1.0], kappa=0.3), algo, 60)
     assert fresh.obs_fraction[-1] > 0.85 and static.obs_fraction[-1] < 0.15
     assert fresh.task_return[-1] > 7.0 and static.task_return[-1] > 9.0  # and the control is learned too
+    assert fresh.task_return[0] < 6.0  # (from random control: 5 of 10)
+    if algo == "trpo":  # every accepted step respects the trust region's tolerance
+        for m in (fresh, static):
+            assert m.accepted.mean() > 0.5 and np.all(m.kl[m.accepted] <= 1.5 * FAST_ALGO["trpo"]["max_kl"])

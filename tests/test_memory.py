@@ -162,11 +162,12 @@ def test_bad_fills_are_refused_naming_the_choices():
 # ---------------------------------------------------------------- the Kalman fill
 
 
-def _squared_errors(env_id, fill, beta, steps=300):
+def _squared_errors(env_id, fill, betas, steps=300):
+    """Per beta in ``betas``: each step's squared error of what the agent is shown, on the same keys."""
     env, params = obsjax.make(env_id, "A", fill=fill)
     control_space = env.control_space(params)
 
-    def body(carry, key):
+    def body(carry, key, beta):
         obs, state = carry
         k_act, k_env = jax.random.split(key)
         action = (control_space.sample(k_act), jnp.full(env.n, beta))
@@ -175,17 +176,17 @@ def _squared_errors(env_id, fill, beta, steps=300):
         return (nobs, state), err
 
     obs, state = env.reset(jax.random.PRNGKey(0), params)
-    _, err = jax.jit(lambda c, k: jax.lax.scan(body, c, k))(
-        (obs, state), jax.random.split(jax.random.PRNGKey(1), steps)
-    )
-    return np.asarray(err)
+    keys = jax.random.split(jax.random.PRNGKey(1), steps)
+    run = jax.vmap(lambda beta: jax.lax.scan(lambda c, k: body(c, k, beta), (obs, state), keys)[1])
+    return np.asarray(jax.jit(run)(jnp.asarray(betas, jnp.float32)))
 
 
 @pytest.mark.parametrize("env_id", ["CartPole-v1", "Pendulum-v0"])
 def test_the_kalman_estimate_beats_the_raw_noisy_reading(env_id):
-    raw, filtered = _squared_errors(env_id, "hold", 0.8), _squared_errors(env_id, "kalman", 0.8)
+    (raw,) = _squared_errors(env_id, "hold", [0.8])
+    filtered, exact = _squared_errors(env_id, "kalman", [0.8, 0.0])
     assert np.nanmean(filtered) < 0.1 * np.nanmean(raw)  # the same keys: the same readings, filtered
-    assert np.nanmean(_squared_errors(env_id, "kalman", 0.0)) < 1e-8  # exact readings are believed
+    assert np.nanmean(exact) < 1e-8  # exact readings are believed
 
 
 def test_the_kalman_fill_in_b_is_exact_on_samples_and_the_prediction_between():
