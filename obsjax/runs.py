@@ -613,18 +613,43 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
     def on_compile(n, s):
         log(f"compiled a chunk of {n} updates x {config.seeds} seed(s) in {s:.1f} s")
 
-    for c in run_in_chunks(run, state, hyper, config.num_updates, config.chunk_updates, ckpt_path, "seeds", on_compile):
+    first, run_seconds = done, 0.0
+    chunks = run_in_chunks(run, state, hyper, config.num_updates, config.chunk_updates, ckpt_path, "seeds", on_compile)
+    for c in chunks:
         state, metrics, done, n, dt = c.state, c.metrics, c.done, c.n, c.seconds
         writer.append(metrics_rows(metrics, sensor_names, batch * n / dt, c.started - t_start, dt))
         save_checkpoint(ckpt_path, state, checkpoint_meta(config, done))
-        m = jax.tree.map(np.asarray, metrics)
-        ret = np.nanmean(m.task_return[:, -1]) if np.isfinite(m.task_return[:, -1]).any() else float("nan")
-        log(
-            f"update {done:5d}/{config.num_updates} | {batch * n / dt:9,.0f} env-steps/s | "
-            f"task return {ret:9.2f} | obs fraction {m.obs_fraction[:, -1].mean():.3f} | "
-            f"mean beta [{' '.join(f'{b:.3f}' for b in m.mean_beta[:, -1].mean(0))}] | kl {m.kl[:, -1].mean():.2e}"
-        )
+        run_seconds += dt
+        eta = (config.num_updates - done) * run_seconds / (done - first)
+        log(progress_line(env, jax.tree.map(np.asarray, metrics), done, config.num_updates, batch * n / dt)
+            + f" | {_clock(time.perf_counter() - t_start)} elapsed, {_clock(eta)} to go")  # fmt: skip
     return evaluate_run(trainer, state, out, eval_mode, log=log)
+
+
+def _clock(seconds: float) -> str:
+    seconds = int(round(seconds))
+    return (
+        f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
+        if seconds >= 3600
+        else f"{seconds // 60}:{seconds % 60:02d}"
+    )
+
+
+def progress_line(env, m: Metrics, done: int, total: int, rate: float) -> str:
+    """A chunk's line: update, env-steps/s, task return and what this scenario chooses, as it
+    declares it: the observation fraction for a skip-type scenario (``shows == "skip"``), the mean
+    beta per sensor for a noise-level one, neither for a scenario that chooses nothing."""
+    ret = np.nanmean(m.task_return[:, -1]) if np.isfinite(m.task_return[:, -1]).any() else float("nan")
+    line = f"update {done:5d}/{total} | {rate:9,.0f} env-steps/s | task return {ret:9.2f}"
+    scenario = getattr(env, "scenario", None)
+    if scenario is not None and scenario.chooses_accuracy:
+        if scenario.shows == "skip":
+            line += f" | obs fraction {m.obs_fraction[:, -1].mean():.3f}"
+        else:
+            names = env.sensors.names
+            betas = m.mean_beta[:, -1].mean(0)
+            line += " | mean beta " + " ".join(f"{name} {b:.3f}" for name, b in zip(names, betas))
+    return line + f" | kl {m.kl[:, -1].mean():.2e}"
 
 
 # ---------------------------------------------------------------------------------------------- evaluation

@@ -48,7 +48,8 @@ def test_smoke_run_writes_the_run_folder(tmp_path, capsys):
     args += ["--features", "last-action", "age"]  # memory features (observation.memory) ride along
     assert cli.main([*args, "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "env-steps/s" in printed and "obs fraction" in printed
+    assert "env-steps/s" in printed and "obs fraction" in printed and "mean beta" not in printed  # B: no beta
+    assert "elapsed," in printed and "to go" in printed
     assert printed.count("compiled a chunk") == 1  # 3 + 1 updates: the last chunk reuses the program, masked
     config = json.loads((out / "config.json").read_text())
     assert config["scenario"] == "B" and config["resolved"]["kappa"] == pytest.approx(0.04)
@@ -324,3 +325,18 @@ def test_the_persistent_compilation_cache_changes_nothing_but_compile_time(tmp_p
             json.loads((outs[name] / "eval.json").read_text())["seeds"]
             == json.loads((outs["cold"] / "eval.json").read_text())["seeds"]
         )
+
+
+def test_the_progress_line_shows_what_the_scenario_chooses():
+    import obsjax
+    from obsjax.agents.trainer import Metrics
+
+    one = np.ones((2, 1))  # 2 seeds, the chunk's last update
+    m = Metrics(*[one] * len(Metrics._fields))._replace(mean_beta=np.full((2, 1, 2), 0.25), obs_fraction=0.5 * one)
+    lines = {s: runs.progress_line(obsjax.make("Pendulum-v0", s)[0], m, 3, 9, 1000.0) for s in ("A", "B", "none")}
+    assert "mean beta theta 0.250 theta_dot 0.250" in lines["A"] and "obs fraction" not in lines["A"]
+    assert "obs fraction 0.500" in lines["B"] and "beta" not in lines["B"]
+    assert "beta" not in lines["none"] and "fraction" not in lines["none"]
+    assert all(
+        line.startswith("update     3/9 |     1,000 env-steps/s | task return      1.00") for line in lines.values()
+    )
