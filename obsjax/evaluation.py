@@ -171,3 +171,24 @@ def summarize(stats: EpisodeStats, sensor_names, mode: str, seed: int) -> dict:
         "observation_fraction_per_sensor": dict(zip(sensor_names, (s.sampled.sum(0) / steps).tolist())),
         "mean_beta": dict(zip(sensor_names, (s.beta_sum.sum(0) / steps).tolist())),
     }
+
+
+def aggregate(per_seed: list[dict]) -> dict:
+    """Every number of ``summarize`` over seeds (equal episodes each): means of the means, and the
+    task return's std over all episodes pooled, sqrt(mean_s(std_s^2 + mean_s^2) - mean^2)."""
+    mean = float(np.mean([r["task_return_mean"] for r in per_seed]))
+    second = np.mean([r["task_return_std"] ** 2 + r["task_return_mean"] ** 2 for r in per_seed])
+    names = list(per_seed[0]["mean_beta"])
+
+    def per_sensor(key):
+        return {n: float(np.mean([r[key][n] for r in per_seed])) for n in names}
+
+    return {
+        "task_return_mean": mean,
+        "task_return_std": float(np.sqrt(max(second - mean**2, 0.0))),
+        "shaped_return_mean": float(np.mean([r["shaped_return_mean"] for r in per_seed])),
+        "episode_length_mean": float(np.mean([r["episode_length_mean"] for r in per_seed])),
+        "observation_fraction": float(np.mean([r["observation_fraction"] for r in per_seed])),
+        "observation_fraction_per_sensor": per_sensor("observation_fraction_per_sensor"),
+        "mean_beta": per_sensor("mean_beta"),
+    }

@@ -39,7 +39,7 @@ from flax import serialization, traverse_util
 from obsjax import binning
 from obsjax.agents.config import TrainConfig
 from obsjax.agents.trainer import Metrics, Trainer
-from obsjax.evaluation import make_evaluate, summarize
+from obsjax.evaluation import aggregate, make_evaluate, summarize
 from obsjax.experiment import build_trainer
 from obsjax.observation.presets import get_preset
 
@@ -699,9 +699,8 @@ def evaluate_run(
         "training_finished": update >= config.num_updates,
         "episodes": episodes,
         "policy_mode": mode,
-        "task_return_mean": float(means.mean()),
+        **aggregate(per_seed),  # every key of a seed's summary, over seeds (episodes pooled for the std)
         "task_return_std_over_seeds": float(means.std()),
-        "observation_fraction": float(np.mean([r["observation_fraction"] for r in per_seed])),
         "seeds": per_seed,
     }
     out = pathlib.Path(out)

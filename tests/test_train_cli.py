@@ -61,6 +61,14 @@ def test_smoke_run_writes_the_run_folder(tmp_path, capsys):
     )
     result = json.loads((out / "eval.json").read_text())
     assert result["episodes"] == 8 and len(result["seeds"]) == 2 and result["policy_mode"] == "stochastic"
+    seeds = result["seeds"]  # the top level carries every per-seed key, over seeds
+    for key in ("task_return_mean", "shaped_return_mean", "episode_length_mean", "observation_fraction"):
+        assert result[key] == pytest.approx(np.mean([r[key] for r in seeds]))
+    for key in ("observation_fraction_per_sensor", "mean_beta"):
+        assert result[key] == pytest.approx({k: np.mean([r[key][k] for r in seeds]) for k in seeds[0][key]})
+    pooled = np.mean([r["task_return_std"] ** 2 + r["task_return_mean"] ** 2 for r in seeds])
+    assert result["task_return_std"] == pytest.approx(np.sqrt(pooled - result["task_return_mean"] ** 2))
+    assert result["task_return_std"] >= min(r["task_return_std"] for r in seeds)
     assert (out / "checkpoint.msgpack").stat().st_size > 0
     assert not list(out.glob(".*.tmp"))  # no temporary checkpoint left behind
 
