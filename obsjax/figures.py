@@ -10,6 +10,10 @@
   sensor (``per_sensor``) or one row, never-visited cells in pink as in the paper.
 
 Both are drawn binned by what the agent observed (the paper's choice) and by the true state.
+
+``plot_learning_curves(RUN_DIR)`` draws ``RUN_DIR/metrics.csv`` into ``learning_curves.png``: task
+return, shaped return, what the scenario chooses (observation fraction, or mean beta over
+sensors) and the KL of each update against env-steps, each seed thin and the mean over seeds thick.
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ import pathlib
 import numpy as np
 
 from obsjax.observation.scenarios import get_scenario
-from obsjax.runs import BINS, RunFolderError, save_figure
+from obsjax.runs import BINS, METRICS, RunFolderError, read_metrics, save_figure
 
 UNITS = {
     "theta": "rad",
@@ -41,6 +45,10 @@ def _label(name: str) -> str:
 
 
 QUANTITIES = {"beta": "mean noise level beta", "skip": "skip frequency"}
+
+
+class NothingToPlot(ValueError):
+    """The run's scenario chooses no observation accuracy, so there is no map of it to draw."""
 
 
 def plot_1d(means: dict, edges: list[np.ndarray], names, shows: str, per_sensor: bool, title: str):
@@ -124,7 +132,7 @@ def plot_run(
         declared = get_scenario(scenario)
         meta.update(shows=declared.shows, per_sensor=declared.per_sensor, chooses_accuracy=declared.chooses_accuracy)
     if not meta["chooses_accuracy"]:
-        raise ValueError(f"scenario {scenario!r} chooses no observation accuracy: there is nothing to plot")
+        raise NothingToPlot(f"scenario {scenario!r} chooses no observation accuracy: there is nothing to plot")
     shows, per_sensor = meta["shows"], meta["per_sensor"]
     if not 0 <= seed < seeds:
         raise IndexError(f"seed {seed} out of range: the run has seeds 0-{seeds - 1}")
@@ -144,3 +152,61 @@ def plot_run(
             plt.close(fig)
             written.append(target)
     return written
+
+
+def plot_learning_curves(run_dir: str | pathlib.Path, out: str | pathlib.Path | None = None) -> pathlib.Path:
+    """``learning_curves.png`` (in ``out``, default ``RUN_DIR/figures``) from ``RUN_DIR/metrics.csv``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run_dir = pathlib.Path(run_dir)
+    path = run_dir / METRICS
+    if not path.exists():
+        raise FileNotFoundError(f"{path} missing: nothing was trained in {run_dir}")
+    rows = read_metrics(path)
+    if not rows:
+        raise RunFolderError(f"{path}: no updates recorded yet")
+    betas = [k for k in rows[0] if k.startswith("mean_beta_")]
+    try:  # what the scenario chooses: a noise level (mean beta) or whether to sample (observation fraction)
+        shows = get_scenario(json.loads((run_dir / "config.json").read_text())["scenario"]).shows
+    except (OSError, ValueError, KeyError):
+        shows = "skip"
+    choice = ("mean_beta", "mean beta (over sensors)") if shows == "beta" else ("obs_fraction", "observation fraction")
+    panels = [
+        ("task_return", "task return (last 100 episodes)"),
+        ("shaped_return", "shaped return (task return - observation cost)"),
+        choice,
+        ("kl", "KL of the update"),
+    ]
+    seeds = sorted({int(r["seed"]) for r in rows})
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.0 * len(panels), 3.3), constrained_layout=True)
+    for ax, (key, label) in zip(axes, panels):
+        curves = []
+        for seed in seeds:
+            mine = sorted((r for r in rows if int(r["seed"]) == seed), key=lambda r: int(r["update"]))
+            x = np.array([float(r["env_steps"]) for r in mine])
+            if key == "mean_beta":
+                y = np.array([np.mean([float(r[b]) for b in betas]) if betas else np.nan for r in mine])
+            else:
+                y = np.array([float(r[key]) for r in mine])
+            ax.plot(x, y, lw=0.6, alpha=0.45, color="C0")
+            curves.append((x, y))
+        length = min(len(x) for x, _ in curves)
+        if length:
+            with np.errstate(all="ignore"):  # (NaN before a seed's first finished episode)
+                mean = np.nanmean(np.stack([y[:length] for _, y in curves]), axis=0)
+            ax.plot(curves[0][0][:length], mean, lw=2.2, color="C0", label=f"mean of {len(seeds)} seed(s)")
+        ax.set_xlabel("env-steps")
+        ax.set_title(label, fontsize=9)
+        ax.grid(alpha=0.3)
+        if key == "kl":
+            ax.set_yscale("log")
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"{run_dir.name}: learning curves (each seed thin, the mean thick)", fontsize=10)
+    target = (pathlib.Path(out) if out is not None else run_dir / "figures") / "learning_curves.png"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    save_figure(fig, target, dpi=100)
+    plt.close(fig)
+    return target

@@ -80,10 +80,23 @@ def test_plot_writes_png_figures(run_dir):
         assert evaluate_cli.main([str(run_dir), "--episodes", "8"]) == 0
     assert plot_cli.main([str(run_dir)]) == 0
     figures = sorted((run_dir / "figures").glob("*.png"))
-    assert [f.name for f in figures] == ["observed_1d.png", "observed_2d.png", "true_1d.png", "true_2d.png"]
+    names = ["learning_curves.png", "observed_1d.png", "observed_2d.png", "true_1d.png", "true_2d.png"]
+    assert [f.name for f in figures] == names
     for f in figures:
         w, h = _png_size(f)
         assert w >= 400 and h >= 300 and f.stat().st_size > 10_000
+    w, h = _png_size(run_dir / "figures" / "learning_curves.png")
+    assert w >= 3 * h  # four panels side by side
+
+
+def test_learning_curves_need_recorded_updates(tmp_path):
+    from obsjax.figures import plot_learning_curves
+
+    with pytest.raises(FileNotFoundError, match="metrics.csv missing"):
+        plot_learning_curves(tmp_path)
+    (tmp_path / "metrics.csv").write_text("seed,update,env_steps,task_return\n")
+    with pytest.raises(ValueError, match="no updates recorded yet"):
+        plot_learning_curves(tmp_path)
 
 
 def test_evaluate_and_plot_refuse_what_is_not_a_run(tmp_path, capsys):
