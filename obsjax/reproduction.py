@@ -11,7 +11,8 @@ writes
     DIR/figures/       the paper's Figures 1-10 (``figNN_<env>_<scenario>_<1d|2d>.png``), binned by
                        what the agent observed as the paper does; ``figures/true/`` binned by
                        the true state
-    DIR/cells/<env>_<scenario>/   each cell's run folder (``python -m obsjax.train``'s layout)
+    DIR/cells/<env>_<scenario>/   each cell's run folder (``python -m obsjax.train``'s layout), and
+                       its figures/learning_curves.png
 
 A rerun with the same ``--out`` skips finished cells and resumes an interrupted one from its
 checkpoint. ``--quick`` is a fast look (2 seeds, 30k env-steps, 100 episodes: a few minutes, far
@@ -32,7 +33,7 @@ import numpy as np
 
 from obsjax.agents.config import TrainConfig
 from obsjax.agents.policy import make_policy
-from obsjax.figures import plot_run
+from obsjax.figures import plot_learning_curves, plot_run
 from obsjax.machine import summary as machine
 from obsjax.observation.presets import wrap
 from obsjax.observation.scenarios import get_scenario
@@ -337,6 +338,7 @@ def _reproduce_locked(
         )
         folder = out / "cells" / cell_name(env, scenario, head)
         result = run_cell(config, folder, log)
+        plot_learning_curves(folder)  # the cell's figures/learning_curves.png
         c = cell_summary(env, scenario, result, folder, head)
         if head == heads[0]:
             summaries[(env, scenario)] = c

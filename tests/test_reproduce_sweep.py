@@ -40,6 +40,8 @@ def test_reproduce_quick_writes_table_figures_json_and_resumes(tmp_path, capsys)
     assert cell["policy_head"] == "paper"  # Table 1: the paper agent's MultiDiscrete; the factored head beside it
     (other,) = result["other_heads"]
     assert other["policy_head"] == "factored" and (out / "cells" / "CartPole-v1_B_factored" / "eval.json").exists()
+    for name in ("CartPole-v1_B", "CartPole-v1_B_factored"):  # each cell's learning curves
+        assert (out / "cells" / name / "figures" / "learning_curves.png").stat().st_size > 10_000
     assert cell["task_return_per_seed"] != other["task_return_per_seed"]
     assert cell["task_return_median"] == pytest.approx(sum(cell["task_return_per_seed"]) / 2)  # two seeds
     assert len(cell["task_return_per_seed"]) == 2 and cell["episodes"] == 6
