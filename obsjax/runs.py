@@ -453,6 +453,56 @@ class MetricsWriter:
             w.writerows(rows)
 
 
+TENSORBOARD = "tensorboard"  # the run folder's event files, with --tensorboard
+
+
+def check_tensorboard() -> None:
+    """Raise ``ValueError`` saying how to install the event-file writer, if it is missing."""
+    try:
+        import tensorboardX  # noqa: F401
+    except ImportError:
+        raise ValueError(
+            "--tensorboard writes event files with tensorboardX (a light package without TensorFlow): "
+            "pip install 'obsjax[tensorboard]'"
+        ) from None
+
+
+class TensorBoardWriter:
+    """Live logs a standard viewer reads (``tensorboard --logdir RUN_DIR/tensorboard``): each row
+    of metrics.csv as scalars ``<key>/seed<i>``, and ``<key>/mean`` over seeds, at step env_steps.
+
+    Written by tensorboardX (no TensorFlow), flushed after every chunk. On resume it starts with a
+    purge of the steps past the checkpoint, so a viewer drops what the interrupted run had logged
+    beyond it."""
+
+    SKIP = ("seed", "update", "env_steps")
+
+    def __init__(self, logdir: pathlib.Path, resume_after_steps: int | None = None):
+        check_tensorboard()
+        from tensorboardX import SummaryWriter
+
+        purge = None if resume_after_steps is None else resume_after_steps + 1
+        self._writer = SummaryWriter(logdir=str(logdir), purge_step=purge, flush_secs=30)
+
+    def append(self, rows: list[dict]) -> None:
+        by_step: dict[int, list[dict]] = {}
+        for row in rows:
+            by_step.setdefault(int(row["env_steps"]), []).append(row)
+        for step, group in by_step.items():
+            for key in group[0]:
+                if key in self.SKIP:
+                    continue
+                for row in group:
+                    self._writer.add_scalar(f"{key}/seed{row['seed']}", float(row[key]), step)
+                values = [float(r[key]) for r in group if np.isfinite(float(r[key]))]
+                if values:
+                    self._writer.add_scalar(f"{key}/mean", float(np.mean(values)), step)
+        self._writer.flush()
+
+    def close(self) -> None:
+        self._writer.close()
+
+
 def read_metrics(path: str | os.PathLike) -> list[dict]:
     """The rows of a metrics.csv; a torn last line is dropped, anything else unreadable is an error."""
     path = pathlib.Path(path)
@@ -566,19 +616,23 @@ def train_run(
     resume: bool = False,
     eval_mode: str = "stochastic",
     log: Callable[[str], None] = print,
+    tensorboard: bool = False,
 ) -> dict:
     """Train ``config`` into the run folder ``out`` (or continue it from its checkpoint), then
     evaluate it. Returns the evaluation summary.
 
     The folder is locked for the whole call (``FolderLock``: a second writer fails at once). On
     resume, ``config`` must be what the checkpoint was trained with but for ``RESUMABLE`` fields (a
-    larger ``total_timesteps`` continues training); a mismatch is refused by name.
+    larger ``total_timesteps`` continues training); a mismatch is refused by name. ``tensorboard``
+    also writes the metrics as event files into ``RUN_DIR/tensorboard`` (``TensorBoardWriter``).
     """
+    if tensorboard:
+        check_tensorboard()
     with FolderLock(out):
-        return _train_locked(config, out, resume, eval_mode, log)
+        return _train_locked(config, out, resume, eval_mode, log, tensorboard)
 
 
-def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mode: str, log) -> dict:
+def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mode: str, log, tensorboard=False) -> dict:
     trainer = build_trainer(config)
     env, hyper = trainer.env, trainer.hyper
     sensor_names = list(env.sensors.names)
@@ -605,6 +659,10 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
         log(f"warning: {writer.path} was missing; a new one starts with update {done + 1}")
     if not resume and writer.path.exists():
         writer.path.unlink()
+    board = None
+    if tensorboard:
+        steps_done = done * config.timesteps_per_batch
+        board = TensorBoardWriter(out / TENSORBOARD, resume_after_steps=steps_done if resume else None)
 
     run = jax.vmap(trainer.run_masked, in_axes=(0, None, None, None))
     batch = config.timesteps_per_batch * config.seeds
@@ -617,12 +675,17 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
     chunks = run_in_chunks(run, state, hyper, config.num_updates, config.chunk_updates, ckpt_path, "seeds", on_compile)
     for c in chunks:
         state, metrics, done, n, dt = c.state, c.metrics, c.done, c.n, c.seconds
-        writer.append(metrics_rows(metrics, sensor_names, batch * n / dt, c.started - t_start, dt))
+        rows = metrics_rows(metrics, sensor_names, batch * n / dt, c.started - t_start, dt)
+        writer.append(rows)
+        if board is not None:
+            board.append(rows)
         save_checkpoint(ckpt_path, state, checkpoint_meta(config, done))
         run_seconds += dt
         eta = (config.num_updates - done) * run_seconds / (done - first)
         log(progress_line(env, jax.tree.map(np.asarray, metrics), done, config.num_updates, batch * n / dt)
             + f" | {_clock(time.perf_counter() - t_start)} elapsed, {_clock(eta)} to go")  # fmt: skip
+    if board is not None:
+        board.close()
     return evaluate_run(trainer, state, out, eval_mode, log=log)
 
 

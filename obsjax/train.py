@@ -36,6 +36,7 @@ from obsjax.runs import (
     TrainingDiverged,
     add_compilation_cache_flag,
     check_folder_path,
+    check_tensorboard,
     enable_compilation_cache,
     is_run,
     read_run_config,
@@ -118,6 +119,12 @@ def build_parser() -> argparse.ArgumentParser:
     for name, algorithm in ALGORITHMS.items():
         group = parser.add_argument_group(f"{name} settings (with --algo {name})")
         parser.set_defaults(**{f"_{name}": _add_flags(group, algorithm.Config)})
+    parser.add_argument(
+        "--tensorboard",
+        action="store_true",
+        help="also write the metrics as TensorBoard event files into RUN_DIR/tensorboard (needs tensorboardX: "
+        "pip install 'obsjax[tensorboard]'; off by default)",
+    )
     add_compilation_cache_flag(parser)
     return parser
 
@@ -179,6 +186,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if args.tensorboard:
+            check_tensorboard()  # before anything is compiled or written
         if args.resume:
             out, config = resume_config(args)
             resume = True
@@ -202,7 +211,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     enable_compilation_cache(args.compilation_cache)
     try:
-        train_run(config, out, resume=resume, eval_mode=args.eval_mode, log=lambda s: print(s, flush=True))
+        train_run(
+            config,
+            out,
+            resume=resume,
+            eval_mode=args.eval_mode,
+            log=lambda s: print(s, flush=True),
+            tensorboard=args.tensorboard,
+        )
     except TrainingDiverged as error:
         print(f"error: {error}", file=sys.stderr)
         return 1

@@ -46,7 +46,7 @@ def test_smoke_run_writes_the_run_folder(tmp_path, capsys):
     out = tmp_path / "run"
     args = [*TINY, "--scenario", "B", "--total-timesteps", "256", "--seeds", "2", "--chunk-updates", "3"]
     args += ["--features", "last-action", "age"]  # memory features (observation.memory) ride along
-    assert cli.main([*args, "--out", str(out)]) == 0
+    assert cli.main([*args, "--out", str(out), "--tensorboard"]) == 0
     printed = capsys.readouterr().out
     assert "env-steps/s" in printed and "obs fraction" in printed and "mean beta" not in printed  # B: no beta
     assert "elapsed," in printed and "to go" in printed
@@ -71,6 +71,41 @@ def test_smoke_run_writes_the_run_folder(tmp_path, capsys):
     assert result["task_return_std"] >= min(r["task_return_std"] for r in seeds)
     assert (out / "checkpoint.msgpack").stat().st_size > 0
     assert not list(out.glob(".*.tmp"))  # no temporary checkpoint left behind
+    # the TensorBoard event files hold metrics.csv's numbers, per seed and the mean over seeds
+    events = _events(out / "tensorboard")
+    for r in rows:
+        step = int(r["env_steps"])
+        assert events[("task_return/seed" + r["seed"], step)] == pytest.approx(float(r["task_return"]), nan_ok=True)
+        assert events[("obs_fraction/seed" + r["seed"], step)] == pytest.approx(float(r["obs_fraction"]))
+    last = [r for r in rows if int(r["update"]) == 4]
+    mean = np.mean([float(r["obs_fraction"]) for r in last])
+    assert events[("obs_fraction/mean", int(last[0]["env_steps"]))] == pytest.approx(mean)
+
+
+def _events(logdir: pathlib.Path) -> dict:
+    """(tag, step) -> value of every scalar in the TFRecord event files under ``logdir``."""
+    import struct
+
+    from tensorboardX.proto import event_pb2
+
+    out = {}
+    for path in logdir.glob("events.out.tfevents.*"):
+        data, i = path.read_bytes(), 0
+        while i < len(data):
+            (length,) = struct.unpack("<Q", data[i : i + 8])
+            event = event_pb2.Event()
+            event.ParseFromString(data[i + 12 : i + 12 + length])  # (after the length and its CRC)
+            i += 12 + length + 4
+            for value in event.summary.value:
+                out[(value.tag, event.step)] = value.simple_value
+    return out
+
+
+def test_tensorboard_without_its_package_is_refused_before_anything_is_written(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "tensorboardX", None)  # `import tensorboardX` now raises ImportError
+    with pytest.raises(SystemExit):
+        cli.main([*TINY, "--out", str(tmp_path / "run"), "--tensorboard"])
+    assert "pip install 'obsjax[tensorboard]'" in capsys.readouterr().err and not (tmp_path / "run").exists()
 
 
 def test_help_lists_the_flags(capsys):
