@@ -29,7 +29,6 @@ from typing import Any
 
 import gymnasium
 import jax
-import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces as gspaces
 from gymnasium.vector import AutoresetMode
@@ -133,8 +132,8 @@ def _to_jax(space, action):
     if isinstance(space, gspaces.Tuple):
         return tuple(_to_jax(s, a) for s, a in zip(space.spaces, action))
     if isinstance(space, (gspaces.Discrete, gspaces.MultiBinary)):
-        return jnp.asarray(np.asarray(action), jnp.int32)
-    return jnp.asarray(np.asarray(action, np.float32))
+        return np.asarray(action, np.int32)  # (NumPy: the jitted step takes it without a dispatch of its own)
+    return np.asarray(action, np.float32)
 
 
 def _check(space: gspaces.Space, action, what: str) -> None:
@@ -173,8 +172,9 @@ class GymnasiumEnv(gymnasium.Env):
         env = self.jax_env
 
         def step(key, state, action, params):
-            obs, state, reward, terminated, info = env.step_env(key, state, action, params)
-            return obs, state, reward, terminated, env.is_truncated(state, params), info
+            key, k = jax.random.split(key)
+            obs, state, reward, terminated, info = env.step_env(k, state, action, params)
+            return key, (obs, state, reward, terminated, env.is_truncated(state, params), info)
 
         self._step = jax.jit(step)
         self._reset = jax.jit(env.reset_env)
@@ -203,8 +203,8 @@ class GymnasiumEnv(gymnasium.Env):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
         jax_action = self.jax_action(action)
-        self._key, k = jax.random.split(self._key)
-        obs, self._state, reward, terminated, truncated, info = self._step(k, self._state, jax_action, self.params)
+        self._key, out = self._step(self._key, self._state, jax_action, self.params)
+        obs, self._state, reward, terminated, truncated, info = out
         return np.asarray(obs, np.float32), float(reward), bool(terminated), bool(truncated), _numpy_info(info)
 
 
