@@ -81,7 +81,8 @@ def test_fisher_vector_product_equals_explicit_fisher():
     np.testing.assert_allclose(np.asarray(fvp), F @ v + 0.01 * v, rtol=2e-3, atol=2e-4)
 
 
-def test_line_search_takes_first_acceptable_try():
+@pytest.mark.parametrize("early_exit", [True, False])
+def test_line_search_takes_first_acceptable_try(early_exit):
     theta = jnp.zeros(2)
     fullstep = jnp.array([4.0, 0.0])
 
@@ -90,28 +91,64 @@ def test_line_search_takes_first_acceptable_try():
         return x * (2.0 - x), x**2 / 100
 
     max_kl = 0.01
-    res = line_search(f_and_kl, theta, fullstep, 0.0, max_kl, tries=10)
+    res = line_search(f_and_kl, theta, fullstep, 0.0, max_kl, tries=10, early_exit=early_exit)
     # tries: x = 4 (kl .16, no), 2 (kl .04 > .015), 1 (kl .01 ok, improvement 1 >= 0) -> take x = 1
     assert bool(res.accepted) and int(res.tries) == 2
     np.testing.assert_allclose(np.asarray(res.theta), [1.0, 0.0])
     assert float(res.kl) <= 1.5 * max_kl
 
 
-def test_line_search_reverts_when_nothing_is_acceptable():
+@pytest.mark.parametrize("early_exit", [True, False])
+def test_line_search_reverts_when_nothing_is_acceptable(early_exit):
     theta = jnp.array([0.5, -1.0])
-    res = line_search(lambda th: (-jnp.sum(th**2) - 10.0, 0.0 * th[0]), theta, jnp.array([1.0, 1.0]), -1.25, 0.01)
+    res = line_search(
+        lambda th: (-jnp.sum(th**2) - 10.0, 0.0 * th[0]),
+        theta,
+        jnp.array([1.0, 1.0]),
+        -1.25,
+        0.01,
+        early_exit=early_exit,
+    )
     assert not bool(res.accepted) and int(res.tries) == 10
     np.testing.assert_array_equal(np.asarray(res.theta), np.asarray(theta))
 
 
-def test_line_search_rejects_non_finite_tries():
+@pytest.mark.parametrize("early_exit", [True, False])
+def test_line_search_rejects_non_finite_tries(early_exit):
     theta = jnp.zeros(1)
     # the full step's objective is +inf (an "improvement" that must not be taken), the half step is fine
-    res = line_search(lambda th: (jnp.where(th[0] > 0.75, jnp.inf, th[0]), 0.0 * th[0]), theta, jnp.ones(1), 0.0, 1.0)
+    res = line_search(
+        lambda th: (jnp.where(th[0] > 0.75, jnp.inf, th[0]), 0.0 * th[0]),
+        theta,
+        jnp.ones(1),
+        0.0,
+        1.0,
+        early_exit=early_exit,
+    )
     assert bool(res.accepted) and int(res.tries) == 1
     # and a NaN KL is rejected too
-    res = line_search(lambda th: (th[0], jnp.where(th[0] > 0.75, jnp.nan, 0.0)), theta, jnp.ones(1), 0.0, 1.0)
+    res = line_search(
+        lambda th: (th[0], jnp.where(th[0] > 0.75, jnp.nan, 0.0)), theta, jnp.ones(1), 0.0, 1.0, early_exit=early_exit
+    )
     assert bool(res.accepted) and int(res.tries) == 1
+
+
+def test_the_early_exit_line_search_vmaps_and_chooses_what_evaluating_every_try_does():
+    # per seed a different number of halvings is needed, and one seed accepts nothing
+    scales = jnp.array([1.0, 4.0, 16.0, 1e9])
+
+    def search(scale, early_exit):
+        def f_and_kl(th):
+            x = th[0]
+            return x * (2.0 - x), scale * x**2 / 100
+
+        return line_search(f_and_kl, jnp.zeros(1), jnp.array([4.0]), 0.0, 0.01, tries=10, early_exit=early_exit)
+
+    early = jax.jit(jax.vmap(lambda s: search(s, True)))(scales)
+    every = jax.jit(jax.vmap(lambda s: search(s, False)))(scales)
+    for a, b in zip(early, every):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6)
+    assert early.tries.tolist() == [2, 3, 4, 10] and early.accepted.tolist() == [True, True, True, False]
 
 
 def _gae_loop(r, v, nv, term, done, gamma, lam):

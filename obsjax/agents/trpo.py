@@ -15,8 +15,9 @@ With a recurrent policy (``policy.recurrent``) every distribution above, the Fis
 included, comes from a replay of each env's whole sequence from the carry stored at the batch
 start (``agents.algorithm.batch_dist_params``); the value fit reads the stored states.
 
-The line search is a fixed-length evaluation of all tries followed by choosing the first
-acceptable one (no divergent ``while_loop``), so it vmaps over seeds. The value function is then
+The line search stops at the first acceptable try (a ``while_loop``; vmapped over seeds it runs
+until every seed has accepted), or with ``linesearch_early_exit=False`` evaluates all tries and
+chooses the first acceptable one afterwards: the same choice. The value function is then
 fitted by Adam over shuffled minibatches of ``vf_minibatch`` (partial minibatch dropped) for
 ``vf_iters`` epochs, to targets computed from the values before the update.
 
@@ -52,6 +53,9 @@ class Config:
     vf_minibatch: int = setting(128, "TRPO: value-function minibatch size (stable-baselines: 128)", low=1)
     fvp_subsample: int = setting(5, "TRPO: Fisher-vector products use every k-th sample (stable-baselines: 5)", low=1)
     linesearch_tries: int = setting(10, "TRPO: backtracking line-search tries (stable-baselines: 10)", low=1)
+    linesearch_early_exit: bool = setting(
+        True, "TRPO: stop the line search at the first acceptable try (false: evaluate all; the same choice)"
+    )
 
 
 def conjugate_gradient(f_Ax, b: jax.Array, iters: int = 10, residual_tol: float = 1e-10) -> jax.Array:
@@ -90,9 +94,24 @@ class LineSearchResult(NamedTuple):
 
 
 def line_search(
-    objective_and_kl, theta: jax.Array, fullstep: jax.Array, f0, max_kl, tries: int = 10, kl_tolerance: float = 1.5
+    objective_and_kl,
+    theta: jax.Array,
+    fullstep: jax.Array,
+    f0,
+    max_kl,
+    tries: int = 10,
+    kl_tolerance: float = 1.5,
+    early_exit: bool = True,
 ) -> LineSearchResult:
-    """Backtracking line search evaluating all ``tries`` steps 0.5^i * fullstep, taking the first acceptable."""
+    """Backtracking line search over the steps 0.5^i * fullstep, i = 0..tries-1, taking the first acceptable.
+
+    ``early_exit`` (the default) evaluates the tries one at a time in a ``while_loop`` that stops at
+    the first acceptable one; vmapped over seeds, the loop runs until every seed has accepted (or
+    run out of tries), each seed keeping its own first acceptable try. Without it every try is
+    evaluated and the first acceptable chosen afterwards (stable-baselines' loop also stops early;
+    the choice is the same either way)."""
+    if early_exit:
+        return _line_search_early_exit(objective_and_kl, theta, fullstep, f0, max_kl, tries, kl_tolerance)
     fracs = 0.5 ** jnp.arange(tries, dtype=theta.dtype)
     candidates = theta[None, :] + fracs[:, None] * fullstep[None, :]
     f, kl = jax.lax.map(objective_and_kl, candidates)
@@ -109,6 +128,36 @@ def line_search(
     )
 
 
+def _line_search_early_exit(objective_and_kl, theta, fullstep, f0, max_kl, tries, kl_tolerance) -> LineSearchResult:
+    def acceptable(i):
+        candidate = theta + (0.5 ** i.astype(theta.dtype)) * fullstep
+        f, kl = objective_and_kl(candidate)
+        improvement = f - f0
+        ok = jnp.isfinite(f) & jnp.isfinite(kl) & (kl <= kl_tolerance * max_kl) & (improvement >= 0)
+        return ok, candidate, kl, improvement
+
+    def cond(carry):
+        i, accepted = carry[0], carry[1]
+        return (i < tries) & ~accepted
+
+    def body(carry):
+        i, _, best, best_kl, best_improvement = carry
+        ok, candidate, kl, improvement = acceptable(i)
+        keep = lambda new, old: jnp.where(ok, new, old)  # noqa: E731
+        return (
+            jnp.where(ok, i, i + 1),
+            ok,
+            keep(candidate, best),
+            keep(kl, best_kl),
+            keep(improvement, best_improvement),
+        )
+
+    zero = jnp.zeros((), theta.dtype)
+    init = (jnp.zeros((), jnp.int32), jnp.asarray(False), theta, zero, zero)
+    i, accepted, new_theta, kl, improvement = jax.lax.while_loop(cond, body, init)
+    return LineSearchResult(theta=new_theta, accepted=accepted, tries=i, kl=kl, improvement=improvement)
+
+
 class TRPOStats(NamedTuple):
     kl: jax.Array
     entropy: jax.Array
@@ -122,7 +171,9 @@ def standardize(x: jax.Array) -> jax.Array:
     return (x - x.mean()) / (x.std() + 1e-8)
 
 
-def policy_step(policy, actor_params, batch, hp: Config, *, cg_iters: int, fvp_subsample: int, tries: int):
+def policy_step(
+    policy, actor_params, batch, hp: Config, *, cg_iters: int, fvp_subsample: int, tries: int, early_exit: bool = True
+):
     """The TRPO policy update (``hp``: the traced ``Config``). Returns ``(new actor params, LineSearchResult, "
     "entropy)``."""
     dist = policy.dist
@@ -172,7 +223,7 @@ def policy_step(policy, actor_params, batch, hp: Config, *, cg_iters: int, fvp_s
     # stable-baselines skips the update on an all-zero gradient; a non-finite step is rejected too
     usable = jnp.any(g != 0) & jnp.all(jnp.isfinite(fullstep))
     fullstep = jnp.where(usable, fullstep, 0.0)
-    result = line_search(objective_and_kl, theta0, fullstep, f0, hp.max_kl, tries)
+    result = line_search(objective_and_kl, theta0, fullstep, f0, hp.max_kl, tries, early_exit=early_exit)
     result = result._replace(accepted=result.accepted & usable, theta=jnp.where(usable, result.theta, theta0))
     return unravel(result.theta), result, jnp.mean(dist.entropy(p0))
 
@@ -223,6 +274,7 @@ def update(policy, params, opt_state, batch, key, config: Config):
         cg_iters=config.cg_iters,
         fvp_subsample=config.fvp_subsample,
         tries=config.linesearch_tries,
+        early_exit=config.linesearch_early_exit,
     )
     critic, opt_state, v_loss = value_step(
         policy,
