@@ -32,7 +32,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     rows = []
     for seeds in (1, 16):
-        programs = {}
+        programs: dict = {}
         for early in (True, False):
             config = TrainConfig.create(env="CartPole-v1", scenario="B", linesearch_early_exit=early)
             trainer = build_trainer(config)
@@ -40,7 +40,7 @@ def main(argv=None) -> int:
             run = jax.jit(jax.vmap(lambda s, t=trainer: t.run(s, None, args.updates)))
             state, _ = jax.block_until_ready(run(state))  # compile and warm up
             programs[early] = (run, state)
-        best = {True: float("inf"), False: float("inf")}
+        best: dict = {True: float("inf"), False: float("inf")}
         for early in (True, False, True, False):
             run, state = programs[early]
             t0 = time.perf_counter()
