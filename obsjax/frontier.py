@@ -322,7 +322,7 @@ def plot_frontier(
 
 def _plot_learned(ax, learned: list[dict], family: str, key: str, color: str, higher_is_cheaper: bool) -> None:
     """One learned family: each seed, the mean +- std per kappa (labelled) and its Pareto frontier."""
-    who = "learned (the paper's agent)" if family == "learned" else family.replace("+", " + ", 1).replace("+", ", ")
+    who = "learned (the paper's agent)" if family == "learned" else "learned with " + ", ".join(family.split("+")[1:])
     groups = _group(learned, key)
     ax.scatter([p[key] for p in learned], [p["task_return_mean"] for p in learned], s=10, color=color, alpha=0.3)
     xs, ys = [g["x"] for g in groups], [g["return"] for g in groups]
