@@ -35,6 +35,9 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 from gymnax.environments import spaces
 
+from obsjax import envs
+from obsjax.observation.presets import wrap
+from obsjax.observation.scenarios import SCENARIOS
 from obsjax.observation.spaces import MultiBinary
 
 INFO_KEYS = ("task_reward", "obs_cost", "true_obs", "beta", "sampled")
@@ -160,9 +163,14 @@ class GymnasiumEnv(gymnasium.Env):
     metadata: dict[str, Any] = {"render_modes": []}
 
     def __init__(self, env_id: str, scenario=None, flatten: bool = False, **overrides: Any):
-        import obsjax
-
-        self.jax_env, self.params = obsjax.make(env_id, scenario, **overrides)
+        if scenario is None:
+            if overrides:
+                raise ValueError(
+                    f"overrides {sorted(overrides)} need a scenario; valid scenarios: {', '.join(SCENARIOS)}"
+                )
+            self.jax_env, self.params = envs.create(env_id)
+        else:
+            self.jax_env, self.params = wrap(env_id, scenario, **overrides)  # what obsjax.make does
         self.spec_id, self.scenario = env_id, scenario
         self.observation_space = to_gymnasium_space(self.jax_env.observation_space(self.params))
         native = to_gymnasium_space(self.jax_env.action_space(self.params))

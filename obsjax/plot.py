@@ -24,17 +24,22 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="which seed's statistics to draw")
     args = parser.parse_args(argv)
     curves = (pathlib.Path(args.run_dir) / METRICS).exists()
-    try:
-        if curves:
-            print(plot_learning_curves(args.run_dir))
+    try:  # the binned figures first: a corrupt bins.npz is refused before anything is written
         for path in plot_run(args.run_dir, args.seed):
             print(path)
-    except NothingToPlot as error:
+    except (NothingToPlot, FileNotFoundError) as error:  # nothing to map, or not evaluated yet: the curves still
         print(f"{'note' if curves else 'error'}: {error}", file=sys.stderr)
-        return 0 if curves else 2
-    except (FileNotFoundError, ValueError, IndexError) as error:  # RunFolderError is a ValueError
+        if not curves:
+            return 2
+    except (ValueError, IndexError) as error:  # RunFolderError is a ValueError
         print(f"error: {error}", file=sys.stderr)
         return 2
+    if curves:
+        try:
+            print(plot_learning_curves(args.run_dir))
+        except ValueError as error:  # a metrics.csv that cannot be read
+            print(f"error: {error}", file=sys.stderr)
+            return 2
     return 0
 
 
