@@ -157,35 +157,51 @@ def _numpy_info(info: dict, index=None) -> dict:
     return out
 
 
+_JITTED: dict = {}  # (env_id, scenario, overrides) -> the env and its jitted step and reset, shared by instances
+
+
+def _build(env_id: str, scenario, overrides: dict):
+    if scenario is None:
+        if overrides:
+            valid = ", ".join(SCENARIOS)
+            raise ValueError(f"overrides {sorted(overrides)} need a scenario; valid scenarios: {valid}")
+        env, params = envs.create(env_id)
+    else:
+        env, params = wrap(env_id, scenario, **overrides)  # what obsjax.make does
+
+    def step(key, state, action, params):
+        key, k = jax.random.split(key)
+        obs, state, reward, terminated, info = env.step_env(k, state, action, params)
+        return key, (obs, state, reward, terminated, env.is_truncated(state, params), info)
+
+    return env, params, jax.jit(step), jax.jit(env.reset_env)
+
+
+def _jitted(env_id: str, scenario, overrides: dict):
+    """One env and one compiled step per setting: a SyncVectorEnv of 1024 copies compiles once."""
+    try:
+        key = (env_id, scenario, tuple(sorted(overrides.items())))
+        hash(key)
+    except TypeError:  # an unhashable override (an array of Q): no sharing
+        return _build(env_id, scenario, overrides)
+    if key not in _JITTED:
+        _JITTED[key] = _build(env_id, scenario, overrides)
+    return _JITTED[key]
+
+
 class GymnasiumEnv(gymnasium.Env):
     """One obsjax env as a ``gymnasium.Env`` (see the module docs)."""
 
     metadata: dict[str, Any] = {"render_modes": []}
 
     def __init__(self, env_id: str, scenario=None, flatten: bool = False, **overrides: Any):
-        if scenario is None:
-            if overrides:
-                raise ValueError(
-                    f"overrides {sorted(overrides)} need a scenario; valid scenarios: {', '.join(SCENARIOS)}"
-                )
-            self.jax_env, self.params = envs.create(env_id)
-        else:
-            self.jax_env, self.params = wrap(env_id, scenario, **overrides)  # what obsjax.make does
+        self.jax_env, self.params, self._step, self._reset = _jitted(env_id, scenario, overrides)
         self.spec_id, self.scenario = env_id, scenario
         self.observation_space = to_gymnasium_space(self.jax_env.observation_space(self.params))
         native = to_gymnasium_space(self.jax_env.action_space(self.params))
         self.native_action_space = native
         self._flat = _Flat(*native.spaces) if flatten and isinstance(native, gspaces.Tuple) else None
         self.action_space = self._flat.space if self._flat is not None else native
-        env = self.jax_env
-
-        def step(key, state, action, params):
-            key, k = jax.random.split(key)
-            obs, state, reward, terminated, info = env.step_env(k, state, action, params)
-            return key, (obs, state, reward, terminated, env.is_truncated(state, params), info)
-
-        self._step = jax.jit(step)
-        self._reset = jax.jit(env.reset_env)
         self._key: Any = None
         self._state: Any = None
 
