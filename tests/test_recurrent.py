@@ -88,3 +88,5 @@ def test_bad_recurrent_settings_are_refused_before_compile():
         TrainConfig.create(policy="lstm").validate()
     with pytest.raises(ValueError, match="gru_size must be >= 1"):
         TrainConfig.create(policy="gru", gru_size=0).validate()
+    with pytest.raises(ValueError, match=r"seq_len \(24\) must divide the steps per env in a batch \(1024\)"):
+        TrainConfig.create(algo="ppo", policy="gru", seq_len=24).validate()

@@ -74,8 +74,9 @@ class TrainConfig:
     age_max: int = setting(10, "memory feature age: the steps at which the scaled age reads 1", low=1)
     fill: str = setting(
         "hold",
-        "what a skipped sensor shows: hold (the last acquired reading, the paper) or predict (that reading "
-        "advanced by the env's own dynamics with the controls since; beyond the paper)",
+        "what the agent is shown: hold (a skipped sensor's last acquired reading, the paper), predict (that "
+        "reading advanced by the env's own dynamics with the controls since) or kalman (an extended Kalman "
+        "filter's estimate from every reading, weighed by its noise); beyond the paper",
     )
     hidden: tuple[int, ...] = setting((64, 64), "hidden layer sizes of the actor and of the critic")
     policy: str = setting(
@@ -162,6 +163,12 @@ class TrainConfig:
         if not self.hidden or any(h < 1 for h in self.hidden):
             raise ValueError(f"hidden sizes must be positive, got {self.hidden}")
         check_features(self.features, self.age_max)  # raises naming the valid features
+        seq_len = getattr(self.algo_config, "seq_len", None)
+        if self.policy == "gru" and seq_len is not None and self.num_steps % seq_len:
+            raise ValueError(
+                f"seq_len ({seq_len}) must divide the steps per env in a batch ({self.num_steps}): a recurrent "
+                "policy's minibatches are whole segments"
+            )
         if self.schedule is not None:
             get_scenario(self.scenario, self.schedule)  # raises on a non-schedule scenario or a bad value
         return self
