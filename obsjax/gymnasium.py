@@ -148,13 +148,17 @@ def _check(space: gspaces.Space, action, what: str) -> None:
         raise ValueError(f"{what} {action!r} is outside the action space {space}")
 
 
-def _numpy_info(info: dict, index=None) -> dict:
-    out = {}
-    for key in INFO_KEYS:
-        if key in info:
-            value = np.asarray(info[key])
-            out[key] = value if index is None else value[index]
-    return out
+def _reset_key(key, seed: int | None, np_random):
+    """The env's key at a reset: ``PRNGKey(seed)`` when seeded, else the key it has, else one from ``np_random``."""
+    if seed is not None:
+        return jax.random.PRNGKey(seed)
+    if key is None:
+        return jax.random.PRNGKey(int(np_random.integers(2**31)))
+    return key
+
+
+def _numpy_info(info: dict) -> dict:
+    return {key: np.asarray(info[key]) for key in INFO_KEYS if key in info}
 
 
 _JITTED: dict = {}  # (env_id, scenario, overrides) -> the env and its jitted step and reset, shared by instances
@@ -207,11 +211,7 @@ class GymnasiumEnv(gymnasium.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if seed is not None:
-            self._key = jax.random.PRNGKey(seed)
-        elif self._key is None:
-            self._key = jax.random.PRNGKey(int(self.np_random.integers(2**31)))
-        self._key, k = jax.random.split(self._key)
+        self._key, k = jax.random.split(_reset_key(self._key, seed, self.np_random))
         obs, self._state = self._reset(k, self.params)
         return np.asarray(obs, np.float32), {}
 
@@ -256,11 +256,7 @@ class GymnasiumVectorEnv(gymnasium.vector.VectorEnv):
         if isinstance(seed, (list, tuple)):
             seed = seed[0]
         super().reset(seed=seed)
-        if seed is not None:
-            self._key = jax.random.PRNGKey(seed)
-        elif self._key is None:
-            self._key = jax.random.PRNGKey(int(self.np_random.integers(2**31)))
-        self._key, k = jax.random.split(self._key)
+        self._key, k = jax.random.split(_reset_key(self._key, seed, self.np_random))
         obs, self._state = self._reset(jax.random.split(k, self.num_envs), self.single.params)
         return np.asarray(obs, np.float32), {}
 

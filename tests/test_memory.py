@@ -14,8 +14,9 @@ from obsjax.agents import TrainConfig
 from obsjax.observation import FEATURES, MemoryFeatures
 
 
-def _record(env, params, steps: int, seed: int = 0):
-    """Step ``env`` with uniformly random actions (gymnax auto-reset); every step's arrays."""
+def _record(env, params, steps: int, seed: int = 0, info_keys=("sampled", "memory")):
+    """Step ``env`` with uniformly random actions (gymnax auto-reset); every step's arrays:
+    (obs before, action, obs after, done, then ``info[k]`` for each of ``info_keys``)."""
     space = env.action_space(params)
 
     def body(carry, key):
@@ -23,7 +24,7 @@ def _record(env, params, steps: int, seed: int = 0):
         k_act, k_env = jax.random.split(key)
         action = space.sample(k_act)
         nobs, state, _, term, trunc, info = env.step(k_env, state, action, params)
-        return (nobs, state), (obs, action, nobs, term | trunc, info["sampled"], info["memory"])
+        return (nobs, state), (obs, action, nobs, term | trunc, *(info[k] for k in info_keys))
 
     obs, state = env.reset(jax.random.PRNGKey(seed), params)
     keys = jax.random.split(jax.random.PRNGKey(seed + 1), steps)
@@ -118,19 +119,10 @@ def test_predict_fill_steps_the_last_acquired_observation_with_the_recorded_cont
     noisy_b = scenarios.skip(beta_f=0.5)  # noisy samples, so the belief differs from the truth
     env, params = obsjax.make("Pendulum-v0", noisy_b, fill="predict")
     inner, inner_params = env.unwrapped, params.env_params
-    space = env.action_space(params)
-
-    def body(carry, key):
-        obs, state = carry
-        k_act, k_env = jax.random.split(key)
-        action = space.sample(k_act)
-        nobs, state, _, _, _, info = env.step(k_env, state, action, params)
-        return (nobs, state), (obs, action, nobs, info["sampled"][0], info["true_obs"])
-
-    obs, state = env.reset(jax.random.PRNGKey(0), params)
-    _, (seen_before, (control, _), seen, sampled, true) = jax.jit(lambda c, k: jax.lax.scan(body, c, k))(
-        (obs, state), jax.random.split(jax.random.PRNGKey(1), 150)
+    _, (seen_before, (control, _), seen, _, sampled, true) = _record(
+        env, params, 150, info_keys=("sampled", "true_obs")
     )
+    sampled = sampled[:, 0]
     step = jax.jit(lambda o, u: inner.step_env(jax.random.PRNGKey(0), inner.state_from_obs(o), u, inner_params)[0])
     skipped = np.flatnonzero(~np.asarray(sampled))
     assert 40 < len(skipped) < 110  # (150 steps: inside the first 200-step episode, no reset)

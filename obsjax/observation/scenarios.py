@@ -151,10 +151,15 @@ def _bits(decision, params):
     return jnp.all((d == 0.0) | (d == 1.0))
 
 
+def _index_below(decision, k):
+    """Whether ``decision`` is a whole number in [0, k) (not 0.5, -1, k or NaN)."""
+    d = jnp.asarray(decision, jnp.float32)
+    return jnp.isfinite(d) & (d == jnp.round(d)) & (d >= 0) & (d < k)
+
+
 def _level_index(decision, params):
     """A level index is valid if it is a whole number in [0, K)."""
-    d = jnp.asarray(decision, jnp.float32)
-    return jnp.isfinite(d) & (d == jnp.round(d)) & (d >= 0) & (d < params.level_beta.shape[0])
+    return _index_below(decision, params.level_beta.shape[0])
 
 
 def _most_expensive_level(n, params):
@@ -398,10 +403,6 @@ def timer(max_delay: int = TIMER_MAX) -> Scenario:
         take = wait == 0
         return _take_or_hold(take, obs, held, 0.0, params, sensors), wait.astype(jnp.int32)
 
-    def valid(decision, params):
-        d = jnp.asarray(decision, jnp.float32)
-        return jnp.isfinite(d) & (d == jnp.round(d)) & (d >= 0) & (d < K)
-
     return Scenario(
         name="timer",
         decision_space=lambda n: gspaces.Discrete(K),
@@ -412,7 +413,7 @@ def timer(max_delay: int = TIMER_MAX) -> Scenario:
         cost_weight="kappa_B",
         baselines=("random-skip", "periodic"),
         uses_key=False,
-        valid=valid,
+        valid=lambda decision, params: _index_below(decision, K),
         initial_carry=lambda: jnp.int32(0),
     )
 
