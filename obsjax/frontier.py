@@ -409,10 +409,11 @@ def sweep(
     unknown = sorted(set(memory or {}) - set(MEMORY_SETTINGS))
     if unknown:
         raise ValueError(f"unknown memory settings {unknown}; valid: {', '.join(MEMORY_SETTINGS)}")
-    memory = {k: v for k, v in (memory or {}).items() if v != getattr(TrainConfig(), k)}
+    defaults = TrainConfig()
+    memory = {k: v for k, v in (memory or {}).items() if v != getattr(defaults, k)}
     if not {"features", "policy", "fill"} & set(memory):  # age_max and gru_size alone change no agent
         memory = {}
-    if any(getattr(config, k) != getattr(TrainConfig(), k) for k in MEMORY_SETTINGS):
+    if any(getattr(config, k) != getattr(defaults, k) for k in MEMORY_SETTINGS):
         raise ValueError("sweep's config is the paper's memoryless agent; pass an agent's memory as memory=")
     with FolderLock(out):
         return _sweep_locked(config, kappas, out, baselines, episodes, mode, log, memory)

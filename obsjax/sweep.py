@@ -68,14 +68,22 @@ def build_parser() -> argparse.ArgumentParser:
         default="mlp",
         help="the network of that agent with memory: gru adds a recurrent one (default mlp: the paper's)",
     )
-    parser.add_argument("--gru-size", type=int, default=64, help="units of its GRU cell (default 64)")
+    defaults = TrainConfig()
+    parser.add_argument(
+        "--gru-size", type=int, default=defaults.gru_size, help=f"units of its GRU cell (default {defaults.gru_size})"
+    )
     parser.add_argument(
         "--fill",
         choices=FILLS,
         default="hold",
-        help="what a skipped sensor shows that agent: predict adds one that believes the env's dynamics (default hold)",
+        help="what that agent is shown: predict or kalman adds one that believes the env's dynamics (default hold)",
     )
-    parser.add_argument("--timer-max", type=int, default=10, help="--scenario timer: the longest delay K (default 10)")
+    parser.add_argument(
+        "--timer-max",
+        type=int,
+        default=defaults.timer_max,
+        help=f"--scenario timer: the longest delay K (default {defaults.timer_max})",
+    )
     parser.add_argument("--algo", choices=tuple(ALGORITHMS), default="trpo", help="training algorithm (default trpo)")
     parser.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     parser.add_argument(

@@ -315,8 +315,12 @@ class CostlyObservation(environment.Environment):
     def _kalman_predict(self, mean: jax.Array, cov: jax.Array, control: Any, params: ObsParams):
         """The extended Kalman filter's prediction: the mean through the env's dynamics, the
         covariance through their Jacobian F, P- = F P F^T + ``KALMAN_PROCESS_VAR`` I."""
-        step = lambda x: self._predict(x, control, params)  # noqa: E731
-        prior, F = step(mean), jax.jacfwd(step)(mean)
+
+        def step(x):
+            predicted = self._predict(x, control, params)
+            return predicted, predicted  # (the Jacobian's function, and the value itself as aux)
+
+        F, prior = jax.jacfwd(step, has_aux=True)(mean)
         return prior, F @ cov @ F.T + KALMAN_PROCESS_VAR * jnp.eye(mean.shape[0])
 
     def _kalman_update(self, prior: jax.Array, prior_cov: jax.Array, got, params: ObsParams):
