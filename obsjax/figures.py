@@ -181,11 +181,13 @@ def plot_learning_curves(run_dir: str | pathlib.Path, out: str | pathlib.Path | 
         ("kl", "KL of the update"),
     ]
     seeds = sorted({int(r["seed"]) for r in rows})
+    by_seed = {
+        seed: sorted((r for r in rows if int(r["seed"]) == seed), key=lambda r: int(r["update"])) for seed in seeds
+    }
     fig, axes = plt.subplots(1, len(panels), figsize=(4.0 * len(panels), 3.3), constrained_layout=True)
     for ax, (key, label) in zip(axes, panels):
         curves = []
-        for seed in seeds:
-            mine = sorted((r for r in rows if int(r["seed"]) == seed), key=lambda r: int(r["update"]))
+        for mine in by_seed.values():
             x = np.array([float(r["env_steps"]) for r in mine])
             if key == "mean_beta":
                 y = np.array([np.mean([float(r[b]) for b in betas]) if betas else np.nan for r in mine])

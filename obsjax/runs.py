@@ -674,7 +674,8 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
     first, run_seconds = done, 0.0
     chunks = run_in_chunks(run, state, hyper, config.num_updates, config.chunk_updates, ckpt_path, "seeds", on_compile)
     for c in chunks:
-        state, metrics, done, n, dt = c.state, c.metrics, c.done, c.n, c.seconds
+        state, done, n, dt = c.state, c.done, c.n, c.seconds
+        metrics = jax.tree.map(np.asarray, c.metrics)  # to the host once, for the rows and the line
         rows = metrics_rows(metrics, sensor_names, batch * n / dt, c.started - t_start, dt)
         writer.append(rows)
         if board is not None:
@@ -682,7 +683,7 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
         save_checkpoint(ckpt_path, state, checkpoint_meta(config, done))
         run_seconds += dt
         eta = (config.num_updates - done) * run_seconds / (done - first)
-        log(progress_line(env, jax.tree.map(np.asarray, metrics), done, config.num_updates, batch * n / dt)
+        log(progress_line(env, metrics, done, config.num_updates, batch * n / dt)
             + f" | {_clock(time.perf_counter() - t_start)} elapsed, {_clock(eta)} to go")  # fmt: skip
     if board is not None:
         board.close()
