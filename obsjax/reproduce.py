@@ -12,7 +12,7 @@ import sys
 
 from obsjax.agents.policy import HEADS
 from obsjax.paper import BUDGET
-from obsjax.reproduction import FULL, QUICK, cell_config, parse_cells, reproduce
+from obsjax.reproduction import BEYOND_PAPER, FULL, QUICK, cell_config, check_presets, parse_cells, reproduce
 from obsjax.runs import RunFolderError, add_compilation_cache_flag, check_folder_path, enable_compilation_cache
 
 
@@ -42,6 +42,17 @@ def main(argv=None) -> int:
         help="action parametrisations: the first fills Table 1 and the figures; each other is trained too where it "
         "differs for a cell, and reported beside it (default: paper factored)",
     )
+    parser.add_argument(
+        "--beyond-paper",
+        nargs="*",
+        choices=list(BEYOND_PAPER),
+        default=list(BEYOND_PAPER),
+        metavar="PRESET",
+        help="named presets beyond the paper, each also trained in the cells of its envs and reported beside the "
+        "paper's settings: "
+        + "; ".join(f"{p} ({', '.join(envs)})" for p, envs in BEYOND_PAPER.items())
+        + " (default: all; none: give the flag alone)",
+    )
     add_compilation_cache_flag(parser)
     args = parser.parse_args(argv)
     base = QUICK if args.quick else FULL
@@ -51,9 +62,11 @@ def main(argv=None) -> int:
     try:
         check_folder_path(args.out)
         cells = parse_cells(args.cells)
+        presets = check_presets(args.beyond_paper)
         for c in cells:  # every bad setting fails here, before anything is compiled or written
             for head in args.policy_heads:
-                cell_config(*c, seeds, BUDGET[c[0]] if steps is None else steps, episodes, args.seed, head)
+                for preset in ("paper", *presets):
+                    cell_config(*c, seeds, BUDGET[c[0]] if steps is None else steps, episodes, args.seed, head, preset)
     except ValueError as error:
         parser.error(str(error))
     enable_compilation_cache(args.compilation_cache)
@@ -67,6 +80,7 @@ def main(argv=None) -> int:
             args.seed,
             log=lambda s: print(s, flush=True),
             heads=tuple(dict.fromkeys(args.policy_heads)),
+            presets=presets,
         )
     except KeyboardInterrupt:
         print(

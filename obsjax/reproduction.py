@@ -31,7 +31,7 @@ import time
 
 import numpy as np
 
-from obsjax.agents.config import TrainConfig
+from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
 from obsjax.agents.policy import make_policy
 from obsjax.figures import plot_learning_curves, plot_run
 from obsjax.machine import summary as machine
@@ -54,11 +54,26 @@ from obsjax.runs import (
 )
 
 QUICK = {"seeds": 2, "total_timesteps": 30_000, "episodes": 100}
+# named settings beyond the paper (``agents.config.PRESETS``) and the envs whose cells train them too,
+# reported beside the paper's settings: Mountain Car's scaled inputs (README, "Mountain Car")
+BEYOND_PAPER: dict[str, tuple[str, ...]] = {
+    "scaled-inputs": ("MountainCarContinuous-v0", "MountainCarContinuousVertical-v0"),
+}
+PAPER_SETTINGS = "paper"  # the name of Table 3's settings, with no preset
 FULL = {"seeds": 8, "episodes": 1000}  # seeds vmap: eight cost little more than one on a busy CPU
 
 
-def cell_name(env: str, scenario: str, head: str = "paper") -> str:
-    return f"{env}_{scenario}" if head == "paper" else f"{env}_{scenario}_{head}"
+def cell_name(env: str, scenario: str, head: str = "paper", preset: str = PAPER_SETTINGS) -> str:
+    name = f"{env}_{scenario}" if head == "paper" else f"{env}_{scenario}_{head}"
+    return name if preset == PAPER_SETTINGS else f"{name}_{preset}"
+
+
+def check_presets(presets) -> tuple[str, ...]:
+    """Beyond-the-paper presets to run, checked against ``BEYOND_PAPER``."""
+    unknown = [p for p in presets if p not in BEYOND_PAPER]
+    if unknown:
+        raise ValueError(f"unknown beyond-the-paper presets {unknown}; valid: {', '.join(BEYOND_PAPER)}")
+    return tuple(dict.fromkeys(presets))
 
 
 def parse_cells(specs: list[str] | None) -> list[tuple[str, str]]:
@@ -77,11 +92,19 @@ def parse_cells(specs: list[str] | None) -> list[tuple[str, str]]:
 
 
 def cell_config(
-    env: str, scenario: str, seeds: int, total_timesteps: int, episodes: int, seed: int = 0, policy_head: str = "paper"
+    env: str,
+    scenario: str,
+    seeds: int,
+    total_timesteps: int,
+    episodes: int,
+    seed: int = 0,
+    policy_head: str = "paper",
+    preset: str = PAPER_SETTINGS,
 ) -> TrainConfig:
     """The paper's settings for one cell: TRPO with Table 3's hyperparameters, Table 2's kappa, and
-    (by default) the paper agent's action parametrisation (``agents.policy.HEADS``)."""
-    return TrainConfig(
+    (by default) the paper agent's action parametrisation (``agents.policy.HEADS``); with ``preset``
+    a named preset of ``agents.config.PRESETS`` on top."""
+    config = TrainConfig(
         env=env,
         scenario=scenario,
         seeds=seeds,
@@ -90,7 +113,12 @@ def cell_config(
         eval_episodes=episodes,
         chunk_updates=25,
         policy_head=policy_head,
-    ).validate()
+    )
+    if preset != PAPER_SETTINGS:
+        if preset not in PRESETS:
+            raise ValueError(f"unknown preset {preset!r}; valid: {', '.join(PRESETS)}")
+        config = apply_preset(config, preset)
+    return config.validate()
 
 
 def heads_differ(env: str, scenario: str, heads: tuple[str, ...]) -> list[str]:
@@ -100,6 +128,18 @@ def heads_differ(env: str, scenario: str, heads: tuple[str, ...]) -> list[str]:
     names = {h: make_policy(wrapped, params, (1,), head=h).dist for h in heads}
     first = (names[heads[0]].control.name, names[heads[0]].decision.name)
     return [h for h in heads[1:] if (names[h].control.name, names[h].decision.name) != first]
+
+
+def plan_runs(
+    cells: list[tuple[str, str]], heads: tuple[str, ...], presets: tuple[str, ...] = ()
+) -> list[tuple[tuple[str, str], str, str]]:
+    """Every (cell, policy head, settings) to train, in order: each cell with the first head and the
+    paper's settings; each further head that differs for the cell; each beyond-the-paper preset in
+    the cells of its envs (``BEYOND_PAPER``), with the first head."""
+    runs = [(c, heads[0], PAPER_SETTINGS) for c in cells]
+    runs += [(c, h, PAPER_SETTINGS) for c in cells for h in heads_differ(*c, heads)]
+    runs += [(c, heads[0], p) for p in check_presets(presets) for c in cells if c[0] in BEYOND_PAPER[p]]
+    return runs
 
 
 def run_cell(config: TrainConfig, folder: pathlib.Path, log=print) -> dict:
@@ -134,7 +174,12 @@ def _train_wall_s(folder: pathlib.Path) -> float | None:
 
 
 def cell_summary(
-    env: str, scenario: str, result: dict, folder: pathlib.Path | None = None, head: str = "paper"
+    env: str,
+    scenario: str,
+    result: dict,
+    folder: pathlib.Path | None = None,
+    head: str = "paper",
+    preset: str = PAPER_SETTINGS,
 ) -> dict:
     seeds = result["seeds"]
     per_seed = [s["task_return_mean"] for s in seeds]
@@ -160,6 +205,7 @@ def cell_summary(
         "episodes": result["episodes"],
         "policy_mode": result["policy_mode"],
         "policy_head": head,
+        "settings": preset,
         "train_wall_s": _train_wall_s(folder) if folder is not None else None,
     }
 
@@ -241,7 +287,7 @@ def table1_from_results(results: dict) -> list[str]:
 
 
 def markdown(cells: dict, figures: dict[int, list[str]], meta: dict, others: dict | None = None) -> str:
-    """results.md: Table 1 of the first policy head, every (cell, head) in the per-cell table, the figures."""
+    """results.md: Table 1 of the first policy head, every (cell, head, settings) in the per-cell table, the figures."""
     lines = [
         "# Reproduction of *Learning to observe with reinforcement learning*",
         "",
@@ -262,14 +308,15 @@ def markdown(cells: dict, figures: dict[int, list[str]], meta: dict, others: dic
         "",
         "Per cell:",
         "",
-        "| env | scenario | policy head | ours | paper | seeds >= paper | success | per seed | observation "
+        "| env | scenario | policy head | settings | ours | paper | seeds >= paper | success | per seed | observation "
         "| shaped return | episode length | train s (all seeds) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in [*cells.values(), *(others or {}).values()]:
         env, scenario = c["env"], c["scenario"]
         lines.append(
-            f"| {env} | {SCENARIO_TITLES[scenario]} | {c.get('policy_head', 'paper')} | {_fmt_cell(c)} | "
+            f"| {env} | {SCENARIO_TITLES[scenario]} | {c.get('policy_head', 'paper')} | "
+            f"{c.get('settings', PAPER_SETTINGS)} | {_fmt_cell(c)} | "
             f"{c['paper']:g} | {c['seeds_at_least_paper']}/"
             f"{len(c['task_return_per_seed'])} | {_fmt_success(c)} | "
             f"{', '.join(f'{v:.1f}' for v in c['task_return_per_seed'])} | "
@@ -299,14 +346,17 @@ def reproduce(
     seed: int = 0,
     log=print,
     heads: tuple[str, ...] = ("paper",),
+    presets: tuple[str, ...] = (),
 ) -> dict:
     """Train, evaluate and report ``cells`` into ``out`` (locked for the call: one writer at a time).
 
-    Each cell trains with the first of ``heads`` (Table 1 and the figures show it), and again with
-    each further head whose action distribution differs for that cell (the per-cell table lists
-    every run)."""
+    Each cell trains with the first of ``heads`` and the paper's settings (Table 1 and the figures
+    show it), again with each further head whose action distribution differs for that cell, and
+    again with each of ``presets`` (``BEYOND_PAPER``) whose envs include the cell's; the per-cell
+    table lists every run."""
+    presets = check_presets(presets)
     with FolderLock(out):
-        return _reproduce_locked(out, cells, seeds, episodes, total_timesteps, seed, log, tuple(heads))
+        return _reproduce_locked(out, cells, seeds, episodes, total_timesteps, seed, log, tuple(heads), presets)
 
 
 def _reproduce_locked(
@@ -318,32 +368,36 @@ def _reproduce_locked(
     seed: int,
     log,
     heads: tuple[str, ...] = ("paper",),
+    presets: tuple[str, ...] = (),
 ) -> dict:
     t0 = time.perf_counter()
-    runs_to_do = [(c, heads[0]) for c in cells] + [(c, h) for c in cells for h in heads_differ(*c, heads)]
+    main_head = heads[0]
     configs = {
-        (c, h): cell_config(*c, seeds, BUDGET[c[0]] if total_timesteps is None else total_timesteps, episodes, seed, h)
-        for c, h in runs_to_do
+        (c, h, p): cell_config(
+            *c, seeds, BUDGET[c[0]] if total_timesteps is None else total_timesteps, episodes, seed, h, p
+        )
+        for c, h, p in plan_runs(cells, heads, presets)
     }
     total_steps = sum(cfg.num_updates * cfg.timesteps_per_batch * seeds for cfg in configs.values())
     done_steps = 0
     summaries: dict = {}
     others: dict = {}
-    for i, (((env, scenario), head), config) in enumerate(configs.items(), 1):
+    for i, (((env, scenario), head, preset), config) in enumerate(configs.items(), 1):
         elapsed = time.perf_counter() - t0
+        settings = "" if preset == PAPER_SETTINGS else f" / settings {preset}"
         log(
-            f"[{i}/{len(configs)}] {env} / {SCENARIO_TITLES[scenario]} / policy head {head}: {seeds} seeds x "
+            f"[{i}/{len(configs)}] {env} / {SCENARIO_TITLES[scenario]} / policy head {head}{settings}: {seeds} seeds x "
             f"{config.num_updates * config.timesteps_per_batch:,} "
             f"env-steps (elapsed {elapsed:.0f} s, {100 * done_steps / total_steps:.0f}% of all env-steps done)"
         )
-        folder = out / "cells" / cell_name(env, scenario, head)
+        folder = out / "cells" / cell_name(env, scenario, head, preset)
         result = run_cell(config, folder, log)
         plot_learning_curves(folder)  # the cell's figures/learning_curves.png
-        c = cell_summary(env, scenario, result, folder, head)
-        if head == heads[0]:
+        c = cell_summary(env, scenario, result, folder, head, preset)
+        if head == main_head and preset == PAPER_SETTINGS:
             summaries[(env, scenario)] = c
         else:
-            others[(env, scenario, head)] = c
+            others[(env, scenario, head, preset)] = c
         done_steps += config.num_updates * config.timesteps_per_batch * seeds
         log(f"   task return {_fmt_cell(c)} (paper {c['paper']:g}); {_fmt_observation(c)}")
     figures = draw_figures(summaries, out)
@@ -352,13 +406,14 @@ def _reproduce_locked(
         "episodes": episodes,
         "policy_mode": "stochastic",
         "seed": seed,
-        "budget": {c[0]: cfg.num_updates * cfg.timesteps_per_batch for (c, _), cfg in configs.items()},
+        "budget": {c[0]: cfg.num_updates * cfg.timesteps_per_batch for (c, _, _), cfg in configs.items()},
         "policy_heads": list(heads),
+        "beyond_paper": list(presets),
         "machine": machine(),
         "wall_s": time.perf_counter() - t0,
         "algo": "trpo (Table 3)",
     }
-    result = {"meta": meta, "cells": list(summaries.values()), "other_heads": list(others.values()), "figures": figures}
+    result = {"meta": meta, "cells": list(summaries.values()), "other_runs": list(others.values()), "figures": figures}
     write_json(out / "results.json", result)
     atomic_write(out / "results.md", markdown(summaries, figures, meta, others))
     log(

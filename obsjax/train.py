@@ -23,7 +23,7 @@ from typing import Any
 from obsjax.agents.acting import POLICY_MODES
 from obsjax.agents.algorithm import parse_text
 from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
-from obsjax.agents.policy import HEADS, NETWORKS
+from obsjax.agents.policy import HEADS, INPUT_SCALINGS, NETWORKS
 from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
 from obsjax.experiment import build_env
@@ -54,6 +54,7 @@ def _choices() -> dict[str, tuple[str, ...]]:
         "features": FEATURES,
         "fill": FILLS,
         "policy": NETWORKS,
+        "input_scaling": INPUT_SCALINGS,
     }
 
 
@@ -106,7 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", help="run folder (default: runs/<time>_<env>_<scenario>_<algo>)")
     parser.add_argument("--config", help="JSON file of config fields, applied before the flags")
     parser.add_argument(
-        "--preset", choices=sorted(PRESETS), help="batch layout: " + "; ".join(f"{k}: {v}" for k, v in PRESETS.items())
+        "--preset",
+        choices=sorted(PRESETS),
+        help="named settings: " + "; ".join(f"{k}: {v}" for k, v in PRESETS.items()),
     )
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its checkpoint")
     parser.add_argument(

@@ -32,13 +32,17 @@ def test_reproduce_quick_writes_table_figures_json_and_resumes(tmp_path, capsys)
         "1024",
         "--episodes",
         "6",
+        "--seed",
+        "3",
     ]
     assert reproduce.main(args) == 0
     result = json.loads((out / "results.json").read_text())
+    assert result["meta"]["seed"] == 3  # another set of seeds: each cell trains from base seed 3
+    assert json.loads((out / "cells" / "CartPole-v1_B" / "config.json").read_text())["seed"] == 3
     (cell,) = result["cells"]
     assert cell["env"] == "CartPole-v1" and cell["scenario"] == "B" and cell["paper"] == 472
     assert cell["policy_head"] == "paper"  # Table 1: the paper agent's MultiDiscrete; the factored head beside it
-    (other,) = result["other_heads"]
+    (other,) = result["other_runs"]
     assert other["policy_head"] == "factored" and (out / "cells" / "CartPole-v1_B_factored" / "eval.json").exists()
     for name in ("CartPole-v1_B", "CartPole-v1_B_factored"):  # each cell's learning curves
         assert (out / "cells" / name / "figures" / "learning_curves.png").stat().st_size > 10_000
@@ -62,7 +66,7 @@ def test_reproduce_quick_writes_table_figures_json_and_resumes(tmp_path, capsys)
     assert "finished earlier: skipped" in capsys.readouterr().out
     assert json.loads((out / "results.json").read_text())["cells"] == result["cells"]
     # other settings into the same folder are refused, not mixed in
-    assert reproduce.main(args[:-2] + ["--episodes", "7"]) == 2
+    assert reproduce.main([*args, "--episodes", "7"]) == 2
     # a corrupt cell is named in one line, never a traceback
     capsys.readouterr()
     ckpt = out / "cells" / "CartPole-v1_B" / "checkpoint.msgpack"
@@ -70,6 +74,32 @@ def test_reproduce_quick_writes_table_figures_json_and_resumes(tmp_path, capsys)
     assert reproduce.main(args) == 2
     err = capsys.readouterr().err
     assert "checkpoint.msgpack: corrupt or incomplete" in err and "Traceback" not in err
+
+
+def test_reproduction_trains_beyond_paper_presets_only_in_their_envs_cells():
+    from obsjax.reproduction import cell_config, cell_name, plan_runs
+
+    cells = [("CartPole-v1", "B"), ("MountainCarContinuous-v0", "A"), ("MountainCarContinuousVertical-v0", "A")]
+    runs = plan_runs(cells, ("paper", "factored"), ("scaled-inputs",))
+    assert runs == [
+        (("CartPole-v1", "B"), "paper", "paper"),
+        (("MountainCarContinuous-v0", "A"), "paper", "paper"),
+        (("MountainCarContinuousVertical-v0", "A"), "paper", "paper"),
+        (("CartPole-v1", "B"), "factored", "paper"),  # A's Gaussian beta is the same under both heads
+        (("MountainCarContinuous-v0", "A"), "paper", "scaled-inputs"),
+        (("MountainCarContinuousVertical-v0", "A"), "paper", "scaled-inputs"),
+    ]
+    assert plan_runs(cells, ("paper",)) == runs[:3]
+    scaled = cell_config("MountainCarContinuous-v0", "A", 2, 2048, 5, preset="scaled-inputs")
+    assert scaled.input_scaling == "bounds" and scaled.replace(input_scaling="none") == cell_config(
+        "MountainCarContinuous-v0", "A", 2, 2048, 5
+    )
+    assert (
+        cell_name("MountainCarContinuous-v0", "A", "paper", "scaled-inputs")
+        == "MountainCarContinuous-v0_A_scaled-inputs"
+    )
+    with pytest.raises(ValueError, match="valid: scaled-inputs"):
+        plan_runs(cells, ("paper",), ("normalised",))
 
 
 def test_reproduce_rejects_unknown_cells_before_writing(tmp_path):

@@ -13,7 +13,8 @@ varies (gamma, lambda, the algorithm's traced settings, and the env's kappa and 
 one compiled call.
 
 Defaults are the paper's Table 3 (TRPO, hill-a stable-baselines semantics) with its 1024-step batch
-from one environment. ``PRESETS["large-batch"]`` spreads a bigger batch over thousands of envs.
+from one environment. ``PRESETS["large-batch"]`` spreads a bigger batch over thousands of envs;
+``PRESETS["scaled-inputs"]`` is the paper's settings with the networks' inputs scaled to [-1, 1].
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from obsjax.agents.algorithm import check_settings, setting, traced
-from obsjax.agents.policy import HEADS, NETWORKS
+from obsjax.agents.policy import HEADS, INPUT_SCALINGS, NETWORKS
 from obsjax.agents.registry import ALGORITHMS, ALGOS, SETTING_OWNER, get_algorithm
 from obsjax.envs import ENV_IDS
 from obsjax.observation.memory import FEATURES, check_features
@@ -89,6 +90,11 @@ class TrainConfig:
         "action distribution: paper (one Box Gaussian with discrete parts rounded, or MultiDiscrete, as the "
         "paper's stable-baselines agent) or factored (Bernoulli skip bit, categorical level, Gaussian beta)",
     )
+    input_scaling: str = setting(
+        "none",
+        "what the networks read: none (the observation as given, the paper) or bounds (each component with "
+        "finite bounds mapped to [-1, 1]; beyond the paper)",
+    )
     gamma: float = setting(0.98, "discount factor (Table 3: 0.98)", low=0, high=1)
     lam: float = setting(0.9, "GAE lambda (Table 3: 0.9)", low=0, high=1)
     truncation_as_termination: bool = setting(
@@ -149,6 +155,8 @@ class TrainConfig:
             raise ValueError(f"unknown policy {self.policy!r}; valid: {', '.join(NETWORKS)}")
         if self.policy_head not in HEADS:
             raise ValueError(f"unknown policy_head {self.policy_head!r}; valid: {', '.join(HEADS)}")
+        if self.input_scaling not in INPUT_SCALINGS:
+            raise ValueError(f"unknown input_scaling {self.input_scaling!r}; valid: {', '.join(INPUT_SCALINGS)}")
         check_settings(self)
         check_settings(self.algo_config)
         if self.timesteps_per_batch % self.num_envs:
@@ -244,11 +252,17 @@ PRESETS: dict[str, dict[str, Any]] = {
         "trpo": {"vf_minibatch": 4096, "vf_iters": 3},
         "ppo": {"minibatch": 4096, "epochs": 4},
     },
+    # The paper's settings with one change (beyond the paper): the networks read each observation
+    # component scaled from its bounds to [-1, 1]. Mountain Car's velocity (|v| <= 0.07) otherwise
+    # reaches a network initialised for unit inputs ~15 times weaker than its position, and most
+    # seeds never learn to pump; with it 29 of 32 seeds find the goal in 200k env-steps, against
+    # 10 of 32 (``benchmarks/mountain_car.py``; README, "Mountain Car").
+    "scaled-inputs": {"input_scaling": "bounds"},
 }
 
 
 def apply_preset(config: TrainConfig, name: str) -> TrainConfig:
-    """``config`` with the batch-layout preset ``name`` (and that preset's settings for its algorithm)."""
+    """``config`` with the preset ``name`` (and that preset's settings for its algorithm)."""
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; valid: {', '.join(PRESETS)}")
     preset = PRESETS[name]

@@ -45,6 +45,10 @@ from obsjax.agents.networks import MLP, RecurrentMLP
 
 HEADS = ("paper", "factored")
 NETWORKS = ("mlp", "gru")
+# what the networks read (``input_scaling``): the observation as the env gives it (the paper), or
+# each component with finite bounds mapped from [low, high] to [-1, 1] (beyond the paper)
+INPUT_SCALINGS = ("none", "bounds")
+UNBOUNDED = 1e6  # a bound this large or larger (gym's float max for CartPole's velocities) means unbounded
 
 
 class Policy(NamedTuple):
@@ -107,6 +111,26 @@ def _discrete_part(space):
     return categorical(k) if scalar else categoricals(n, k)
 
 
+def input_scaler(obs_space, scaling: str = "none") -> Callable[[jax.Array], jax.Array]:
+    """``obs -> network input`` for ``scaling`` (``INPUT_SCALINGS``).
+
+    ``"bounds"`` maps each component whose bounds are finite (below ``UNBOUNDED`` in magnitude) from
+    ``[low, high]`` to ``[-1, 1]``, affinely, and leaves the others as they are: Mountain Car's
+    velocity (|v| <= 0.07) then reaches the network on the scale of its position. Readings outside
+    the bounds (Scenario A's noise) map outside [-1, 1]. Static, from the space alone: there are no
+    running statistics to checkpoint, and training and evaluation read the same inputs."""
+    if scaling not in INPUT_SCALINGS:
+        raise ValueError(f"unknown input scaling {scaling!r}; valid: {', '.join(INPUT_SCALINGS)}")
+    if scaling == "none":
+        return lambda obs: obs
+    low = jnp.broadcast_to(jnp.asarray(obs_space.low, jnp.float32), obs_space.shape)
+    high = jnp.broadcast_to(jnp.asarray(obs_space.high, jnp.float32), obs_space.shape)
+    bounded = (jnp.abs(low) < UNBOUNDED) & (jnp.abs(high) < UNBOUNDED) & (high > low)
+    center = jnp.where(bounded, (high + low) / 2, 0.0)
+    half = jnp.where(bounded, (high - low) / 2, 1.0)
+    return lambda obs: (obs - center) / half
+
+
 def _is_empty(space) -> bool:
     return _discrete(space) is None and tuple(space.shape) == (0,)
 
@@ -136,6 +160,7 @@ def make_policy(
     head: str = "factored",
     network: str = "mlp",
     gru_size: int = 64,
+    input_scaling: str = "none",
 ) -> Policy:
     """The policy for any env with a Tuple (control, decision) action space (``CostlyObservation``).
 
@@ -145,15 +170,18 @@ def make_policy(
 
     Box parts of a sampled action are clipped to their space's bounds before they reach the env,
     as stable-baselines clips Box actions; the unclipped sample is what log-probs are taken of.
+    Both networks read the observation through ``input_scaler(space, input_scaling)``.
     """
     if network not in NETWORKS:
         raise ValueError(f"unknown network {network!r}; valid: {', '.join(NETWORKS)}")
     control_space, decision_space = env.action_space(env_params).spaces
     family = decision_family if decision_family is not None else getattr(env, "decision_family", None)
     dist, to_env = _parts(control_space, decision_space, head, family)
-    obs_dim = int(env.observation_space(env_params).shape[0])
+    obs_space = env.observation_space(env_params)
+    obs_dim = int(obs_space.shape[0])
+    scale = input_scaler(obs_space, input_scaling)
     if network == "gru":
-        return _gru_policy(dist, to_env, obs_dim, tuple(hidden), int(gru_size))
+        return _gru_policy(dist, to_env, obs_dim, tuple(hidden), int(gru_size), scale)
     actor_net = MLP(tuple(hidden), max(dist.num_outputs, 1), 0.01)
     critic_net = MLP(tuple(hidden), 1, 1.0)
 
@@ -167,11 +195,11 @@ def make_policy(
         }
 
     def actor(params, carry, obs):
-        out = actor_net.apply(params["net"], obs)[..., : dist.num_outputs]
+        out = actor_net.apply(params["net"], scale(obs))[..., : dist.num_outputs]
         return carry, dist.from_outputs(out, params["logstd"])
 
     def critic(params, obs, memory=None):
-        return critic_net.apply(params, obs)[..., 0]
+        return critic_net.apply(params, scale(obs))[..., 0]
 
     return Policy(
         dist=dist,
@@ -184,7 +212,9 @@ def make_policy(
     )
 
 
-def _gru_policy(dist: ActionDist, to_env, obs_dim: int, hidden: tuple[int, ...], gru_size: int) -> Policy:
+def _gru_policy(
+    dist: ActionDist, to_env, obs_dim: int, hidden: tuple[int, ...], gru_size: int, scale=lambda obs: obs
+) -> Policy:
     """The ``"gru"`` network (see the module docs): a recurrent actor, a critic reading its state."""
     if gru_size < 1:
         raise ValueError(f"gru_size must be >= 1, got {gru_size}")
@@ -203,13 +233,13 @@ def _gru_policy(dist: ActionDist, to_env, obs_dim: int, hidden: tuple[int, ...],
         }
 
     def actor(params, carry, obs):
-        carry, out = actor_net.apply(params["net"], carry, obs)
+        carry, out = actor_net.apply(params["net"], carry, scale(obs))
         return carry, dist.from_outputs(out[..., : dist.num_outputs], params["logstd"])
 
     def critic(params, obs, memory=None):
         if memory is None:
             raise ValueError("the GRU policy's critic reads the actor's state: pass memory=")
-        return critic_net.apply(params, jnp.concatenate([obs, jax.lax.stop_gradient(memory)], -1))[..., 0]
+        return critic_net.apply(params, jnp.concatenate([scale(obs), jax.lax.stop_gradient(memory)], -1))[..., 0]
 
     def reset_carry(carry, done):
         return jnp.where(jnp.asarray(done)[..., None], 0.0, carry)

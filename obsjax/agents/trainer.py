@@ -115,6 +115,7 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
         head=config.policy_head,
         network=config.policy,
         gru_size=config.gru_size,
+        input_scaling=config.input_scaling,
     )
     default_hyper = hyper_from_config(config, env_params)
     num_envs, num_steps = config.num_envs, config.num_steps
