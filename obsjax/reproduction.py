@@ -34,6 +34,8 @@ import numpy as np
 from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
 from obsjax.agents.policy import make_policy
 from obsjax.figures import plot_learning_curves, plot_run
+from obsjax.findings import check_findings
+from obsjax.findings import markdown as findings_markdown
 from obsjax.machine import summary as machine
 from obsjax.observation.presets import wrap
 from obsjax.observation.scenarios import get_scenario
@@ -286,7 +288,9 @@ def table1_from_results(results: dict) -> list[str]:
     return table1({(c["env"], c["scenario"]): c for c in results["cells"]})
 
 
-def markdown(cells: dict, figures: dict[int, list[str]], meta: dict, others: dict | None = None) -> str:
+def markdown(
+    cells: dict, figures: dict[int, list[str]], meta: dict, others: dict | None = None, findings: list | None = None
+) -> str:
     """results.md: Table 1 of the first policy head, every (cell, head, settings) in the per-cell table, the figures."""
     lines = [
         "# Reproduction of *Learning to observe with reinforcement learning*",
@@ -324,6 +328,18 @@ def markdown(cells: dict, figures: dict[int, list[str]], meta: dict, others: dic
             + ("-" if c["train_wall_s"] is None else f"{c['train_wall_s']:.0f}")
             + " |"
         )
+    if findings:
+        lines += [
+            "",
+            "## The paper's findings, checked",
+            "",
+            "Each finding of the paper's Section 4 and A.4 (the figures' story) measured on this reproduction "
+            "(`obsjax.findings`): a region of the observation space against another, from the binned statistics "
+            "of every seed pooled (Mountain Car: the seeds that found the goal), by what the agent observed and "
+            "by the true state.",
+            "",
+            *findings_markdown(findings),
+        ]
     lines += [
         "",
         "## Figures 1-10",
@@ -401,6 +417,7 @@ def _reproduce_locked(
         done_steps += config.num_updates * config.timesteps_per_batch * seeds
         log(f"   task return {_fmt_cell(c)} (paper {c['paper']:g}); {_fmt_observation(c)}")
     figures = draw_figures(summaries, out)
+    findings = check_findings(summaries, lambda env, scenario: out / "cells" / cell_name(env, scenario, main_head))
     meta = {
         "seeds": seeds,
         "episodes": episodes,
@@ -414,8 +431,9 @@ def _reproduce_locked(
         "algo": "trpo (Table 3)",
     }
     result = {"meta": meta, "cells": list(summaries.values()), "other_runs": list(others.values()), "figures": figures}
+    result["findings"] = findings
     write_json(out / "results.json", result)
-    atomic_write(out / "results.md", markdown(summaries, figures, meta, others))
+    atomic_write(out / "results.md", markdown(summaries, figures, meta, others, findings))
     log(
         f"wrote {out / 'results.md'}, {out / 'results.json'} and {sum(len(v) for v in figures.values())} figures "
         f"in {out / 'figures'} ({meta['wall_s']:.0f} s)"
