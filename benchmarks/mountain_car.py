@@ -1,9 +1,13 @@
-"""Mountain Car success rate, obsjax against sb3-contrib's TRPO at the paper's settings, side by side.
+"""Mountain Car success rate, obsjax against sb3-contrib's TRPO at the paper's settings, side by side,
+and obsjax with a named preset beyond the paper, in every Mountain Car cell.
 
-    python benchmarks/mountain_car.py [--seeds 32] [--sb3-seeds 16] [--steps 200000] [--scenario none]
+    python benchmarks/mountain_car.py [--seeds 32] [--sb3-seeds 16] [--steps 200000]
+        [--cells MountainCarContinuous-v0:none ...] [--presets scaled-inputs]
 
 A seed *succeeds* when its 100-episode mean task return is >= 90 (``obsjax.paper.SUCCESS``).
-obsjax trains every seed in one vmapped call (Table 3's TRPO, 1024-step batches from one env);
+obsjax trains every seed of a cell in one vmapped call (Table 3's TRPO, 1024-step batches from
+one env), with the paper's settings and with each ``--presets`` entry (``obsjax.agents.PRESETS``);
+sb3-contrib runs the original task only;
 sb3-contrib trains its seeds one by one (two processes at a time) with the same settings where
 sb3-contrib has them (it has no entropy term, so obsjax's ``entcoeff`` is 0 here too; the line
 search halves the step as hill-a's does). Writes ``mountain_car.json`` and ``mountain_car.md`` into
@@ -27,14 +31,18 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 from benchmarks.machine import summary  # noqa: E402
 from benchmarks.versus_sb3 import PAPER_TRPO, comparison_packages  # noqa: E402
-from obsjax.agents import TrainConfig  # noqa: E402
+from obsjax.agents import PRESETS, TrainConfig, apply_preset  # noqa: E402
 from obsjax.paper import SUCCESS  # noqa: E402
 
 ENV = "MountainCarContinuous-v0"
 THRESHOLD = SUCCESS[ENV]
+CELLS = ("MountainCarContinuous-v0:none", "MountainCarContinuous-v0:A", "MountainCarContinuous-v0:B",
+         "MountainCarContinuousVertical-v0:A")  # fmt: skip
 
 
-def obsjax_returns(seeds: int, steps: int, scenario: str, episodes: int, head: str) -> dict:
+def obsjax_returns(
+    seeds: int, steps: int, scenario: str, episodes: int, head: str, env: str = ENV, preset: str | None = None
+) -> dict:
     import jax
 
     from obsjax.evaluation import make_evaluate
@@ -42,8 +50,9 @@ def obsjax_returns(seeds: int, steps: int, scenario: str, episodes: int, head: s
     from obsjax.runs import evaluation_key, seed_keys
 
     settings = {k: v for k, v in PAPER_TRPO.items() if k not in ("gamma", "lam")}
-    config = TrainConfig.create(env=ENV, scenario=scenario, seeds=seeds, total_timesteps=steps, policy_head=head,
-                                gamma=PAPER_TRPO["gamma"], lam=PAPER_TRPO["lam"], **settings).validate()  # fmt: skip
+    config = TrainConfig.create(env=env, scenario=scenario, seeds=seeds, total_timesteps=steps, policy_head=head,
+                                gamma=PAPER_TRPO["gamma"], lam=PAPER_TRPO["lam"], **settings)  # fmt: skip
+    config = (apply_preset(config, preset) if preset else config).validate()
     trainer = build_trainer(config)
     t0 = time.perf_counter()
     state, _ = jax.block_until_ready(jax.jit(jax.vmap(trainer.train))(seed_keys(config)))
@@ -52,7 +61,8 @@ def obsjax_returns(seeds: int, steps: int, scenario: str, episodes: int, head: s
     keys = jax.numpy.stack([evaluation_key(config.seed, i) for i in range(seeds)])
     stats = evaluate(state.params["actor"], keys, trainer.hyper.env_params)
     returns = np.asarray(stats.task_return).mean(axis=1).tolist()
-    return {"returns": returns, "train_s": train_s, "policy_head": head}
+    return {"returns": returns, "train_s": train_s, "policy_head": head, "env": env, "scenario": scenario,
+            "settings": preset or "paper"}  # fmt: skip
 
 
 def _sb3_one(args) -> float:
@@ -93,15 +103,18 @@ def rate(returns) -> float:
 
 
 def markdown(results: dict) -> str:
-    lines = [f"Mountain Car ({results['scenario']}) success rate (100-episode mean >= {THRESHOLD:g}) at "
-             f"{results['steps']:,} env-steps, Table 3's TRPO. Machine: {results['machine']}.", "",
-             "| agent | seeds | successes | rate | median return | train s |", "|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [f"Mountain Car success rate (100-episode mean >= {THRESHOLD:g}) at {results['steps']:,} env-steps, "
+             f"Table 3's TRPO without the entropy term. Machine: {results['machine']}.", "",
+             "| agent | cell | settings | seeds | successes | rate | median return | train s |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for name, r in results["agents"].items():
         if r is None:
             continue
         ret = r["returns"]
-        lines.append(f"| {name} | {len(ret)} | {sum(v >= THRESHOLD for v in ret)} | {rate(ret):.0%} | "
-                     f"{np.median(ret):.1f} | {r['train_s']:.0f} |")  # fmt: skip
+        cell = f"{r.get('env', ENV)} {r.get('scenario', 'none')}"
+        lines.append(f"| {r.get('agent', name)} | {cell} | {r.get('settings', 'paper')} | {len(ret)} | "
+                     f"{sum(v >= THRESHOLD for v in ret)} | {rate(ret):.0%} | {np.median(ret):.1f} | "
+                     f"{r['train_s']:.0f} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
@@ -111,20 +124,32 @@ def main(argv=None) -> int:
     parser.add_argument("--sb3-seeds", type=int, default=16, help="sb3-contrib seeds (0: skip)")
     parser.add_argument("--steps", type=int, default=200_000, help="env-steps per seed")
     parser.add_argument("--episodes", type=int, default=100, help="evaluation episodes per seed")
-    parser.add_argument("--scenario", default="none", help="observation scenario of the obsjax agents")
+    parser.add_argument("--cells", nargs="+", default=list(CELLS), help="ENV:SCENARIO cells of the obsjax agents")
     parser.add_argument("--heads", nargs="+", default=["paper"], help="obsjax policy heads to measure")
+    parser.add_argument("--presets", nargs="*", default=["scaled-inputs"], choices=sorted(PRESETS),
+                        help="named presets beyond the paper, measured beside the paper's settings")  # fmt: skip
     parser.add_argument("--out", default="benchmarks/results", help="folder for the JSON and markdown")
     args = parser.parse_args(argv)
+    cells = []
+    for spec in args.cells:
+        env, _, scenario = spec.partition(":")
+        if env not in SUCCESS or not scenario:
+            parser.error(f"{spec!r}: a cell is ENV:SCENARIO with ENV one of {', '.join(SUCCESS)}")
+        cells.append((env, scenario))
     agents: dict = {}
-    for head in args.heads:
-        agents[f"obsjax ({head} head)"] = obsjax_returns(args.seeds, args.steps, args.scenario, args.episodes, head)
-        print(f"obsjax {head}: {rate(agents[f'obsjax ({head} head)']['returns']):.0%}", flush=True)
+    for env, scenario in cells:
+        for head in args.heads:
+            for preset in [None, *args.presets]:
+                name = f"obsjax ({head} head) {env} {scenario}" + (f" {preset}" if preset else "")
+                agents[name] = obsjax_returns(args.seeds, args.steps, scenario, args.episodes, head, env, preset)
+                agents[name]["agent"] = f"obsjax ({head} head)"
+                print(f"{name}: {rate(agents[name]['returns']):.0%}", flush=True)
     packages = comparison_packages()
     if args.sb3_seeds and all(packages[n] for n in ("torch", "stable_baselines3", "sb3_contrib")):
         agents["sb3-contrib TRPO (original task)"] = sb3_returns(args.sb3_seeds, args.steps, args.episodes)
     elif args.sb3_seeds:
         print("sb3-contrib is not installed (pip install -e '.[bench]'): its side is skipped", flush=True)
-    results = {"machine": summary(), "steps": args.steps, "scenario": args.scenario, "agents": agents}
+    results = {"machine": summary(), "steps": args.steps, "cells": args.cells, "agents": agents}
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "mountain_car.json").write_text(json.dumps(results, indent=2))
