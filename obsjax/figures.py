@@ -170,7 +170,11 @@ def plot_learning_curves(run_dir: str | pathlib.Path, out: str | pathlib.Path | 
         raise RunFolderError(f"{path}: no updates recorded yet")
     betas = [k for k in rows[0] if k.startswith("mean_beta_")]
     try:  # what the scenario chooses: a noise level (mean beta) or whether to sample (observation fraction)
-        shows = get_scenario(json.loads((run_dir / "config.json").read_text())["scenario"]).shows
+        if (run_dir / "config.json").exists():
+            scenario = json.loads((run_dir / "config.json").read_text())["scenario"]
+        else:  # a sweep family's folder
+            scenario = json.loads((run_dir / "grid.json").read_text())["config"]["scenario"]
+        shows = get_scenario(scenario).shows
     except (OSError, ValueError, KeyError):
         shows = "skip"
     choice = ("mean_beta", "mean beta (over sensors)") if shows == "beta" else ("obs_fraction", "observation fraction")
@@ -180,26 +184,39 @@ def plot_learning_curves(run_dir: str | pathlib.Path, out: str | pathlib.Path | 
         choice,
         ("kl", "KL of the update"),
     ]
-    seeds = sorted({int(r["seed"]) for r in rows})
-    by_seed = {
-        seed: sorted((r for r in rows if int(r["seed"]) == seed), key=lambda r: int(r["update"])) for seed in seeds
-    }
+
+    # a sweep family's rows name each agent's setting (kappa, schedule): a colour and a mean per setting
+    def setting(r):
+        if "kappa" not in r:
+            return ""
+        schedule = float(r.get("schedule", "nan"))
+        return f"kappa {float(r['kappa']):g}" + (f", schedule {schedule:g}" if not np.isnan(schedule) else "")
+
+    groups: dict[str, dict[int, list[dict]]] = {}
+    for r in rows:
+        groups.setdefault(setting(r), {}).setdefault(int(r["seed"]), []).append(r)
+    for by_seed in groups.values():
+        for seed in by_seed:
+            by_seed[seed].sort(key=lambda r: int(r["update"]))
     fig, axes = plt.subplots(1, len(panels), figsize=(4.0 * len(panels), 3.3), constrained_layout=True)
     for ax, (key, label) in zip(axes, panels):
-        curves = []
-        for mine in by_seed.values():
-            x = np.array([float(r["env_steps"]) for r in mine])
-            if key == "mean_beta":
-                y = np.array([np.mean([float(r[b]) for b in betas]) if betas else np.nan for r in mine])
-            else:
-                y = np.array([float(r[key]) for r in mine])
-            ax.plot(x, y, lw=0.6, alpha=0.45, color="C0")
-            curves.append((x, y))
-        length = min(len(x) for x, _ in curves)
-        if length:
-            with np.errstate(all="ignore"):  # (NaN before a seed's first finished episode)
-                mean = np.nanmean(np.stack([y[:length] for _, y in curves]), axis=0)
-            ax.plot(curves[0][0][:length], mean, lw=2.2, color="C0", label=f"mean of {len(seeds)} seed(s)")
+        for colour, (name, by_seed) in enumerate(groups.items()):
+            curves = []
+            for mine in by_seed.values():
+                x = np.array([float(r["env_steps"]) for r in mine])
+                if key == "mean_beta":
+                    y = np.array([np.mean([float(r[b]) for b in betas]) if betas else np.nan for r in mine])
+                else:
+                    y = np.array([float(r[key]) for r in mine])
+                ax.plot(x, y, lw=0.6, alpha=0.45, color=f"C{colour % 10}")
+                curves.append((x, y))
+            length = min(len(x) for x, _ in curves)
+            if length:
+                with np.errstate(all="ignore"):  # (NaN before a seed's first finished episode)
+                    mean = np.nanmean(np.stack([y[:length] for _, y in curves]), axis=0)
+                what = f"mean of {len(by_seed)} seed(s)"
+                ax.plot(curves[0][0][:length], mean, lw=2.2, color=f"C{colour % 10}",
+                        label=f"{name}: {what}" if name else what)  # fmt: skip
         ax.set_xlabel("env-steps")
         ax.set_title(label, fontsize=9)
         ax.grid(alpha=0.3)

@@ -42,18 +42,23 @@ import numpy as np
 from obsjax.agents.config import TrainConfig
 from obsjax.evaluation import make_evaluate, summarize
 from obsjax.experiment import build_trainer
+from obsjax.figures import plot_learning_curves
 from obsjax.machine import summary as machine
 from obsjax.observation import PRESETS
 from obsjax.observation.scenarios import get_scenario
 from obsjax.paper import TABLE1
 from obsjax.runs import (
     CHECKPOINT,
+    METRICS,
+    TENSORBOARD,
     FolderLock,
+    MetricsWriter,
     RunFolderError,
     atomic_write,
     checkpoint_update,
     evaluation_key,
     load_checkpoint,
+    metrics_rows,
     read_json,
     run_in_chunks,
     save_checkpoint,
@@ -61,6 +66,7 @@ from obsjax.runs import (
     seed_keys,
     write_json,
 )
+from obsjax.runs import TensorBoardWriter as _TensorBoardWriter  # (a name of its own: not re-exported)
 
 KAPPA_MULTIPLES = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)  # x the paper's kappa: the default grid
 QUICK_KAPPA_MULTIPLES = (0.0, 0.5, 1.0, 4.0)
@@ -119,16 +125,42 @@ class Family:
         return jax.jit(jax.vmap(self.trainer.init))(self.keys, self.hyper)
 
 
-def train_family(family: Family, folder: pathlib.Path, log=print):
-    """Train (or resume) every point of ``family`` in ``folder``; returns the final batched state."""
+def family_rows(family: Family, rows: list[dict]) -> list[dict]:
+    """metrics.csv rows of a family: each agent's row names its setting (kappa, schedule) and its
+    seed within that setting; ``agent`` is its index in the batch."""
+    seeds = family.config.seeds
+    out = []
+    for row in rows:
+        agent = row["seed"]
+        setting = family.settings[agent // seeds]
+        schedule = setting.get("schedule")
+        schedule = float("nan") if schedule is None else schedule  # (a CSV cell is never empty: see read_metrics)
+        named = {"seed": agent % seeds, "agent": agent, "kappa": setting["kappa"], "schedule": schedule}
+        out.append({**named, **{k: v for k, v in row.items() if k != "seed"}})
+    return out
+
+
+def setting_label(row: dict) -> str:
+    """``kappa0.04`` or ``kappa0.04_schedule0.5``: an agent's setting in a family, for labels."""
+    schedule = float(row.get("schedule", "nan"))
+    label = f"kappa{float(row['kappa']):g}"
+    return label if np.isnan(schedule) else f"{label}_schedule{schedule:g}"
+
+
+def train_family(family: Family, folder: pathlib.Path, log=print, tensorboard: bool = False):
+    """Train (or resume) every point of ``family`` in ``folder``; returns the final batched state.
+
+    Writes ``metrics.csv`` (a row per agent and update, ``family_rows``) and, with ``tensorboard``,
+    event files into ``folder/tensorboard``."""
     with FolderLock(folder):
-        return _train_family_locked(family, folder, log)
+        return _train_family_locked(family, folder, log, tensorboard)
 
 
-def _train_family_locked(family: Family, folder: pathlib.Path, log):
+def _train_family_locked(family: Family, folder: pathlib.Path, log, tensorboard: bool = False):
     grid_path, ckpt_path = folder / "grid.json", folder / CHECKPOINT
     state = family.initial_state()
-    if ckpt_path.exists():
+    resume = ckpt_path.exists()
+    if resume:
         family.check_folder(folder)
         state = load_checkpoint(ckpt_path, state)
     else:
@@ -137,13 +169,32 @@ def _train_family_locked(family: Family, folder: pathlib.Path, log):
     done, total = int(np.asarray(state.update)[0]), config.num_updates
     if done:
         log(f"[{family.name}] resuming at update {done}/{total}")
+    writer = MetricsWriter(folder / METRICS, keep_until_update=done if resume else None)
+    if not resume and writer.path.exists():
+        writer.path.unlink()
+    board = None
+    if tensorboard and done < total:
+        steps_done = done * config.timesteps_per_batch
+        board = _TensorBoardWriter(
+            folder / TENSORBOARD,
+            resume_after_steps=steps_done if resume else None,
+            name=lambda r: f"{setting_label(r)}_seed{r['seed']}",
+            group=lambda r: f"{setting_label(r)}_mean",
+        )
+    sensor_names = list(family.trainer.env.sensors.names)
+    t_start = time.perf_counter()
     run = jax.vmap(family.trainer.run_masked, in_axes=(0, 0, None, None))
 
     def on_compile(n, s):
         log(f"[{family.name}] compiled {n} updates x {family.size} agents in {s:.1f} s")
 
     for c in run_in_chunks(run, state, family.hyper, total, config.chunk_updates, ckpt_path, "agents", on_compile):
-        state, metrics = c.state, c.metrics
+        state, metrics = c.state, jax.tree.map(np.asarray, c.metrics)
+        rate = family.size * config.timesteps_per_batch * c.n / c.seconds
+        rows = family_rows(family, metrics_rows(metrics, sensor_names, rate, c.started - t_start, c.seconds))
+        writer.append(rows)
+        if board is not None:
+            board.append(rows)
         save_checkpoint(ckpt_path, state, {"family": family.describe(), "update": c.done})
         ret = np.asarray(metrics.task_return[:, -1]).reshape(len(family.settings), -1)
         per_point = " ".join("nan" if not np.isfinite(r).any() else f"{np.nanmean(r):.0f}" for r in ret)
@@ -152,6 +203,8 @@ def _train_family_locked(family: Family, folder: pathlib.Path, log):
             f"{family.size * config.timesteps_per_batch * c.n / c.seconds:,.0f} env-steps/s "
             f"| task return per setting [{per_point}] | obs fraction {float(np.mean(metrics.obs_fraction[:, -1])):.2f}"
         )
+    if board is not None:
+        board.close()
     return state
 
 
@@ -173,8 +226,11 @@ def evaluate_family(family: Family, state, episodes: int, mode: str) -> list[dic
     return points
 
 
-def run_family(family: Family, out: pathlib.Path, episodes: int, mode: str, log=print) -> list[dict]:
+def run_family(
+    family: Family, out: pathlib.Path, episodes: int, mode: str, log=print, tensorboard: bool = False
+) -> list[dict]:
     """Train and evaluate ``family`` in ``out/<name>`` unless that is done; returns its points.
+    Its learning curves go to ``out/<name>/figures/learning_curves.png``.
 
     Done means the checkpoint holds the last update and points.json was evaluated with this
     ``mode`` and episode count; points of a finished family evaluated otherwise are re-evaluated
@@ -201,7 +257,9 @@ def run_family(family: Family, out: pathlib.Path, episodes: int, mode: str, log=
                 f"= {family.size} agents, {total} updates each, in one compiled call"
             )
         t0 = time.perf_counter()
-        state = train_family(family, folder, log)
+        state = train_family(family, folder, log, tensorboard)
+        if (folder / METRICS).exists():
+            plot_learning_curves(folder)
         if not trained:
             log(
                 f"[{family.name}] trained in {time.perf_counter() - t0:.0f} s; evaluating {episodes} episodes per agent"
@@ -398,8 +456,10 @@ def sweep(
     mode: str = "stochastic",
     log=print,
     memory: dict[str, Any] | None = None,
+    tensorboard: bool = False,
 ) -> dict:
     """Train and evaluate the learned family over ``kappas`` and each baseline; write the outputs.
+    Each family's folder gets metrics.csv, its learning curves and, with ``tensorboard``, event files.
 
     ``memory`` (config changes among ``MEMORY_SETTINGS``: ``features``, ``policy``, ``fill``) adds
     an agent with memory, trained over the same kappas beside the paper's memoryless one (family
@@ -416,13 +476,13 @@ def sweep(
     if any(getattr(config, k) != getattr(defaults, k) for k in MEMORY_SETTINGS):
         raise ValueError("sweep's config is the paper's memoryless agent; pass an agent's memory as memory=")
     with FolderLock(out):
-        return _sweep_locked(config, kappas, out, baselines, episodes, mode, log, memory)
+        return _sweep_locked(config, kappas, out, baselines, episodes, mode, log, memory, tensorboard)
 
 
 MEMORY_SETTINGS = ("features", "age_max", "policy", "gru_size", "fill")
 
 
-def _sweep_locked(config, kappas, out, baselines, episodes, mode, log, memory) -> dict:
+def _sweep_locked(config, kappas, out, baselines, episodes, mode, log, memory, tensorboard=False) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     baselines = get_scenario(config.scenario).baselines if baselines is None else tuple(baselines)
     t0 = time.perf_counter()
@@ -436,17 +496,18 @@ def _sweep_locked(config, kappas, out, baselines, episodes, mode, log, memory) -
                 f"so rerun it with those, or use another --out"
             )
     learned: list[dict[str, Any]] = [{"kappa": float(k), "schedule": None} for k in kappas]
-    points = run_family(Family("learned", config, learned), out, episodes, mode, log)
+    points = run_family(Family("learned", config, learned), out, episodes, mode, log, tensorboard)
     if memory:  # the agent with memory, on the same kappa grid, beside the paper's
         remembering = config.replace(**memory).validate()
         name = family_name("learned", remembering)
-        points += run_family(Family(name, remembering, learned), out, episodes, mode, log)
+        points += run_family(Family(name, remembering, learned), out, episodes, mode, log, tensorboard)
         config = remembering  # the baselines get the same inputs: only the observing decision differs
     learned_points = list(points)
     for name in baselines:
         settings = baseline_settings(name, learned_points)
         base_config = config.replace(scenario=name, schedule=settings[0]["schedule"], kappa=0.0)
-        points += run_family(Family(family_name(name, base_config), base_config, settings), out, episodes, mode, log)
+        family = Family(family_name(name, base_config), base_config, settings)
+        points += run_family(family, out, episodes, mode, log, tensorboard)
     meta = {
         "memory": {k: list(v) if isinstance(v, tuple) else v for k, v in memory.items()},
         "env": config.env,

@@ -471,32 +471,42 @@ class TensorBoardWriter:
     """Live logs a standard viewer reads (``tensorboard --logdir RUN_DIR/tensorboard``): each row
     of metrics.csv as scalars ``<key>/seed<i>``, and ``<key>/mean`` over seeds, at step env_steps.
 
-    Written by tensorboardX (no TensorFlow), flushed after every chunk. On resume it starts with a
-    purge of the steps past the checkpoint, so a viewer drops what the interrupted run had logged
-    beyond it."""
+    ``name`` and ``group`` relabel them (a sweep family names each agent by its setting and seed,
+    and averages per setting). Written by tensorboardX (no TensorFlow), flushed after every chunk.
+    On resume it starts with a purge of the steps past the checkpoint, so a viewer drops what the
+    interrupted run had logged beyond it."""
 
-    SKIP = ("seed", "update", "env_steps")
+    SKIP = ("seed", "update", "env_steps", "agent", "kappa", "schedule")
 
-    def __init__(self, logdir: pathlib.Path, resume_after_steps: int | None = None):
+    def __init__(
+        self,
+        logdir: pathlib.Path,
+        resume_after_steps: int | None = None,
+        name: Callable[[dict], str] = lambda row: f"seed{row['seed']}",
+        group: Callable[[dict], str] = lambda row: "mean",
+    ):
         check_tensorboard()
         from tensorboardX import SummaryWriter
 
         purge = None if resume_after_steps is None else resume_after_steps + 1
         self._writer = SummaryWriter(logdir=str(logdir), purge_step=purge, flush_secs=30)
+        self._name, self._group = name, group
 
     def append(self, rows: list[dict]) -> None:
         by_step: dict[int, list[dict]] = {}
         for row in rows:
             by_step.setdefault(int(row["env_steps"]), []).append(row)
-        for step, group in by_step.items():
-            for key in group[0]:
+        for step, at_step in by_step.items():
+            for key in at_step[0]:
                 if key in self.SKIP:
                     continue
-                for row in group:
-                    self._writer.add_scalar(f"{key}/seed{row['seed']}", float(row[key]), step)
-                values = [float(r[key]) for r in group if np.isfinite(float(r[key]))]
-                if values:
-                    self._writer.add_scalar(f"{key}/mean", float(np.mean(values)), step)
+                groups: dict[str, list[float]] = {}
+                for row in at_step:
+                    self._writer.add_scalar(f"{key}/{self._name(row)}", float(row[key]), step)
+                    if np.isfinite(float(row[key])):
+                        groups.setdefault(self._group(row), []).append(float(row[key]))
+                for label, values in groups.items():
+                    self._writer.add_scalar(f"{key}/{label}", float(np.mean(values)), step)
         self._writer.flush()
 
     def close(self) -> None:

@@ -21,7 +21,13 @@ from obsjax.observation.memory import FEATURES
 from obsjax.observation.scenarios import SWEEPABLE, get_scenario
 from obsjax.observation.wrapper import FILLS
 from obsjax.paper import BUDGET
-from obsjax.runs import RunFolderError, add_compilation_cache_flag, check_folder_path, enable_compilation_cache
+from obsjax.runs import (
+    RunFolderError,
+    add_compilation_cache_flag,
+    check_folder_path,
+    check_tensorboard,
+    enable_compilation_cache,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -97,6 +103,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--quick", action="store_true", help="a fast look: 4 kappas, 2 seeds, 50k env-steps, 100 episodes"
     )
     parser.add_argument("--out", help="output folder (default: runs/sweep_<env>_<scenario>)")
+    parser.add_argument(
+        "--tensorboard",
+        action="store_true",
+        help="also write each family's metrics as TensorBoard event files into OUT/<family>/tensorboard (needs "
+        "tensorboardX: pip install 'obsjax[tensorboard]'; off by default)",
+    )
     add_compilation_cache_flag(parser)
     return parser
 
@@ -137,7 +149,9 @@ def main(argv=None) -> int:
         parser.error(str(error))
     try:
         out = check_folder_path(args.out or f"runs/sweep_{args.env}_{args.scenario}")
-    except RunFolderError as error:
+        if args.tensorboard:
+            check_tensorboard()  # before anything is compiled or written
+    except (RunFolderError, ValueError) as error:
         parser.error(str(error))
     print(
         f"sweep {args.env} / {args.scenario}: kappas {[f'{k:.3g}' for k in kappas]} x {seeds} seeds, "
@@ -160,6 +174,7 @@ def main(argv=None) -> int:
                 "gru_size": args.gru_size,
                 "fill": args.fill,
             },
+            tensorboard=args.tensorboard,
         )
     except KeyboardInterrupt:
         print("\ninterrupted; finished chunks are saved. Rerun the same command to continue.", file=sys.stderr)

@@ -6,9 +6,12 @@ from __future__ import annotations
 import json
 import struct
 
+import numpy as np
 import pytest
 
 from obsjax import frontier, reproduce, sweep
+from obsjax.runs import read_metrics
+from tests.test_train_cli import _events
 
 
 def _png_size(path):
@@ -132,7 +135,7 @@ def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
         "--out",
         str(out),
     ]
-    assert sweep.main(args) == 0  # (periodic trains the same way; its schedule is tested in test_observation)
+    assert sweep.main([*args, "--tensorboard"]) == 0  # (periodic trains the same way; see test_observation)
     result = json.loads((out / "sweep.json").read_text())
     points = result["points"]
     families = [p["family"] for p in points]
@@ -150,6 +153,23 @@ def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
     )
     w, h = _png_size(out / "frontier.png")
     assert w >= 600 and h >= 400
+    # each family: a metrics.csv row per agent (its setting and seed named), learning curves, event files
+    rows = read_metrics(out / "learned" / "metrics.csv")
+    assert sorted((float(r["kappa"]), int(r["seed"]), int(r["agent"])) for r in rows) == [
+        (0.0, 0, 0), (0.0, 1, 1), (0.04, 0, 2), (0.04, 1, 3)
+    ]  # fmt: skip
+    baseline = read_metrics(out / "random-skip+age" / "metrics.csv")
+    assert {float(r["schedule"]) for r in baseline} == {
+        p["schedule"] for p in points if p["family"] == "random-skip+age"
+    }
+    for family in ("learned", "learned+age", "random-skip+age"):
+        assert (out / family / "figures" / "learning_curves.png").stat().st_size > 10_000
+    events = _events(out / "learned" / "tensorboard")
+    for r in rows:
+        tag = f"kappa{float(r['kappa']):g}_seed{r['seed']}"
+        assert events[(f"obs_fraction/{tag}", int(r["env_steps"]))] == pytest.approx(float(r["obs_fraction"]))
+    at_004 = [float(r["obs_fraction"]) for r in rows if float(r["kappa"]) == 0.04]
+    assert events[("obs_fraction/kappa0.04_mean", int(rows[0]["env_steps"]))] == pytest.approx(np.mean(at_004))
     md = (out / "sweep.md").read_text()
     assert "| learned | 0.04 |" in md and "| learned+age | 0.04 |" in md
     capsys.readouterr()
