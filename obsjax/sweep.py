@@ -72,8 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--policy",
         choices=NETWORKS,
         default="mlp",
-        help="the network of that agent with memory: gru adds a recurrent one, split gives the control and the "
-        "decision hidden layers of their own (default mlp: the paper's)",
+        help="the network of that agent with memory: gru adds a recurrent one (default mlp: the paper's)",
     )
     defaults = TrainConfig()
     parser.add_argument(

@@ -57,24 +57,3 @@ def test_bounds_input_scaling_reaches_both_networks():
     np.testing.assert_allclose(scaled.critic(p["critic"], obs), plain.critic(p["critic"], unit), rtol=1e-6)
     np.testing.assert_allclose(scaled.actor(p["actor"], (), obs)[1][0][0], plain.actor(p["actor"], (), unit)[1][0][0])
     assert not np.allclose(plain.critic(p["critic"], obs), plain.critic(p["critic"], unit))
-
-
-def test_split_network_keeps_the_decision_out_of_the_controls_features():
-    """With network split the control mean has no gradient into the decision's tower, and the decision's
-    parameters none into the control's; the shared MLP (the paper's) mixes them."""
-    env, params = obsjax.make("MountainCarContinuous-v0", "A")
-    obs = np.array([-0.5, 0.01], np.float32)
-    for network, separate in (("split", True), ("mlp", False)):
-        policy = make_policy(env, params, (8,), head="paper", network=network)
-        p = policy.init(jax.random.PRNGKey(0))
-        control_mean = lambda a, policy=policy: policy.actor(a, (), obs)[1][0][0].sum()  # noqa: E731
-        decision_mean = lambda a, policy=policy: policy.actor(a, (), obs)[1][1][0].sum()  # noqa: E731
-        g_control, g_decision = jax.grad(control_mean)(p["actor"]), jax.grad(decision_mean)(p["actor"])
-        if separate:
-            net_c, net_d = g_control["net"]["params"], g_decision["net"]["params"]
-            assert all(float(abs(x).max()) == 0 for x in jax.tree.leaves(net_c["MLP_1"]))
-            assert all(float(abs(x).max()) == 0 for x in jax.tree.leaves(net_d["MLP_0"]))
-            assert policy.dist.num_outputs == 3 and sorted(net_c) == ["MLP_0", "MLP_1"]
-        else:
-            hidden = g_decision["net"]["params"]["Dense_0"]["kernel"]
-            assert float(abs(hidden).max()) > 0  # the decision moves the layer the control reads too

@@ -82,8 +82,7 @@ class TrainConfig:
     hidden: tuple[int, ...] = setting((64, 64), "hidden layer sizes of the actor and of the critic")
     policy: str = setting(
         "mlp",
-        "network: mlp (the paper's), split (beyond the paper: the control and the decision each with hidden layers "
-        "of their own) or gru (beyond the paper: a recurrent actor, its state read by the critic)",
+        "network: mlp (the paper's) or gru (beyond the paper: a recurrent actor, its state read by the critic)",
     )
     gru_size: int = setting(64, "policy gru only: units of the actor's GRU cell", low=1)
     policy_head: str = setting(

@@ -55,21 +55,6 @@ class MLP(nn.Module):
         return nn.Dense(self.out_dim, kernel_init=orthogonal(self.out_scale), bias_init=nn.initializers.zeros)(x)
 
 
-class SplitMLP(nn.Module):
-    """Two ``MLP`` towers on the same input, their outputs concatenated: the first ``out_dims[0]``
-    outputs from one, the rest from the other (a policy's control and its observation decision,
-    each with hidden layers of its own)."""
-
-    hidden: Sequence[int]
-    out_dims: tuple[int, int]
-    out_scale: float
-
-    @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
-        outs = [MLP(self.hidden, n, self.out_scale)(x) for n in self.out_dims if n > 0]
-        return jnp.concatenate(outs, axis=-1)
-
-
 class RecurrentMLP(nn.Module):
     """A tanh embedding of ``hidden[0]`` units, a GRU cell of ``gru`` units, then tanh layers of
     ``hidden[1:]`` and a linear output; ``(h, x) -> (h', y)``, over any leading batch dims.

@@ -18,12 +18,9 @@ Two heads (``HEADS``), i.e. two ways to parametrise the action distribution:
 - ``"factored"``: each part in its natural family, as the scenario declares it (a Bernoulli for
   B's bit, a categorical for a level, a Gaussian for beta): beyond the paper.
 
-Three networks (``NETWORKS``):
+Two networks (``NETWORKS``):
 
 - ``"mlp"`` (the paper's): separate tanh MLPs for actor and critic; the carry is empty.
-- ``"split"`` (beyond the paper): as ``"mlp"``, but the actor's control outputs and its decision
-  outputs come from two towers with hidden layers of their own (``networks.SplitMLP``), so the
-  decision's gradient cannot move the features the control reads.
 - ``"gru"`` (beyond the paper): the actor embeds the observation (a tanh layer of ``hidden[0]``
   units), runs a GRU cell of ``gru_size`` units over the episode, and maps its output through the
   rest of ``hidden`` to the distribution's parameters. The carry is the GRU state h_t, zeroed at
@@ -44,10 +41,10 @@ import jax
 import jax.numpy as jnp
 
 from obsjax.agents.distributions import ActionDist, categorical, categoricals, diag_gaussian, empty, part_for_space
-from obsjax.agents.networks import MLP, RecurrentMLP, SplitMLP
+from obsjax.agents.networks import MLP, RecurrentMLP
 
 HEADS = ("paper", "factored")
-NETWORKS = ("mlp", "split", "gru")
+NETWORKS = ("mlp", "gru")
 # what the networks read (``input_scaling``): the observation as the env gives it (the paper), or
 # each component with finite bounds mapped from [low, high] to [-1, 1] (beyond the paper)
 INPUT_SCALINGS = ("none", "bounds")
@@ -185,10 +182,7 @@ def make_policy(
     scale = input_scaler(obs_space, input_scaling)
     if network == "gru":
         return _gru_policy(dist, to_env, obs_dim, tuple(hidden), int(gru_size), scale)
-    if network == "split" and dist.decision.num_inputs > 0:
-        actor_net: Any = SplitMLP(tuple(hidden), (dist.control.num_inputs, dist.decision.num_inputs), 0.01)
-    else:
-        actor_net = MLP(tuple(hidden), max(dist.num_outputs, 1), 0.01)
+    actor_net = MLP(tuple(hidden), max(dist.num_outputs, 1), 0.01)
     critic_net = MLP(tuple(hidden), 1, 1.0)
 
     def init(key):
