@@ -2,17 +2,18 @@
 and obsjax with a named preset beyond the paper, in every Mountain Car cell.
 
     python benchmarks/mountain_car.py [--seeds 32] [--sb3-seeds 16] [--steps 200000]
-        [--cells MountainCarContinuous-v0:none ...] [--presets scaled-inputs]
+        [--cells MountainCarContinuous-v0:none ...] [--presets sparse-reward]
 
 A seed *succeeds* when its 100-episode mean task return is >= 90 (``obsjax.paper.SUCCESS``).
-obsjax trains every seed of a cell in one vmapped call (Table 3's TRPO, 1024-step batches from
-one env), with the paper's settings and with each ``--presets`` entry (``obsjax.agents.PRESETS``);
-sb3-contrib runs the original task only;
-sb3-contrib trains its seeds one by one (two processes at a time) with the same settings where
-sb3-contrib has them (it has no entropy term, so obsjax's ``entcoeff`` is 0 here too; the line
-search halves the step as hill-a's does). Writes ``mountain_car.json`` and ``mountain_car.md`` into
-``--out``. Without the bench extra (torch, stable-baselines3, sb3-contrib) the sb3 side is
-skipped with a message.
+obsjax trains every seed of a cell in one vmapped call (1024-step batches from one env), with
+Table 3's settings and with each ``--presets`` entry (``obsjax.agents.PRESETS``) on top of them.
+
+The comparison with the reference is on the original task: sb3-contrib trains its seeds one by
+one (two processes at a time) with the same settings where sb3-contrib has them; it has no
+entropy term, so obsjax runs once more there with ``entcoeff`` 0 (the row "sb3's settings"); the
+line search halves the step as hill-a's does. Writes ``mountain_car.json`` and
+``mountain_car.md`` into ``--out``. Without the bench extra (torch, stable-baselines3,
+sb3-contrib) the sb3 side is skipped with a message.
 """
 
 from __future__ import annotations
@@ -41,17 +42,26 @@ CELLS = ("MountainCarContinuous-v0:none", "MountainCarContinuous-v0:A", "Mountai
 
 
 def obsjax_returns(
-    seeds: int, steps: int, scenario: str, episodes: int, head: str, env: str = ENV, preset: str | None = None
+    seeds: int,
+    steps: int,
+    scenario: str,
+    episodes: int,
+    head: str,
+    env: str = ENV,
+    preset: str | None = None,
+    entcoeff: float | None = None,
 ) -> dict:
+    """Train ``seeds`` seeds of a cell in one call and evaluate each; Table 3's settings (the
+    entropy term included unless ``entcoeff`` says otherwise) and ``preset`` on top."""
     import jax
 
     from obsjax.evaluation import make_evaluate
     from obsjax.experiment import build_trainer
     from obsjax.runs import evaluation_key, seed_keys
 
-    settings = {k: v for k, v in PAPER_TRPO.items() if k not in ("gamma", "lam")}
-    config = TrainConfig.create(env=env, scenario=scenario, seeds=seeds, total_timesteps=steps, policy_head=head,
-                                gamma=PAPER_TRPO["gamma"], lam=PAPER_TRPO["lam"], **settings)  # fmt: skip
+    config = TrainConfig.create(env=env, scenario=scenario, seeds=seeds, total_timesteps=steps, policy_head=head)
+    if entcoeff is not None:
+        config = config.replace(entcoeff=entcoeff)
     config = (apply_preset(config, preset) if preset else config).validate()
     trainer = build_trainer(config)
     t0 = time.perf_counter()
@@ -61,8 +71,9 @@ def obsjax_returns(
     keys = jax.numpy.stack([evaluation_key(config.seed, i) for i in range(seeds)])
     stats = evaluate(state.params["actor"], keys, trainer.hyper.env_params)
     returns = np.asarray(stats.task_return).mean(axis=1).tolist()
+    settings = preset or ("sb3's settings (no entropy term)" if entcoeff == 0 else "paper (Table 3)")
     return {"returns": returns, "train_s": train_s, "policy_head": head, "env": env, "scenario": scenario,
-            "settings": preset or "paper"}  # fmt: skip
+            "settings": settings}  # fmt: skip
 
 
 def _sb3_one(args) -> float:
@@ -104,7 +115,7 @@ def rate(returns) -> float:
 
 def markdown(results: dict) -> str:
     lines = [f"Mountain Car success rate (100-episode mean >= {THRESHOLD:g}) at {results['steps']:,} env-steps, "
-             f"Table 3's TRPO without the entropy term. Machine: {results['machine']}.", "",
+             f"TRPO. Machine: {results['machine']}.", "",
              "| agent | cell | settings | seeds | successes | rate | median return | train s |",
              "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for name, r in results["agents"].items():
@@ -126,7 +137,7 @@ def main(argv=None) -> int:
     parser.add_argument("--episodes", type=int, default=100, help="evaluation episodes per seed")
     parser.add_argument("--cells", nargs="+", default=list(CELLS), help="ENV:SCENARIO cells of the obsjax agents")
     parser.add_argument("--heads", nargs="+", default=["paper"], help="obsjax policy heads to measure")
-    parser.add_argument("--presets", nargs="*", default=["scaled-inputs"], choices=sorted(PRESETS),
+    parser.add_argument("--presets", nargs="*", default=["sparse-reward"], choices=sorted(PRESETS),
                         help="named presets beyond the paper, measured beside the paper's settings")  # fmt: skip
     parser.add_argument("--out", default="benchmarks/results", help="folder for the JSON and markdown")
     args = parser.parse_args(argv)
@@ -137,6 +148,13 @@ def main(argv=None) -> int:
             parser.error(f"{spec!r}: a cell is ENV:SCENARIO with ENV one of {', '.join(SUCCESS)}")
         cells.append((env, scenario))
     agents: dict = {}
+    packages = comparison_packages()
+    sb3 = args.sb3_seeds and all(packages[n] for n in ("torch", "stable_baselines3", "sb3_contrib"))
+    if args.sb3_seeds:  # obsjax as sb3-contrib has it, beside the reference
+        name = f"obsjax ({args.heads[0]} head) {ENV} none sb3"
+        agents[name] = obsjax_returns(args.seeds, args.steps, "none", args.episodes, args.heads[0], entcoeff=0.0)
+        agents[name]["agent"] = f"obsjax ({args.heads[0]} head)"
+        print(f"{name}: {rate(agents[name]['returns']):.0%}", flush=True)
     for env, scenario in cells:
         for head in args.heads:
             for preset in [None, *args.presets]:
@@ -144,9 +162,9 @@ def main(argv=None) -> int:
                 agents[name] = obsjax_returns(args.seeds, args.steps, scenario, args.episodes, head, env, preset)
                 agents[name]["agent"] = f"obsjax ({head} head)"
                 print(f"{name}: {rate(agents[name]['returns']):.0%}", flush=True)
-    packages = comparison_packages()
-    if args.sb3_seeds and all(packages[n] for n in ("torch", "stable_baselines3", "sb3_contrib")):
+    if sb3:
         agents["sb3-contrib TRPO (original task)"] = sb3_returns(args.sb3_seeds, args.steps, args.episodes)
+        agents["sb3-contrib TRPO (original task)"]["settings"] = "sb3's settings (no entropy term)"
     elif args.sb3_seeds:
         print("sb3-contrib is not installed (pip install -e '.[bench]'): its side is skipped", flush=True)
     results = {"machine": summary(), "steps": args.steps, "cells": args.cells, "agents": agents}

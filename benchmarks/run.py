@@ -1,6 +1,7 @@
 """Every benchmark side by side in one run: ``python -m benchmarks`` (or ``python benchmarks/run.py``).
 
     python -m benchmarks [--quick] [--out benchmarks/results] [--sections stepping training limit]
+        [--envs CartPole-v1 ...] [--sizes 8192 ...]   (the stepping section: a partial rerun is quick)
 
 1. stepping: obsjax against gymnasium's Python envs, plain and vectorised (``env_throughput``);
 2. training and 3. evaluation: obsjax TRPO / PPO against sb3-contrib TRPO / stable-baselines3
@@ -29,6 +30,7 @@ import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
+import obsjax  # noqa: E402
 from benchmarks import env_throughput, versus_sb3  # noqa: E402
 from benchmarks.machine import describe  # noqa: E402
 from benchmarks.train_speed import matmul_gflops  # noqa: E402
@@ -206,7 +208,15 @@ def main(argv=None) -> int:
     )
     parser.add_argument("--out", default="benchmarks/results", help="folder for the JSON, markdown and plots")
     parser.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS))
+    parser.add_argument(
+        "--envs", nargs="+", choices=obsjax.ENV_IDS, help="stepping: only these envs (default: all; --quick CartPole)"
+    )
+    parser.add_argument(
+        "--sizes", nargs="+", type=int, help=f"stepping: these numbers of envs (default {env_throughput.SIZES})"
+    )
     args = parser.parse_args(argv)
+    if args.sizes is not None and any(n < 1 for n in args.sizes):
+        parser.error(f"--sizes must be positive, got {args.sizes}")
     log = lambda s: print(s, flush=True)  # noqa: E731
     out = pathlib.Path(args.out)
     t0 = time.perf_counter()
@@ -222,7 +232,8 @@ def main(argv=None) -> int:
     log(f"machine: {results['machine']}")
     if "stepping" in args.sections:
         log("== 1. stepping: obsjax vs gymnasium")
-        results["stepping"] = {**env_throughput.run(args.quick, log=log), "date": time.strftime("%Y-%m-%d %H:%M")}
+        stepping = env_throughput.run(args.quick, envs=args.envs, sizes=args.sizes, log=log)
+        results["stepping"] = {**stepping, "date": time.strftime("%Y-%m-%d %H:%M")}
         env_throughput.write(results["stepping"], out)
     if "training" in args.sections:
         log("== 2-3. training and evaluation: obsjax vs stable-baselines")

@@ -32,3 +32,10 @@ def test_benchmarks_quick_without_comparison_packages(tmp_path, monkeypatch, cap
     assert "### 1. Stepping (measured " in md and "### 5. Distance from the machine's limit" in md and "n/a" in md
     for name in ("stepping.png", "learning_curves.png"):
         assert (tmp_path / "figures" / name).stat().st_size > 5_000
+
+
+def test_stepping_flags_are_checked_before_anything_runs(tmp_path, capsys):
+    for bad in (["--sizes", "0"], ["--envs", "Acrobot-v1"]):
+        with pytest.raises(SystemExit):
+            bench.main(["--sections", "stepping", "--out", str(tmp_path), *bad])
+    assert "--sizes must be positive" in capsys.readouterr().err and not any(tmp_path.iterdir())
