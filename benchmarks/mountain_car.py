@@ -3,10 +3,13 @@ and obsjax with a named preset beyond the paper, in every Mountain Car cell.
 
     python benchmarks/mountain_car.py [--seeds 32] [--sb3-seeds 16] [--steps 200000]
         [--cells MountainCarContinuous-v0:none ...] [--presets sparse-reward]
+        [--variant input_scaling=bounds --variant input_scaling=bounds,gamma=0.999 ...]
 
 A seed *succeeds* when its 100-episode mean task return is >= 90 (``obsjax.paper.SUCCESS``).
 obsjax trains every seed of a cell in one vmapped call (1024-step batches from one env), with
-Table 3's settings and with each ``--presets`` entry (``obsjax.agents.PRESETS``) on top of them.
+Table 3's settings, with each ``--presets`` entry (``obsjax.agents.PRESETS``) on top of them, and
+with each ``--variant`` (config fields by name, ``key=value,...``: an ablation, one change at a
+time).
 
 The comparison with the reference is on the original task: sb3-contrib trains its seeds one by
 one (two processes at a time) with the same settings where sb3-contrib has them; it has no
@@ -50,6 +53,7 @@ def obsjax_returns(
     env: str = ENV,
     preset: str | None = None,
     entcoeff: float | None = None,
+    changes: dict | None = None,
 ) -> dict:
     """Train ``seeds`` seeds of a cell in one call and evaluate each; Table 3's settings (the
     entropy term included unless ``entcoeff`` says otherwise) and ``preset`` on top."""
@@ -62,6 +66,8 @@ def obsjax_returns(
     config = TrainConfig.create(env=env, scenario=scenario, seeds=seeds, total_timesteps=steps, policy_head=head)
     if entcoeff is not None:
         config = config.replace(entcoeff=entcoeff)
+    if changes:
+        config = config.replace(**changes)
     config = (apply_preset(config, preset) if preset else config).validate()
     trainer = build_trainer(config)
     t0 = time.perf_counter()
@@ -72,6 +78,8 @@ def obsjax_returns(
     stats = evaluate(state.params["actor"], keys, trainer.hyper.env_params)
     returns = np.asarray(stats.task_return).mean(axis=1).tolist()
     settings = preset or ("sb3's settings (no entropy term)" if entcoeff == 0 else "paper (Table 3)")
+    if changes:
+        settings = ", ".join(f"{k}={v}" for k, v in changes.items())
     return {"returns": returns, "train_s": train_s, "policy_head": head, "env": env, "scenario": scenario,
             "settings": settings}  # fmt: skip
 
@@ -109,6 +117,20 @@ def sb3_returns(seeds: int, steps: int, episodes: int, workers: int = 2) -> dict
     return {"returns": returns, "train_s": time.perf_counter() - t0}
 
 
+def parse_changes(text: str) -> dict:
+    """``"input_scaling=bounds,gamma=0.999"`` -> ``{"input_scaling": "bounds", "gamma": 0.999}``."""
+    changes = {}
+    for item in text.split(","):
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise argparse.ArgumentTypeError(f"{item!r} is not KEY=VALUE")
+        try:
+            changes[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            changes[key.strip()] = value
+    return changes
+
+
 def rate(returns) -> float:
     return float(np.mean([r >= THRESHOLD for r in returns]))
 
@@ -139,8 +161,15 @@ def main(argv=None) -> int:
     parser.add_argument("--heads", nargs="+", default=["paper"], help="obsjax policy heads to measure")
     parser.add_argument("--presets", nargs="*", default=["sparse-reward"], choices=sorted(PRESETS),
                         help="named presets beyond the paper, measured beside the paper's settings")  # fmt: skip
-    parser.add_argument("--out", default="benchmarks/results", help="folder for the JSON and markdown")
+    parser.add_argument("--variant", action="append", default=[], type=parse_changes, metavar="KEY=VALUE,...",
+                        help="config changes measured beside the paper's settings (repeat for more)")  # fmt: skip
+    parser.add_argument("--out", default="benchmarks/results/mountain_car", help="folder for the JSON and markdown")
     args = parser.parse_args(argv)
+    for changes in args.variant:
+        try:
+            TrainConfig.create(**changes).validate()
+        except (ValueError, TypeError) as error:
+            parser.error(f"--variant {changes}: {error}")
     cells = []
     for spec in args.cells:
         env, _, scenario = spec.partition(":")
@@ -157,9 +186,13 @@ def main(argv=None) -> int:
         print(f"{name}: {rate(agents[name]['returns']):.0%}", flush=True)
     for env, scenario in cells:
         for head in args.heads:
-            for preset in [None, *args.presets]:
-                name = f"obsjax ({head} head) {env} {scenario}" + (f" {preset}" if preset else "")
-                agents[name] = obsjax_returns(args.seeds, args.steps, scenario, args.episodes, head, env, preset)
+            runs = [(None, None)] + [(p, None) for p in args.presets] + [(None, c) for c in args.variant]
+            for preset, changes in runs:
+                label = preset or ("" if not changes else ",".join(f"{k}={v}" for k, v in changes.items()))
+                name = f"obsjax ({head} head) {env} {scenario} {label}".rstrip()
+                agents[name] = obsjax_returns(
+                    args.seeds, args.steps, scenario, args.episodes, head, env, preset, changes=changes
+                )
                 agents[name]["agent"] = f"obsjax ({head} head)"
                 print(f"{name}: {rate(agents[name]['returns']):.0%}", flush=True)
     if sb3:
