@@ -57,9 +57,9 @@ from obsjax.runs import (
 
 QUICK = {"seeds": 2, "total_timesteps": 30_000, "episodes": 100}
 # named settings beyond the paper (``agents.config.PRESETS``) and the envs whose cells train them too,
-# reported beside the paper's settings: Mountain Car's scaled inputs (README, "Mountain Car")
+# reported beside the paper's settings: Mountain Car's (README, "Mountain Car")
 BEYOND_PAPER: dict[str, tuple[str, ...]] = {
-    "scaled-inputs": ("MountainCarContinuous-v0", "MountainCarContinuousVertical-v0"),
+    "sparse-reward": ("MountainCarContinuous-v0", "MountainCarContinuousVertical-v0"),
 }
 PAPER_SETTINGS = "paper"  # the name of Table 3's settings, with no preset
 FULL = {"seeds": 8, "episodes": 1000}  # seeds vmap: eight cost little more than one on a busy CPU
@@ -263,18 +263,22 @@ def _fmt_observation(c: dict | None) -> str:
     return f"fraction {c['observation_fraction']:.2f}"
 
 
-def table1(cells: dict) -> list[str]:
+def table1(cells: dict, beyond: dict | None = None) -> list[str]:
     """Table 1's markdown rows, ours beside the paper's, from cell summaries keyed (env, scenario);
-    results.md and the README's copy are both made by it (a test checks the README's)."""
+    then a row per env and beyond-the-paper preset in ``beyond`` (summaries keyed (env, scenario,
+    preset)). results.md and the README's copy are both made by it (a test checks the README's)."""
     lines = [
         "| environment | original (ours) | original (paper) | A (ours) | A (paper) | A: mean beta | B (ours) | B "
         "(paper) | B: observation fraction |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for env in dict.fromkeys(e for e, _ in CELLS):
-        row = [env]
+    rows = [(env, None, {s: cells.get((env, s)) for s in TABLE1_COLUMNS}) for env in dict.fromkeys(e for e, _ in CELLS)]
+    for env, preset in dict.fromkeys((e, p) for e, _, p in (beyond or {})):
+        rows.append((env, preset, {s: (beyond or {}).get((env, s, preset)) for s in TABLE1_COLUMNS}))
+    for env, preset, by_scenario in rows:
+        row = [env if preset is None else f"{env} ({preset}, beyond the paper)"]
         for scenario in TABLE1_COLUMNS:
-            c = cells.get((env, scenario))
+            c = by_scenario[scenario]
             paper = TABLE1.get((env, scenario))
             row += [_fmt_cell(c), "-" if paper is None else f"{paper:g}"]
             if get_scenario(scenario).chooses_accuracy:
@@ -283,9 +287,20 @@ def table1(cells: dict) -> list[str]:
     return lines
 
 
+def beyond_paper_runs(runs, head: str = "paper") -> dict:
+    """The runs of ``runs`` (summaries) with a beyond-the-paper preset and ``head``, keyed (env, scenario, preset)."""
+    return {
+        (c["env"], c["scenario"], c["settings"]): c
+        for c in runs
+        if c.get("settings", PAPER_SETTINGS) != PAPER_SETTINGS and c.get("policy_head", "paper") == head
+    }
+
+
 def table1_from_results(results: dict) -> list[str]:
-    """``table1`` of a results.json."""
-    return table1({(c["env"], c["scenario"]): c for c in results["cells"]})
+    """``table1`` of a results.json (with its beyond-the-paper rows)."""
+    head = results.get("meta", {}).get("policy_heads", ["paper"])[0]
+    beyond = beyond_paper_runs(results.get("other_runs", []), head)
+    return table1({(c["env"], c["scenario"]): c for c in results["cells"]}, beyond)
 
 
 def markdown(
@@ -306,7 +321,7 @@ def markdown(
         f"## Table 1: average task return (ours, policy head {meta.get('policy_heads', ['paper'])[0]}: mean +- std "
         "over seeds; the paper: one number)",
         "",
-        *table1(cells),
+        *table1(cells, beyond_paper_runs((others or {}).values(), meta.get("policy_heads", ["paper"])[0])),
     ]
     lines += [
         "",

@@ -83,25 +83,26 @@ def test_reproduction_trains_beyond_paper_presets_only_in_their_envs_cells():
     from obsjax.reproduction import cell_config, cell_name, plan_runs
 
     cells = [("CartPole-v1", "B"), ("MountainCarContinuous-v0", "A"), ("MountainCarContinuousVertical-v0", "A")]
-    runs = plan_runs(cells, ("paper", "factored"), ("scaled-inputs",))
+    runs = plan_runs(cells, ("paper", "factored"), ("sparse-reward",))
     assert runs == [
         (("CartPole-v1", "B"), "paper", "paper"),
         (("MountainCarContinuous-v0", "A"), "paper", "paper"),
         (("MountainCarContinuousVertical-v0", "A"), "paper", "paper"),
         (("CartPole-v1", "B"), "factored", "paper"),  # A's Gaussian beta is the same under both heads
-        (("MountainCarContinuous-v0", "A"), "paper", "scaled-inputs"),
-        (("MountainCarContinuousVertical-v0", "A"), "paper", "scaled-inputs"),
+        (("MountainCarContinuous-v0", "A"), "paper", "sparse-reward"),
+        (("MountainCarContinuousVertical-v0", "A"), "paper", "sparse-reward"),
     ]
     assert plan_runs(cells, ("paper",)) == runs[:3]
-    scaled = cell_config("MountainCarContinuous-v0", "A", 2, 2048, 5, preset="scaled-inputs")
-    assert scaled.input_scaling == "bounds" and scaled.replace(input_scaling="none") == cell_config(
+    tuned = cell_config("MountainCarContinuous-v0", "A", 2, 2048, 5, preset="sparse-reward")
+    assert (tuned.input_scaling, tuned.gamma, tuned.lam) == ("bounds", 0.999, 0.99)
+    assert tuned.replace(input_scaling="none", gamma=0.98, lam=0.9) == cell_config(
         "MountainCarContinuous-v0", "A", 2, 2048, 5
-    )
+    )  # nothing else changed
     assert (
-        cell_name("MountainCarContinuous-v0", "A", "paper", "scaled-inputs")
-        == "MountainCarContinuous-v0_A_scaled-inputs"
+        cell_name("MountainCarContinuous-v0", "A", "paper", "sparse-reward")
+        == "MountainCarContinuous-v0_A_sparse-reward"
     )
-    with pytest.raises(ValueError, match="valid: scaled-inputs"):
+    with pytest.raises(ValueError, match="valid: sparse-reward"):
         plan_runs(cells, ("paper",), ("normalised",))
 
 
@@ -265,3 +266,24 @@ def test_sweep_family_resumes_exactly_after_an_interruption(tmp_path, monkeypatc
     # a family with other settings is refused in that folder
     with pytest.raises(ValueError, match="other settings"):
         frontier.train_family(frontier.Family("learned", config, settings[:1]), tmp_path / "cut", log=lambda s: None)
+
+
+def test_table1_has_a_row_per_beyond_paper_preset():
+    from obsjax.reproduction import table1_from_results
+
+    def summary(env, scenario, mean, settings="paper"):
+        return {"env": env, "scenario": scenario, "task_return_mean": mean, "task_return_std_over_seeds": 1.0,
+                "task_return_median": mean, "mean_beta": {"position": 0.2, "velocity": 0.3},
+                "observation_fraction": 0.5, "policy_head": "paper", "settings": settings}  # fmt: skip
+
+    mc = "MountainCarContinuous-v0"
+    results = {
+        "meta": {"policy_heads": ["paper", "factored"]},
+        "cells": [summary(mc, "none", 1.0), summary(mc, "A", 2.0)],
+        "other_runs": [summary(mc, "A", 93.5, "sparse-reward"), {**summary(mc, "B", 5.0), "policy_head": "factored"}],
+    }
+    rows = table1_from_results(results)
+    (paper_row,) = [r for r in rows if r.startswith(f"| {mc} |")]
+    (beyond_row,) = [r for r in rows if r.startswith(f"| {mc} (sparse-reward, beyond the paper) |")]
+    assert "median 2.0" in paper_row and "median 93.5" in beyond_row and "median 5.0" not in "".join(rows)
+    assert beyond_row.split(" | ")[1] == "-"  # its original cell was not trained with the preset
