@@ -15,7 +15,7 @@ one compiled call.
 Defaults are the paper's Table 3 (TRPO, hill-a stable-baselines semantics) with its 1024-step batch
 from one environment. ``PRESETS["large-batch"]`` spreads a bigger batch over thousands of envs;
 ``PRESETS["sparse-reward"]`` is the paper's settings with the networks' inputs scaled to [-1, 1]
-and a longer horizon (for Mountain Car's distant goal).
+a longer horizon and more entropy (for Mountain Car's distant goal).
 """
 
 from __future__ import annotations
@@ -253,13 +253,15 @@ PRESETS: dict[str, dict[str, Any]] = {
         "trpo": {"vf_minibatch": 4096, "vf_iters": 3},
         "ppo": {"minibatch": 4096, "epochs": 4},
     },
-    # For a sparse, distant reward such as Mountain Car's (beyond the paper): Table 3 with three
-    # changes, each measured (README, "Mountain Car"). The networks read each observation component
-    # scaled from its bounds to [-1, 1]: Mountain Car's velocity (|v| <= 0.07) otherwise reaches a
-    # network initialised for unit inputs ~15 times weaker than its position, and most seeds never
-    # learn to pump. And a longer horizon, gamma 0.999 and GAE lambda 0.99 (Table 3: 0.98, 0.9): the
-    # goal's reward is ~100 steps away, and Scenarios A and B charge every step before it.
-    "sparse-reward": {"input_scaling": "bounds", "gamma": 0.999, "lam": 0.99},
+    # For a sparse, distant reward such as Mountain Car's (beyond the paper): Table 3 with four
+    # changes, each measured (docs/reproduction.md, "Mountain Car"). The networks read each
+    # observation component scaled from its bounds to [-1, 1]: Mountain Car's velocity (|v| <= 0.07)
+    # otherwise reaches a network initialised for unit inputs ~15 times weaker than its position,
+    # and most seeds never learn to pump. A longer horizon, gamma 0.999 and GAE lambda 0.99 (Table 3:
+    # 0.98, 0.9): the goal's reward is ~100 steps away, and Scenarios A and B charge every step
+    # before it. And more entropy, 0.03 (Table 3: 0.01118), so fewer seeds stop pushing before they
+    # have found the goal.
+    "sparse-reward": {"input_scaling": "bounds", "gamma": 0.999, "lam": 0.99, "entcoeff": 0.03},
 }
 
 
