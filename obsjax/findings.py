@@ -1,10 +1,11 @@
 """The paper's qualitative findings (Section 4 and A.4), checked on a reproduction's numbers.
 
 Each finding is a sentence of the paper and a measurement that decides it: a region of the
-observation space against another, read from a cell's binned statistics (``bins.npz``: per-bin
-mean beta or skip frequency and visits, per seed), or a cell's summary. ``check_findings(cells,
-folder)`` measures every finding whose cells were reproduced, by what the agent observed and by the
-true state, and returns one record per finding: the claim, the numbers, whether it holds.
+observation space against another (lower by more than ``MARGIN``, 10%, to count), read from a
+cell's binned statistics (``bins.npz``: per-bin mean beta or skip frequency and visits, per seed),
+or a cell's summary. ``check_findings(cells, folder)`` measures every finding whose cells were
+reproduced, by what the agent observed and by the true state, and returns one record per finding:
+the claim, the numbers, whether it holds.
 ``obsjax.reproduction`` writes them into results.md and results.json.
 
 Which seeds: every seed of the cell, pooled (visits add, means are weighted by visits); for a
@@ -25,6 +26,14 @@ import numpy as np
 from obsjax.runs import BINS
 
 BASES = ("observed", "true")
+# a region "has the lower value" only by this relative margin: a difference of a few percent is no
+# structure (Mountain Car A's kappa of 5e-6 leaves beta nearly uniform, e.g. 0.382 against 0.386)
+MARGIN = 0.1
+
+
+def lower(first: float, second: float) -> bool:
+    """``first`` below ``second`` by more than ``MARGIN`` of ``second``."""
+    return first < (1.0 - MARGIN) * second
 
 
 def pooled(data: dict[str, np.ndarray], basis: str, seeds: list[int], kind: str) -> tuple[np.ndarray, np.ndarray]:
@@ -88,9 +97,19 @@ def _compare(
         if np.isnan(first) or np.isnan(second):
             return {"holds": None, "why": f"a region was never visited ({basis} state)"}
         measured[basis] = [first, second]
-        holds = holds and bool((first < second) if lower_in_first else (first > second))
+        holds = holds and bool(lower(first, second) if lower_in_first else lower(second, first))
     measured["holds"] = holds
     return measured
+
+
+def _mean_beta(cell: dict, bins) -> float:
+    """The mean beta over sensors and steps of a cell's pooled seeds (``_seeds``): from its 1-D bins
+    of the first variable (every in-range step once), else its summary's mean over all seeds."""
+    if bins is None:
+        return float(np.mean(list(cell["mean_beta"].values())))
+    visits, mean = pooled(bins[0], "observed", _seeds(cell), "beta")
+    seen = visits[0] > 0
+    return float(np.sum(mean[0][seen].mean(axis=1) * visits[0][seen]) / np.sum(visits[0][seen]))
 
 
 def _pendulum_angle(meta: dict) -> tuple[str, list[str], Callable, Callable]:
@@ -116,9 +135,12 @@ def check_findings(cells: dict, folder: Callable[[str, str], pathlib.Path]) -> l
     c = cell(mc, "B")
     if c is None:
         measured: dict[str, Any] = {"holds": None, "why": "cell not reproduced"}
+    elif not _seeds(c):
+        measured = {"holds": None, "why": "no seed succeeded, so no agent reaches the region"}
     else:
-        skip = 1.0 - c["observation_fraction"]
-        measured = {"skip_fraction": skip, "holds": bool(0.35 <= skip <= 0.65)}
+        fractions = c.get("observation_fraction_per_seed") or [c["observation_fraction"]] * len(_seeds(c))
+        skip = 1.0 - float(np.mean([fractions[i] for i in _seeds(c)]))
+        measured = {"skip_fraction": skip, "seeds": len(_seeds(c)), "holds": bool(0.35 <= skip <= 0.65)}
     records.append({"cell": f"{mc} B", "claim": "Mountain Car B skips about half of the samples (35-65%)", **measured})
 
     near_wall = _compare(
@@ -152,15 +174,18 @@ def check_findings(cells: dict, folder: Callable[[str, str], pathlib.Path]) -> l
     records.append({"cell": f"{pend} B", "claim": "Pendulum B skips most near upright: the skip frequency at "
                     "abs(theta) < 0.5 above that at abs(theta) > 1.5", **measured})  # fmt: skip
 
-    vertical, horizontal = cell("MountainCarContinuousVertical-v0", "A"), cell(mc, "A")
+    vert = "MountainCarContinuousVertical-v0"
+    vertical, horizontal = cell(vert, "A"), cell(mc, "A")
     if vertical is None or horizontal is None:
         measured = {"holds": None, "why": "cell not reproduced"}
+    elif not _seeds(vertical) or not _seeds(horizontal):
+        measured = {"holds": None, "why": "no seed succeeded, so no agent reaches the region"}
     else:
-        v_beta, h_beta = (float(np.mean(list(x["mean_beta"].values()))) for x in (vertical, horizontal))
-        measured = {"vertical_beta": v_beta, "horizontal_beta": h_beta, "holds": bool(v_beta < h_beta)}
+        v_beta, h_beta = _mean_beta(vertical, bins(vert, "A")), _mean_beta(horizontal, bins(mc, "A"))
+        measured = {"vertical_beta": v_beta, "horizontal_beta": h_beta, "holds": lower(v_beta, h_beta)}
     claim = (
-        "The vertical-position Mountain Car prefers lower noise than the horizontal one: its mean beta (all seeds) "
-        "below Mountain Car A's"
+        "The vertical-position Mountain Car prefers lower noise than the horizontal one: its mean beta (over "
+        "sensors and steps) below Mountain Car A's"
     )
     records.append({"cell": "MountainCarContinuousVertical-v0 A", "claim": claim, **measured})
     return records

@@ -304,7 +304,12 @@ def table1_from_results(results: dict) -> list[str]:
 
 
 def markdown(
-    cells: dict, figures: dict[int, list[str]], meta: dict, others: dict | None = None, findings: list | None = None
+    cells: dict,
+    figures: dict[int, list[str]],
+    meta: dict,
+    others: dict | None = None,
+    findings: list | None = None,
+    findings_beyond: dict[str, list] | None = None,
 ) -> str:
     """results.md: Table 1 of the first policy head, every (cell, head, settings) in the per-cell table, the figures."""
     lines = [
@@ -349,11 +354,19 @@ def markdown(
             "## The paper's findings, checked",
             "",
             "Each finding of the paper's Section 4 and A.4 (the figures' story) measured on this reproduction "
-            "(`obsjax.findings`): a region of the observation space against another, from the binned statistics "
+            "(`obsjax.findings`): a region of the observation space against another (lower by more than 10% to "
+            "count), from the binned statistics "
             "of every seed pooled (Mountain Car: the seeds that found the goal), by what the agent observed and "
             "by the true state.",
             "",
             *findings_markdown(findings),
+        ]
+    for preset, records in (findings_beyond or {}).items():
+        lines += [
+            "",
+            f"The same findings on the runs with the `{preset}` preset (beyond the paper), in the cells it trains:",
+            "",
+            *findings_markdown(records),
         ]
     lines += [
         "",
@@ -433,6 +446,16 @@ def _reproduce_locked(
         log(f"   task return {_fmt_cell(c)} (paper {c['paper']:g}); {_fmt_observation(c)}")
     figures = draw_figures(summaries, out)
     findings = check_findings(summaries, lambda env, scenario: out / "cells" / cell_name(env, scenario, main_head))
+    findings_beyond = {}
+    for preset in presets:  # the findings again on each preset's runs, for the cells it trained
+        runs = {k[:2]: c for k, c in others.items() if k[2:] == (main_head, preset)}
+
+        def preset_folder(env: str, scenario: str, preset: str = preset) -> pathlib.Path:
+            return out / "cells" / cell_name(env, scenario, main_head, preset)
+
+        if runs:
+            records = check_findings(runs, preset_folder)
+            findings_beyond[preset] = [r for r in records if r["cell"].split()[0] in BEYOND_PAPER[preset]]
     meta = {
         "seeds": seeds,
         "episodes": episodes,
@@ -447,8 +470,9 @@ def _reproduce_locked(
     }
     result = {"meta": meta, "cells": list(summaries.values()), "other_runs": list(others.values()), "figures": figures}
     result["findings"] = findings
+    result["findings_beyond_paper"] = findings_beyond
     write_json(out / "results.json", result)
-    atomic_write(out / "results.md", markdown(summaries, figures, meta, others, findings))
+    atomic_write(out / "results.md", markdown(summaries, figures, meta, others, findings, findings_beyond))
     log(
         f"wrote {out / 'results.md'}, {out / 'results.json'} and {sum(len(v) for v in figures.values())} figures "
         f"in {out / 'figures'} ({meta['wall_s']:.0f} s)"

@@ -74,18 +74,24 @@ def test_pooling_weighs_seeds_by_visits():
 
 def test_mountain_car_findings_use_only_successful_seeds_and_the_summaries(tmp_path):
     mc, vertical = "MountainCarContinuous-v0", "MountainCarContinuousVertical-v0"
-    failed = {"task_return_per_seed": [-0.5, 1.0], "success_threshold": 90.0}
+    succeeded = {"task_return_per_seed": [93.0, 92.0, -0.5], "success_threshold": 90.0}
     cells = {
-        (mc, "A"): _cell(mc, "A", mean_beta={"position": 0.4, "velocity": 0.4}, **failed),
-        (mc, "B"): _cell(mc, "B", observation_fraction=0.48),
-        (vertical, "A"): _cell(vertical, "A", mean_beta={"height": 0.2, "velocity": 0.3}),
+        (mc, "A"): _cell(mc, "A", mean_beta={"position": 0.4, "velocity": 0.4}, **succeeded),
+        (mc, "B"): _cell(mc, "B", observation_fraction_per_seed=[0.5, 0.46, 0.01], **succeeded),
+        (vertical, "A"): _cell(vertical, "A", mean_beta={"height": 0.2, "velocity": 0.3}, **succeeded),
     }
-    records = check_findings(cells, lambda env, scenario: tmp_path / "none")
-    assert _by_claim(records, "Mountain Car B")["holds"] is True  # 52% skipped
-    assert "no seed succeeded" in _by_claim(records, "Mountain Car A is most accurate near")["why"]
-    assert _by_claim(records, "The vertical-position")["holds"] is True  # 0.25 < 0.4
-    cells[(mc, "B")] = _cell(mc, "B", observation_fraction=0.09)
-    assert _by_claim(check_findings(cells, lambda e, s: tmp_path), "Mountain Car B")["holds"] is False
+    no_bins = lambda env, scenario: tmp_path / "none"  # noqa: E731
+    records = check_findings(cells, no_bins)
+    b = _by_claim(records, "Mountain Car B")
+    assert b["holds"] is True and b["skip_fraction"] == pytest.approx(0.52) and b["seeds"] == 2  # not the third
+    assert "no binned statistics" in _by_claim(records, "Mountain Car A is most accurate near")["why"]
+    assert _by_claim(records, "The vertical-position")["holds"] is True  # 0.25 < 0.4 (the summaries: no bins)
+    cells[(mc, "B")]["observation_fraction_per_seed"] = [0.1, 0.08, 0.5]
+    assert _by_claim(check_findings(cells, no_bins), "Mountain Car B")["holds"] is False
+    for key in cells:  # no seed found the goal: nothing is decided
+        cells[key]["task_return_per_seed"] = [-0.5, 1.0, 0.0]
+    records = check_findings(cells, no_bins)
+    assert all("no seed succeeded" in r["why"] for r in records if r["cell"].startswith("MountainCar"))
 
 
 def test_mountain_car_a_pools_only_the_seeds_that_found_the_goal(tmp_path):
@@ -115,3 +121,14 @@ def test_mountain_car_a_pools_only_the_seeds_that_found_the_goal(tmp_path):
         check_findings({(mc, "A"): cell}, lambda env, scenario: folder), "Mountain Car A is most accurate near"
     )
     assert near["holds"] is False
+
+
+def test_a_difference_within_the_margin_is_no_finding(tmp_path):
+    mc, vertical = "MountainCarContinuous-v0", "MountainCarContinuousVertical-v0"
+    cells = {
+        (mc, "A"): _cell(mc, "A", mean_beta={"position": 0.386, "velocity": 0.386}),
+        (vertical, "A"): _cell(vertical, "A", mean_beta={"height": 0.372, "velocity": 0.372}),  # 3.6% lower
+    }
+    assert _by_claim(check_findings(cells, lambda e, s: tmp_path), "The vertical-position")["holds"] is False
+    cells[(vertical, "A")]["mean_beta"] = {"height": 0.3, "velocity": 0.3}  # 22% lower
+    assert _by_claim(check_findings(cells, lambda e, s: tmp_path), "The vertical-position")["holds"] is True
