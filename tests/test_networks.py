@@ -42,8 +42,8 @@ def test_bounds_input_scaling_maps_finite_bounds_to_unit_range():
     np.testing.assert_allclose(
         scale(np.array([2.4, 3.0, -0.2094395, -5.0], np.float32)), [0.5, 3.0, -0.5, -5.0], atol=1e-5
     )
-    assert input_scaler(env.observation_space(params), "none")(obs) is obs
-    with pytest.raises(ValueError, match="valid: none, bounds"):
+    assert input_scaler(env.observation_space(params), "raw")(obs) is obs
+    with pytest.raises(ValueError, match="valid: raw, bounds"):
         input_scaler(env.observation_space(params), "running")
 
 

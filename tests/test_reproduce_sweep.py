@@ -95,7 +95,7 @@ def test_reproduction_trains_beyond_paper_presets_only_in_their_envs_cells():
     assert plan_runs(cells, ("paper",)) == runs[:3]
     tuned = cell_config("MountainCarContinuous-v0", "A", 2, 2048, 5, preset="sparse-reward")
     assert (tuned.input_scaling, tuned.gamma, tuned.lam, tuned.entcoeff) == ("bounds", 0.999, 0.99, 0.03)
-    assert tuned.replace(input_scaling="none", gamma=0.98, lam=0.9, entcoeff=0.01118) == cell_config(
+    assert tuned.replace(input_scaling="raw", gamma=0.98, lam=0.9, entcoeff=0.01118) == cell_config(
         "MountainCarContinuous-v0", "A", 2, 2048, 5
     )  # nothing else changed
     assert (

@@ -27,6 +27,7 @@ RANKS = {
     "obsjax.runs": 4,
     "obsjax.figures": 5,
     "obsjax.frontier": 5,
+    "obsjax.findings": 5,
     "obsjax.reproduction": 6,
     "obsjax.gymnasium": 6,  # an adapter to another ecosystem, beside the commands
     **dict.fromkeys(COMMANDS, 7),

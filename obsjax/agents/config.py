@@ -92,8 +92,8 @@ class TrainConfig:
         "paper's stable-baselines agent) or factored (Bernoulli skip bit, categorical level, Gaussian beta)",
     )
     input_scaling: str = setting(
-        "none",
-        "what the networks read: none (the observation as given, the paper) or bounds (each component with "
+        "raw",
+        "what the networks read: raw (the observation as given, the paper) or bounds (each component with "
         "finite bounds mapped to [-1, 1]; beyond the paper)",
     )
     gamma: float = setting(0.98, "discount factor (Table 3: 0.98)", low=0, high=1)

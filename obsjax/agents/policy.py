@@ -47,7 +47,7 @@ HEADS = ("paper", "factored")
 NETWORKS = ("mlp", "gru")
 # what the networks read (``input_scaling``): the observation as the env gives it (the paper), or
 # each component with finite bounds mapped from [low, high] to [-1, 1] (beyond the paper)
-INPUT_SCALINGS = ("none", "bounds")
+INPUT_SCALINGS = ("raw", "bounds")
 UNBOUNDED = 1e6  # a bound this large or larger (gym's float max for CartPole's velocities) means unbounded
 
 
@@ -111,7 +111,7 @@ def _discrete_part(space):
     return categorical(k) if scalar else categoricals(n, k)
 
 
-def input_scaler(obs_space, scaling: str = "none") -> Callable[[jax.Array], jax.Array]:
+def input_scaler(obs_space, scaling: str = "raw") -> Callable[[jax.Array], jax.Array]:
     """``obs -> network input`` for ``scaling`` (``INPUT_SCALINGS``).
 
     ``"bounds"`` maps each component whose bounds are finite (below ``UNBOUNDED`` in magnitude) from
@@ -121,7 +121,7 @@ def input_scaler(obs_space, scaling: str = "none") -> Callable[[jax.Array], jax.
     running statistics to checkpoint, and training and evaluation read the same inputs."""
     if scaling not in INPUT_SCALINGS:
         raise ValueError(f"unknown input scaling {scaling!r}; valid: {', '.join(INPUT_SCALINGS)}")
-    if scaling == "none":
+    if scaling == "raw":
         return lambda obs: obs
     low = jnp.broadcast_to(jnp.asarray(obs_space.low, jnp.float32), obs_space.shape)
     high = jnp.broadcast_to(jnp.asarray(obs_space.high, jnp.float32), obs_space.shape)
@@ -160,7 +160,7 @@ def make_policy(
     head: str = "factored",
     network: str = "mlp",
     gru_size: int = 64,
-    input_scaling: str = "none",
+    input_scaling: str = "raw",
 ) -> Policy:
     """The policy for any env with a Tuple (control, decision) action space (``CostlyObservation``).
 
