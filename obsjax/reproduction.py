@@ -212,9 +212,29 @@ def cell_summary(
     }
 
 
+def _newer(paths: list[pathlib.Path], than: pathlib.Path) -> bool:
+    """Every one of ``paths`` exists and was written after ``than`` (a make-like freshness check)."""
+    return than.exists() and all(p.exists() and p.stat().st_mtime >= than.stat().st_mtime for p in paths)
+
+
+def _cell_figures(folder: pathlib.Path, seed: int, note: str) -> list[pathlib.Path]:
+    """A cell's figures (``plot_run``), drawn again only when its bins.npz is newer than they are."""
+    expected = [folder / "figures" / f"{basis}_{kind}.png" for basis in ("observed", "true") for kind in ("1d", "2d")]
+    if _newer(expected, folder / BINS):
+        return expected
+    return plot_run(folder, seed=seed, out=folder / "figures", note=note)
+
+
+def learning_curves(folder: pathlib.Path) -> None:
+    """A cell's figures/learning_curves.png, drawn again only when its metrics.csv is newer."""
+    if not _newer([folder / "figures" / "learning_curves.png"], folder / METRICS):
+        plot_learning_curves(folder)
+
+
 def draw_figures(cells: dict, out: pathlib.Path) -> dict[int, list[str]]:
     """The paper's Figures 1-10 from the finished cells' binned statistics; returns figure -> paths."""
     written: dict[int, list[str]] = {}
+    drawn: dict[pathlib.Path, list[pathlib.Path]] = {}
     figures = out / "figures"
     for number, panels in FIGURES.items():
         for env, scenario, kind in panels:
@@ -222,10 +242,11 @@ def draw_figures(cells: dict, out: pathlib.Path) -> dict[int, list[str]]:
             if summary is None:
                 continue
             folder = out / "cells" / cell_name(env, scenario)
-            seed, n = summary["best_seed"], len(summary["task_return_per_seed"])
-            note = f"best of {n} by task return {summary['task_return_per_seed'][seed]:.1f}" if n > 1 else ""
-            paths = plot_run(folder, seed=seed, out=folder / "figures", note=note)
-            for path in paths:
+            if folder not in drawn:  # (one cell serves two figures: draw it once)
+                seed, n = summary["best_seed"], len(summary["task_return_per_seed"])
+                note = f"best of {n} by task return {summary['task_return_per_seed'][seed]:.1f}" if n > 1 else ""
+                drawn[folder] = _cell_figures(folder, seed, note)
+            for path in drawn[folder]:
                 basis, k = path.stem.split("_")
                 if k != kind:
                     continue
@@ -436,7 +457,7 @@ def _reproduce_locked(
         )
         folder = out / "cells" / cell_name(env, scenario, head, preset)
         result = run_cell(config, folder, log)
-        plot_learning_curves(folder)  # the cell's figures/learning_curves.png
+        learning_curves(folder)
         c = cell_summary(env, scenario, result, folder, head, preset)
         if head == main_head and preset == PAPER_SETTINGS:
             summaries[(env, scenario)] = c

@@ -64,9 +64,12 @@ def test_reproduce_quick_writes_table_figures_json_and_resumes(tmp_path, capsys)
         w, h = _png_size(out / "figures" / name)
         assert w >= 400 and h >= 300 and (out / "figures" / name).stat().st_size > 10_000
     capsys.readouterr()
-    # a rerun skips the finished cell and writes the same numbers
+    # a rerun skips the finished cell and writes the same numbers, drawing none of its figures again
+    drawn = [out / "cells" / "CartPole-v1_B" / "figures" / n for n in ("learning_curves.png", "observed_1d.png")]
+    stamps = [f.stat().st_mtime_ns for f in drawn]
     assert reproduce.main(args) == 0
     assert "finished earlier: skipped" in capsys.readouterr().out
+    assert [f.stat().st_mtime_ns for f in drawn] == stamps
     assert json.loads((out / "results.json").read_text())["cells"] == result["cells"]
     # other settings into the same folder are refused, not mixed in
     assert reproduce.main([*args, "--episodes", "7"]) == 2
