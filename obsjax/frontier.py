@@ -59,6 +59,7 @@ from obsjax.runs import (
     evaluation_key,
     load_checkpoint,
     metrics_rows,
+    newer_than,
     read_json,
     run_in_chunks,
     save_checkpoint,
@@ -258,7 +259,9 @@ def run_family(
             )
         t0 = time.perf_counter()
         state = train_family(family, folder, log, tensorboard)
-        if (folder / METRICS).exists():
+        if (folder / METRICS).exists() and not newer_than(
+            [folder / "figures" / "learning_curves.png"], folder / METRICS
+        ):
             plot_learning_curves(folder)
         if not trained:
             log(

@@ -49,6 +49,7 @@ from obsjax.runs import (
     RunFolderError,
     atomic_write,
     checkpoint_update,
+    newer_than,
     read_json,
     read_run_config,
     train_run,
@@ -212,22 +213,17 @@ def cell_summary(
     }
 
 
-def _newer(paths: list[pathlib.Path], than: pathlib.Path) -> bool:
-    """Every one of ``paths`` exists and was written after ``than`` (a make-like freshness check)."""
-    return than.exists() and all(p.exists() and p.stat().st_mtime >= than.stat().st_mtime for p in paths)
-
-
 def _cell_figures(folder: pathlib.Path, seed: int, note: str) -> list[pathlib.Path]:
     """A cell's figures (``plot_run``), drawn again only when its bins.npz is newer than they are."""
     expected = [folder / "figures" / f"{basis}_{kind}.png" for basis in ("observed", "true") for kind in ("1d", "2d")]
-    if _newer(expected, folder / BINS):
+    if newer_than(expected, folder / BINS):
         return expected
     return plot_run(folder, seed=seed, out=folder / "figures", note=note)
 
 
 def learning_curves(folder: pathlib.Path) -> None:
     """A cell's figures/learning_curves.png, drawn again only when its metrics.csv is newer."""
-    if not _newer([folder / "figures" / "learning_curves.png"], folder / METRICS):
+    if not newer_than([folder / "figures" / "learning_curves.png"], folder / METRICS):
         plot_learning_curves(folder)
 
 

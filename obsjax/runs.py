@@ -165,6 +165,15 @@ def atomic_write(path: str | os.PathLike, data: bytes | str) -> pathlib.Path:
     return path
 
 
+def newer_than(paths, than: str | os.PathLike) -> bool:
+    """Every one of ``paths`` exists and was written after ``than`` (a make-like freshness check:
+    a figure need not be drawn again from data older than it)."""
+    than = pathlib.Path(than)
+    return than.exists() and all(
+        pathlib.Path(p).exists() and pathlib.Path(p).stat().st_mtime >= than.stat().st_mtime for p in paths
+    )
+
+
 def write_json(path: str | os.PathLike, obj: Any) -> pathlib.Path:
     return atomic_write(path, json.dumps(obj, indent=2))
 
