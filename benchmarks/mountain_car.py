@@ -34,6 +34,7 @@ import numpy as np
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 from benchmarks.machine import summary  # noqa: E402
+from benchmarks.part import write  # noqa: E402
 from benchmarks.versus_sb3 import PAPER_TRPO, comparison_packages  # noqa: E402
 from obsjax.agents import PRESETS, TrainConfig, apply_preset  # noqa: E402
 from obsjax.paper import SUCCESS  # noqa: E402
@@ -202,9 +203,7 @@ def main(argv=None) -> int:
         print("sb3-contrib is not installed (pip install -e '.[bench]'): its side is skipped", flush=True)
     results = {"machine": summary(), "steps": args.steps, "cells": args.cells, "agents": agents}
     out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "mountain_car.json").write_text(json.dumps(results, indent=2))
-    (out / "mountain_car.md").write_text(markdown(results))
+    write(out, "mountain_car", results, markdown)
     print(markdown(results))
     return 0
 

@@ -1,4 +1,4 @@
-"""What each benchmark part (``env_throughput``, ``versus_sb3``) shares: its files and its command line."""
+"""What the benchmark parts share: their files (``write``) and a command line (``main``)."""
 
 from __future__ import annotations
 
@@ -7,12 +7,14 @@ import json
 import pathlib
 
 
-def write(out: pathlib.Path, stem: str, results: dict, markdown, plot, figure: str) -> None:
-    """``out/<stem>.json``, ``out/<stem>.md`` (``markdown(results)``) and ``out/figures/<figure>``."""
+def write(out: pathlib.Path, stem: str, results: dict, markdown, plot=None, figure: str | None = None) -> None:
+    """``out/<stem>.json``, ``out/<stem>.md`` (``markdown(results)``) and, given a ``plot``,
+    ``out/figures/<figure>``."""
     out.mkdir(parents=True, exist_ok=True)
     (out / f"{stem}.json").write_text(json.dumps(results, indent=2))
     (out / f"{stem}.md").write_text(markdown(results))
-    plot(results, out / "figures" / figure)
+    if plot is not None and figure is not None:
+        plot(results, out / "figures" / figure)
 
 
 def main(argv, doc: str, quick_help: str, envs, run, write_results, markdown) -> dict:

@@ -15,7 +15,6 @@ Writes ``scaling.json`` and ``scaling.md`` into ``--out`` and ``scaling.png`` be
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 import time
@@ -25,6 +24,7 @@ import jax
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 from benchmarks.machine import summary  # noqa: E402
+from benchmarks.part import write  # noqa: E402
 from obsjax.agents import TrainConfig  # noqa: E402
 from obsjax.experiment import build_trainer  # noqa: E402
 from obsjax.runs import save_figure  # noqa: E402
@@ -125,9 +125,7 @@ def main(argv=None) -> int:
             print(f"{algo} envs {envs}: {rows[-1]['env_steps_per_s']:,.0f} env-steps/s", flush=True)
     results = {"machine": summary(), "updates": args.updates, "rows": rows}
     out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "scaling.json").write_text(json.dumps(results, indent=2))
-    (out / "scaling.md").write_text(markdown(results))
+    write(out, "scaling", results, markdown)
     plot(results, out / "scaling.png")
     print(markdown(results))
     return 0

@@ -17,7 +17,6 @@ says how much XLA gains by fusing them. Writes ``profile.json`` and ``profile.md
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 import time
@@ -27,6 +26,7 @@ import jax
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 from benchmarks.machine import summary  # noqa: E402
+from benchmarks.part import write  # noqa: E402
 from obsjax.agents import TrainConfig  # noqa: E402
 from obsjax.agents.acting import collect  # noqa: E402
 from obsjax.agents.trpo import policy_step, value_step  # noqa: E402
@@ -122,9 +122,7 @@ def main(argv=None) -> int:
     rows = [profile(args.env, args.scenario, s, args.reps) for s in args.seeds]
     results = {"machine": summary(), "rows": rows}
     out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "profile.json").write_text(json.dumps(results, indent=2))
-    (out / "profile.md").write_text(markdown(results))
+    write(out, "profile", results, markdown)
     print(markdown(results))
     return 0
 

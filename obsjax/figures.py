@@ -24,7 +24,7 @@ import pathlib
 import numpy as np
 
 from obsjax.observation.scenarios import get_scenario
-from obsjax.runs import BINS, METRICS, RunFolderError, read_metrics, save_figure
+from obsjax.runs import BINS, METRICS, RunFolderError, newer_than, read_metrics, save_figure
 
 UNITS = {
     "theta": "rad",
@@ -229,3 +229,12 @@ def plot_learning_curves(run_dir: str | pathlib.Path, out: str | pathlib.Path | 
     save_figure(fig, target, dpi=100)
     plt.close(fig)
     return target
+
+
+def refresh_learning_curves(run_dir: str | pathlib.Path) -> pathlib.Path:
+    """``plot_learning_curves(run_dir)`` unless its figure is already newer than metrics.csv (a rerun
+    that trained nothing draws nothing)."""
+    target = pathlib.Path(run_dir) / "figures" / "learning_curves.png"
+    if newer_than([target], pathlib.Path(run_dir) / METRICS):
+        return target
+    return plot_learning_curves(run_dir)

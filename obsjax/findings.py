@@ -127,8 +127,12 @@ def check_findings(cells: dict, folder: Callable[[str, str], pathlib.Path]) -> l
     def cell(env, scenario):
         return cells.get((env, scenario))
 
-    def bins(env, scenario):
-        return _load(folder(env, scenario)) if cell(env, scenario) is not None else None
+    loaded: dict[tuple[str, str], Any] = {}
+
+    def bins(env, scenario):  # each cell's bins.npz read once (Mountain Car A's serves three findings)
+        if (env, scenario) not in loaded:
+            loaded[env, scenario] = _load(folder(env, scenario)) if cell(env, scenario) is not None else None
+        return loaded[env, scenario]
 
     records = []
     mc = "MountainCarContinuous-v0"

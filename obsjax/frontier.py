@@ -42,7 +42,7 @@ import numpy as np
 from obsjax.agents.config import TrainConfig
 from obsjax.evaluation import make_evaluate, summarize
 from obsjax.experiment import build_trainer
-from obsjax.figures import plot_learning_curves
+from obsjax.figures import refresh_learning_curves
 from obsjax.machine import summary as machine
 from obsjax.observation import PRESETS
 from obsjax.observation.scenarios import get_scenario
@@ -59,7 +59,6 @@ from obsjax.runs import (
     evaluation_key,
     load_checkpoint,
     metrics_rows,
-    newer_than,
     read_json,
     run_in_chunks,
     save_checkpoint,
@@ -201,7 +200,7 @@ def _train_family_locked(family: Family, folder: pathlib.Path, log, tensorboard:
         per_point = " ".join("nan" if not np.isfinite(r).any() else f"{np.nanmean(r):.0f}" for r in ret)
         log(
             f"[{family.name}] update {c.done}/{total} | "
-            f"{family.size * config.timesteps_per_batch * c.n / c.seconds:,.0f} env-steps/s "
+            f"{rate:,.0f} env-steps/s "
             f"| task return per setting [{per_point}] | obs fraction {float(np.mean(metrics.obs_fraction[:, -1])):.2f}"
         )
     if board is not None:
@@ -259,10 +258,8 @@ def run_family(
             )
         t0 = time.perf_counter()
         state = train_family(family, folder, log, tensorboard)
-        if (folder / METRICS).exists() and not newer_than(
-            [folder / "figures" / "learning_curves.png"], folder / METRICS
-        ):
-            plot_learning_curves(folder)
+        if (folder / METRICS).exists():
+            refresh_learning_curves(folder)
         if not trained:
             log(
                 f"[{family.name}] trained in {time.perf_counter() - t0:.0f} s; evaluating {episodes} episodes per agent"

@@ -33,7 +33,7 @@ import numpy as np
 
 from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
 from obsjax.agents.policy import make_policy
-from obsjax.figures import plot_learning_curves, plot_run
+from obsjax.figures import plot_run, refresh_learning_curves
 from obsjax.findings import check_findings
 from obsjax.findings import markdown as findings_markdown
 from obsjax.machine import summary as machine
@@ -219,12 +219,6 @@ def _cell_figures(folder: pathlib.Path, seed: int, note: str) -> list[pathlib.Pa
     if newer_than(expected, folder / BINS):
         return expected
     return plot_run(folder, seed=seed, out=folder / "figures", note=note)
-
-
-def learning_curves(folder: pathlib.Path) -> None:
-    """A cell's figures/learning_curves.png, drawn again only when its metrics.csv is newer."""
-    if not newer_than([folder / "figures" / "learning_curves.png"], folder / METRICS):
-        plot_learning_curves(folder)
 
 
 def draw_figures(cells: dict, out: pathlib.Path) -> dict[int, list[str]]:
@@ -453,7 +447,7 @@ def _reproduce_locked(
         )
         folder = out / "cells" / cell_name(env, scenario, head, preset)
         result = run_cell(config, folder, log)
-        learning_curves(folder)
+        refresh_learning_curves(folder)
         c = cell_summary(env, scenario, result, folder, head, preset)
         if head == main_head and preset == PAPER_SETTINGS:
             summaries[(env, scenario)] = c

@@ -14,7 +14,7 @@ one compiled call.
 
 Defaults are the paper's Table 3 (TRPO, hill-a stable-baselines semantics) with its 1024-step batch
 from one environment. ``PRESETS["large-batch"]`` spreads a bigger batch over thousands of envs;
-``PRESETS["sparse-reward"]`` is the paper's settings with the networks' inputs scaled to [-1, 1]
+``PRESETS["sparse-reward"]`` is the paper's settings with the networks' inputs scaled to [-1, 1],
 a longer horizon and more entropy (for Mountain Car's distant goal).
 """
 
