@@ -2,9 +2,12 @@
 
     python benchmarks/env_throughput.py [--quick] [--out benchmarks/results]
 
-Random actions throughout. For each env, the unwrapped obsjax env and every learned observation
-mode of the wrapper run at 1, 64, 1024, 8192 and 65536 environments (one jit-compiled
-``lax.scan`` of vmapped steps, compile time apart); beside them, in the same run and alternating
+Random actions throughout (integers packed log2(n) bits to a random word). For each env, the
+unwrapped obsjax env and every learned observation mode of the wrapper run at 1, 64, 1024, 8192
+and 65536 environments (one jit-compiled ``lax.scan`` of vmapped steps, compile time apart),
+stepped by ``obsjax.envs.batched`` (randomness drawn per batch, as training's ``--stepping
+batched`` and evaluation step); the unwrapped env also through gymnax's API (a key per env per
+step, ``per-env keys``, training's default); beside them, in the same run and alternating
 with them, gymnasium's env in a plain Python loop and ``gymnasium.make_vec`` (its own vectorised
 env where it has one, CartPole's; else ``SyncVectorEnv``) at the same sizes. gymnasium has no
 observation modes: its numbers are the original env's, the cost of the modes is ours alone.
@@ -16,7 +19,9 @@ and stepping the envs (a separate, untimed pass). ``SyncVectorEnv`` stops at 819
 
 Writes ``env_throughput.json``, ``env_throughput.md`` and ``figures/stepping.png`` (throughput
 against the number of envs). Goals: at 8192 envs >= 100x gymnasium's Python loop (issue 5) and
->= 5M env-steps/s, >= half the unwrapped rate in every mode (issue 2).
+>= 5M env-steps/s, >= half the unwrapped rate in every mode (issue 2); at 8192 and 65536 envs
+unwrapped >= 2x gymnasium's numpy-vectorised CartPole and every mode >= 1.5x it, Pendulum and
+Mountain Car unwrapped >= 1.5x their per-env-keys rate (issue 12; ``goals`` below).
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ from obsjax.observation import LEARNED  # noqa: E402
 GYM_IDS = {"Pendulum-v0": "Pendulum-v1", "MountainCarContinuousVertical-v0": "MountainCarContinuous-v0"}
 SIZES = (1, 64, 1024, 8192, 65536)
 SYNC_MAX = 8192
+PER_ENV = "per-env"  # the gymnax API's stepping (a key per env per step), measured beside the batched path
 
 
 def _gym():
@@ -103,9 +109,9 @@ def gymnasium_vector(env_id: str, n: int, total_steps: int, memory: bool) -> dic
     return {"rate": rate, "kind": kind, "peak_bytes": peak}
 
 
-def obsjax_rate(env, params, n: int, total_steps: int) -> dict:
+def obsjax_rate(env, params, n: int, total_steps: int, stepping: str = "batched") -> dict:
     steps = max(10, min(2000, total_steps // n))
-    fn = make_random_rollout(env, params, n, steps)
+    fn = make_random_rollout(env, params, n, steps, stepping)
     key = jax.random.PRNGKey(0)
     t0 = time.perf_counter()
     compiled = fn.lower(key).compile()  # compiled here, not in timed(), for XLA's memory account
@@ -132,13 +138,14 @@ def run(quick: bool = False, envs=None, sizes=None, modes=None, log=print) -> di
         if have_gym:
             # alternate: gymnasium's loop, then obsjax sizes each followed by gymnasium's vector env at that size
             gym_row["loop"] = gymnasium_loop_rate(env_id, 2_000 if quick else 50_000)
-        for mode in modes:
+        for mode, stepping in [(m, "batched") for m in modes] + ([(None, PER_ENV)] if None in modes else []):
             env, params = obsjax.make(env_id, mode)
-            row = {"env": env_id, "mode": mode or "unwrapped", "rates": {}, "compile_s": {}, "peak_bytes": {}}
+            name = (mode or "unwrapped") + (" (per-env keys)" if stepping == PER_ENV else "")
+            row = {"env": env_id, "mode": name, "rates": {}, "compile_s": {}, "peak_bytes": {}}
             for n in sizes:
-                r = obsjax_rate(env, params, n, total)
+                r = obsjax_rate(env, params, n, total, stepping)
                 row["rates"][n], row["compile_s"][n], row["peak_bytes"][n] = r["rate"], r["compile_s"], r["peak_bytes"]
-                if have_gym and mode is None:
+                if have_gym and mode is None and stepping != PER_ENV:
                     v = gymnasium_vector(env_id, n, total // 20, memory=False)
                     measured = gymnasium_vector(env_id, n, 10 * n, memory=True) if v is not None else None
                     if v is not None and measured is not None:
@@ -146,7 +153,7 @@ def run(quick: bool = False, envs=None, sizes=None, modes=None, log=print) -> di
                     gym_row["vector"][n] = v
             results["rows"].append(row)
             log(
-                f"{env_id:34s} {row['mode']:15s} "
+                f"{env_id:34s} {row['mode']:28s} "
                 + " ".join(f"{n}:{row['rates'][n] / 1e6:7.3f}M" for n in sizes)
                 + f"  (compile {np.mean(list(row['compile_s'].values())):.2f} s)"
             )
@@ -200,6 +207,7 @@ def markdown(results: dict) -> str:
         vec = g["vector"].get(big) if g else None
         vx = ratio(r["rates"][big] / vec["rate"]) if vec else "n/a"
         lines.append(f"| {r['env']} | {r['mode']} | {cells} | {vs_unwrapped:.2f} | {loop} | {vx} |")
+    lines += goals(results)
     if results["gymnasium"]:
         lines += [
             "",
@@ -225,6 +233,34 @@ def markdown(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def goals(results: dict) -> list[str]:
+    """Issue 12's stepping goals at 8192 and 65536 envs, as ratios measured in this run."""
+    sizes = [n for n in (8192, 65536) if n in results["sizes"]]
+    rows = {(r["env"], r["mode"]): r["rates"] for r in results["rows"]}
+    native = results["gymnasium"].get("CartPole-v1", {}).get("vector", {})
+    checks = []  # (what, target, {n: ratio})
+    for (env_id, mode), rates in rows.items():
+        if mode.endswith("(per-env keys)"):
+            continue
+        if env_id == "CartPole-v1" and native:
+            target = 2.0 if mode == "unwrapped" else 1.5
+            got = {n: rates[n] / native[n]["rate"] for n in sizes if native.get(n)}
+            checks.append((f"CartPole-v1 {mode} vs gymnasium's numpy-vectorised CartPole", target, got))
+        elif mode == "unwrapped" and env_id != "CartPole-v1" and (env_id, f"{mode} (per-env keys)") in rows:
+            before = rows[(env_id, f"{mode} (per-env keys)")]
+            checks.append((f"{env_id} unwrapped vs its per-env keys", 1.5, {n: rates[n] / before[n] for n in sizes}))
+    if not checks or not sizes:
+        return []
+    lines = ["", "Goals (issue 12), ratios measured in this run:", ""]
+    lines.append("| goal | target | " + " | ".join(f"@{n}" for n in sizes) + " | met |")
+    lines.append("|---|---|" + "---|" * len(sizes) + "---|")
+    for what, target, got in checks:
+        cells = " | ".join(ratio(got[n]) if n in got else "n/a" for n in sizes)
+        met = "yes" if got and all(v >= target for v in got.values()) else "no"
+        lines.append(f"| {what} | {target:g}x | {cells} | {met} |")
+    return lines
+
+
 def plot(results: dict, target: pathlib.Path) -> pathlib.Path:
     import matplotlib
 
@@ -238,7 +274,7 @@ def plot(results: dict, target: pathlib.Path) -> pathlib.Path:
             if r["env"] != env_id:
                 continue
             ns = sorted(int(n) for n in r["rates"])
-            style = "-" if r["mode"] in ("unwrapped", "B") else ":"
+            style = "-" if r["mode"] in ("unwrapped", "B") else "--" if "per-env" in r["mode"] else ":"
             ax.plot(ns, [r["rates"][n] for n in ns], style, marker="o", ms=3, label=f"obsjax {r['mode']}")
         g = results["gymnasium"].get(env_id)
         if g:

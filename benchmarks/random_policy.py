@@ -9,6 +9,7 @@ both. ``python -m benchmarks.random_policy`` is a one-line demo of an env's thro
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -17,6 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from obsjax.agents.acting import act_and_step
+from obsjax.envs.batched import check_stepping
 
 
 class RolloutStats(NamedTuple):
@@ -26,11 +28,26 @@ class RolloutStats(NamedTuple):
     sampled_fraction: jax.Array  # share of (step, sensor) readings that were fresh; 1 unwrapped
 
 
+def packed_ints(key: jax.Array, shape: tuple[int, ...], n: int, dtype=jnp.int32) -> jax.Array:
+    """Uniform integers in [0, n) of ``shape``. For n a power of two, log2(n) bits each, packed 32 bits
+    to a random word (CartPole's push: 32 actions a word, where ``randint`` hashes two words an
+    action); else ``jax.random.randint``. Exactly uniform either way."""
+    count = math.prod(shape)
+    if n < 1 or n & (n - 1) or n > 2**16:
+        return jax.random.randint(key, shape, 0, n, dtype=dtype)
+    width = max(1, n.bit_length() - 1)
+    per_word = 32 // width
+    words = jax.random.bits(key, (-(-count // per_word),), jnp.uint32)
+    shifts = jnp.arange(per_word, dtype=jnp.uint32) * width
+    ints = (words[:, None] >> shifts) & jnp.uint32(n - 1)
+    return ints.reshape(-1)[:count].reshape(shape).astype(dtype)
+
+
 def batch_sample(space, key: jax.Array, n: int) -> Any:
     """``n`` uniform samples of a gymnax space in one draw per sub-space (not one key split per env).
 
-    Handles ``Discrete``, ``Box``, ``Tuple`` and ``MultiBinary``; other spaces fall back to a
-    vmapped ``space.sample``.
+    Handles ``Discrete``, ``Box``, ``Tuple`` and ``MultiBinary`` (their integers packed,
+    ``packed_ints``); other spaces fall back to a vmapped ``space.sample``.
     """
     from gymnax.environments import spaces
 
@@ -40,17 +57,19 @@ def batch_sample(space, key: jax.Array, n: int) -> Any:
         keys = jax.random.split(key, len(space.spaces))
         return tuple(batch_sample(s, k, n) for s, k in zip(space.spaces, keys))
     if isinstance(space, spaces.Discrete):
-        return jax.random.randint(key, (n,), 0, space.n, dtype=space.dtype)
+        return packed_ints(key, (n,), int(space.n), space.dtype)
     if isinstance(space, MultiBinary):
-        return jax.random.bernoulli(key, 0.5, (n, *space.shape)).astype(space.dtype)
+        return packed_ints(key, (n, *space.shape), 2, space.dtype)
     if isinstance(space, spaces.Box):
         shape = (n, *space.shape)
         return jax.random.uniform(key, shape, minval=space.low, maxval=space.high).astype(space.dtype)
     return jax.vmap(space.sample)(jax.random.split(key, n))
 
 
-def make_random_rollout(env, params, num_envs: int, num_steps: int) -> Any:
-    """A jitted ``rollout(key) -> RolloutStats``: ``num_envs`` envs, ``num_steps`` random steps each."""
+def make_random_rollout(env, params, num_envs: int, num_steps: int, stepping: str = "batched") -> Any:
+    """A jitted ``rollout(key) -> RolloutStats``: ``num_envs`` envs, ``num_steps`` random steps each,
+    stepped as ``stepping`` says (``obsjax.envs.batched.STEPPINGS``: training's ``per-env`` default, or ``batched``)."""
+    check_stepping(stepping)
     if num_envs < 1 or num_steps < 1:
         raise ValueError(f"num_envs and num_steps must be >= 1, got {num_envs} and {num_steps}")
     space = env.action_space(params)
@@ -66,7 +85,8 @@ def make_random_rollout(env, params, num_envs: int, num_steps: int) -> Any:
         def body(carry, key):
             state, obs, ep_ret, done_eps, ret_sum, sampled = carry
             k_act, k_step = jax.random.split(key)
-            _, _, step = act_and_step(env, params, act, (), obs, state, k_act, jax.random.split(k_step, num_envs))
+            env_keys = jax.random.split(k_step, num_envs) if stepping == "per-env" else k_step
+            _, _, step = act_and_step(env, params, act, (), obs, state, k_act, env_keys, stepping=stepping)
             obs, state, reward, term, trunc, info = step
             r = info.get("task_reward", reward)
             fresh = info["sampled"].mean(axis=-1) if "sampled" in info else jnp.ones(num_envs)

@@ -2,7 +2,8 @@
 
     python benchmarks/scaling.py [--seeds 1 4 16 64 256] [--envs 1 4 16 64 256 1024 4096] [--updates 3]
 
-CartPole-v1 in Scenario B, TRPO and PPO. Against seeds: the paper's batch (1024 steps from one
+CartPole-v1 in Scenario B, TRPO and PPO, stepped per env (training's default); against envs also
+with ``--stepping batched`` (``obsjax.envs.batched``). Against seeds: the paper's batch (1024 steps from one
 env) per seed, the seeds vmapped in one compiled call. Against envs (one seed): a batch of
 max(1024, 16 x envs) env-steps, each env stepping batch / envs times, with the minibatches scaled
 to keep their number (TRPO's value fit batch / 8, PPO's batch / 16: 128 and 64 at the paper's
@@ -26,22 +27,24 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 from benchmarks.machine import summary  # noqa: E402
 from benchmarks.part import write  # noqa: E402
 from obsjax.agents import TrainConfig  # noqa: E402
+from obsjax.envs.batched import STEPPINGS  # noqa: E402
 from obsjax.experiment import build_trainer  # noqa: E402
 from obsjax.runs import save_figure  # noqa: E402
 
 ALGOS = ("trpo", "ppo")
 
 
-def _config(algo: str, seeds: int, envs: int, updates: int) -> TrainConfig:
+def _config(algo: str, seeds: int, envs: int, updates: int, stepping: str = "per-env") -> TrainConfig:
     batch = max(1024, 16 * envs)
     sizes = {"vf_minibatch": batch // 8} if algo == "trpo" else {"minibatch": batch // 16}
     config = TrainConfig.create(env="CartPole-v1", scenario="B", algo=algo, seeds=seeds, num_envs=envs,
-                                timesteps_per_batch=batch, total_timesteps=batch * updates, **sizes)  # fmt: skip
+                                timesteps_per_batch=batch, total_timesteps=batch * updates, stepping=stepping,
+                                **sizes)  # fmt: skip
     return config.validate()
 
 
-def measure(algo: str, seeds: int, envs: int, updates: int) -> dict:
-    config = _config(algo, seeds, envs, updates)
+def measure(algo: str, seeds: int, envs: int, updates: int, stepping: str = "per-env") -> dict:
+    config = _config(algo, seeds, envs, updates, stepping)
     trainer = build_trainer(config)
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
     state = jax.jit(jax.vmap(trainer.init))(keys)
@@ -60,17 +63,18 @@ def measure(algo: str, seeds: int, envs: int, updates: int) -> dict:
     seconds = time.perf_counter() - t0
     return {"algo": algo, "seeds": seeds, "envs": envs, "batch": config.timesteps_per_batch,
             "env_steps_per_s": config.timesteps_per_batch * seeds * updates / seconds,
-            "compile_s": compile_s, "peak_bytes": peak}  # fmt: skip
+            "compile_s": compile_s, "peak_bytes": peak, "stepping": stepping}  # fmt: skip
 
 
 def markdown(results: dict) -> str:
     lines = [f"Training's cost against work (CartPole-v1 B; {results['updates']} updates a point, compile apart). "
              f"Machine: {results['machine']}.", "",
-             "| algo | seeds | envs | batch per seed | env-steps/s | peak memory (MB) | compile s |",
-             "|---|---|---|---|---|---|---|"]  # fmt: skip
+             "| algo | stepping | seeds | envs | batch per seed | env-steps/s | peak memory (MB) | compile s |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in results["rows"]:
         mb = "-" if r["peak_bytes"] is None else f"{r['peak_bytes'] / 2**20:.1f}"
-        lines.append(f"| {r['algo']} | {r['seeds']} | {r['envs']} | {r['batch']} | {r['env_steps_per_s']:,.0f} | "
+        lines.append(f"| {r['algo']} | {r.get('stepping', 'per-env')} | {r['seeds']} | {r['envs']} | {r['batch']} | "
+                     f"{r['env_steps_per_s']:,.0f} | "
                      f"{mb} | {r['compile_s']:.1f} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
@@ -85,12 +89,15 @@ def plot(results: dict, target: pathlib.Path) -> pathlib.Path:
     for col, (axis, label) in enumerate((("seeds", "seeds (vmapped, the paper's batch each)"),
                                           ("envs", "envs (one seed, batch max(1024, 16 x envs))"))):  # fmt: skip
         for algo in ALGOS:
-            rows = [r for r in results["rows"] if r["algo"] == algo and r["sweep"] == axis]
-            if not rows:
-                continue
-            x = [r[axis] for r in rows]
-            axes[0, col].plot(x, [r["env_steps_per_s"] for r in rows], "o-", label=algo)
-            axes[1, col].plot(x, [(r["peak_bytes"] or 0) / 2**20 for r in rows], "o-", label=algo)
+            for stepping in STEPPINGS:
+                rows = [r for r in results["rows"] if r["algo"] == algo and r["sweep"] == axis
+                        and r.get("stepping", "per-env") == stepping]  # fmt: skip
+                if not rows:
+                    continue
+                x = [r[axis] for r in rows]
+                style, label = ("o-", algo) if stepping == "per-env" else ("s--", f"{algo}, {stepping} stepping")
+                axes[0, col].plot(x, [r["env_steps_per_s"] for r in rows], style, label=label)
+                axes[1, col].plot(x, [(r["peak_bytes"] or 0) / 2**20 for r in rows], style, label=label)
         for row, ylabel in enumerate(("env-steps/s", "peak memory (MB, XLA)")):
             ax = axes[row, col]
             ax.set_xscale("log", base=2)
@@ -111,6 +118,8 @@ def main(argv=None) -> int:
     parser.add_argument("--envs", type=int, nargs="+", default=[1, 4, 16, 64, 256, 1024, 4096])
     parser.add_argument("--updates", type=int, default=3, help="updates per compiled call")
     parser.add_argument("--algos", nargs="+", choices=ALGOS, default=list(ALGOS))
+    parser.add_argument("--steppings", nargs="+", choices=STEPPINGS, default=list(STEPPINGS),
+                        help="the envs sweep's stepping paths (the seeds sweep: per-env)")  # fmt: skip
     parser.add_argument("--out", default="benchmarks/results/scaling", help="folder for the JSON, markdown and plot")
     args = parser.parse_args(argv)
     if any(n < 1 for n in [*args.seeds, *args.envs, args.updates]):
@@ -120,9 +129,10 @@ def main(argv=None) -> int:
         for seeds in args.seeds:
             rows.append({**measure(algo, seeds, 1, args.updates), "sweep": "seeds"})
             print(f"{algo} seeds {seeds}: {rows[-1]['env_steps_per_s']:,.0f} env-steps/s", flush=True)
-        for envs in args.envs:
-            rows.append({**measure(algo, 1, envs, args.updates), "sweep": "envs"})
-            print(f"{algo} envs {envs}: {rows[-1]['env_steps_per_s']:,.0f} env-steps/s", flush=True)
+        for stepping in args.steppings:
+            for envs in args.envs:
+                rows.append({**measure(algo, 1, envs, args.updates, stepping), "sweep": "envs"})
+                print(f"{algo} envs {envs} {stepping}: {rows[-1]['env_steps_per_s']:,.0f} env-steps/s", flush=True)
     results = {"machine": summary(), "updates": args.updates, "rows": rows}
     out = pathlib.Path(args.out)
     write(out, "scaling", results, markdown)

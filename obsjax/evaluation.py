@@ -123,8 +123,9 @@ def make_evaluate(
                 obs,
                 state,
                 k_act,
-                jax.random.split(k_env, num_episodes),
+                k_env,  # one key for the batch: envs that draw get split(k_env, E), as gymnax's vmap gives them
                 auto_reset=auto_reset,
+                stepping="batched",
             )
             obs, state, reward, term, trunc, info = step
             task_reward = info.get("task_reward", reward)

@@ -26,6 +26,7 @@ from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
 from obsjax.agents.policy import HEADS, INPUT_SCALINGS, NETWORKS
 from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
+from obsjax.envs.batched import STEPPINGS
 from obsjax.experiment import build_env
 from obsjax.observation import FEATURES, SCENARIOS
 from obsjax.observation.wrapper import FILLS
@@ -55,6 +56,7 @@ def _choices() -> dict[str, tuple[str, ...]]:
         "fill": FILLS,
         "policy": NETWORKS,
         "input_scaling": INPUT_SCALINGS,
+        "stepping": STEPPINGS,
     }
 
 

@@ -39,3 +39,20 @@ def test_stepping_flags_are_checked_before_anything_runs(tmp_path, capsys):
         with pytest.raises(SystemExit):
             bench.main(["--sections", "stepping", "--out", str(tmp_path), *bad])
     assert "--sizes must be positive" in capsys.readouterr().err and not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("n", [2, 4, 3])
+def test_packed_random_actions_are_uniform(n):
+    """The random policy's integers (packed log2(n) bits each, or randint for other n) are uniform on [0, n)."""
+    import jax
+    import numpy as np
+    from scipy import stats
+
+    from benchmarks.random_policy import packed_ints
+
+    draws = np.asarray(packed_ints(jax.random.PRNGKey(0), (5000, 3), n))
+    assert draws.shape == (5000, 3) and draws.min() == 0 and draws.max() == n - 1
+    counts = np.bincount(draws.ravel(), minlength=n)
+    assert stats.chisquare(counts).pvalue > 1e-3
+    flat = draws.ravel()
+    assert abs(np.corrcoef(flat[:-1], flat[1:])[0, 1]) < 0.05  # neighbours in a word are independent

@@ -21,6 +21,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from obsjax.envs.batched import batch_step, check_stepping
+
 POLICY_MODES = ("stochastic", "deterministic")
 
 # act(carry, obs (N, ...), key) -> (carry, the action sent to the envs, what the caller records)
@@ -63,14 +65,27 @@ def steps_itself(env) -> bool:
     return isinstance(env, environment.Environment) and type(env).step is environment.Environment.step
 
 
-def act_and_step(env, env_params, act: Act, carry, obs, env_state, k_act, env_keys, auto_reset: bool = True):
-    """One step of a batch of envs: the policy acts on ``obs`` with ``k_act``, each env steps with its key.
+def act_and_step(
+    env, env_params, act: Act, carry, obs, env_state, k_act, env_keys, auto_reset: bool = True, stepping="per-env"
+):
+    """One step of a batch of envs: the policy acts on ``obs`` with ``k_act``, then the envs step.
 
-    With ``auto_reset`` (training) the envs step through ``env.step`` and start a new episode when
-    one ends; without it through ``env.step_env`` with ``env.is_truncated``, so an episode's end is
-    seen and nothing resets. Returns ``(carry, record, EnvStep)``.
+    ``stepping="per-env"`` (gymnax's way): ``env_keys`` holds a key per env, each env steps with its
+    own. ``"batched"`` (``obsjax.envs.batched``): ``env_keys`` is one key for the whole batch, and
+    random numbers are drawn per batch (a gymnax wrapper that does work in ``step``, which the
+    batched path would bypass, steps per env from keys split off it).
+
+    With ``auto_reset`` (training) the envs step as gymnax's ``env.step`` does and start a new
+    episode when one ends; without it through ``env.step_env`` with ``env.is_truncated``, so an
+    episode's end is seen and nothing resets. Returns ``(carry, record, EnvStep)``.
     """
+    check_stepping(stepping)
     carry, action, record = act(carry, obs, k_act)
+    if stepping == "batched":
+        if steps_itself(env):
+            out = batch_step(env, env_keys, env_state, action, env_params, auto_reset=auto_reset)
+            return carry, record, EnvStep(*out)
+        env_keys = jax.random.split(env_keys, jax.tree.leaves(env_state)[0].shape[0])
     if auto_reset:
         out = jax.vmap(env.step, in_axes=(0, 0, 0, None))(env_keys, env_state, action, env_params)
         return carry, record, EnvStep(*out)
@@ -118,14 +133,17 @@ def init_runner(policy, env, env_params, key, num_envs: int) -> RunnerState:
     return RunnerState(env_state, obs, policy.initial_carry(num_envs), zeros, zeros, jnp.zeros(num_envs, jnp.int32))
 
 
-def collect(policy, env, actor_params, runner: RunnerState, key, env_params, num_steps: int):
-    """Step the envs ``num_steps`` times with sampled actions. Returns ``(runner, trajectory)``."""
+def collect(policy, env, actor_params, runner: RunnerState, key, env_params, num_steps: int, stepping: str = "per-env"):
+    """Step the envs ``num_steps`` times with sampled actions. Returns ``(runner, trajectory)``.
+
+    ``stepping``: ``per-env`` (a key per env per step) or ``batched`` (one per step, ``envs.batched``)."""
     num_envs = runner.obs.shape[0]
     act = policy_actor(policy, actor_params)
+    env_keys = (lambda k: k[1:]) if check_stepping(stepping) == "per-env" else (lambda k: k[1])  # noqa: E731
 
     def body(runner: RunnerState, keys):
         carry, (action, log_prob), step = act_and_step(
-            env, env_params, act, runner.carry, runner.obs, runner.env_state, keys[0], keys[1:]
+            env, env_params, act, runner.carry, runner.obs, runner.env_state, keys[0], env_keys(keys), stepping=stepping
         )
         obs, env_state, reward, term, trunc, info = step
         done = term | trunc
@@ -160,6 +178,6 @@ def collect(policy, env, actor_params, runner: RunnerState, key, env_params, num
         return runner, out
 
     # every key of the batch in one vectorised draw, outside the sequential loop: per step, one
-    # for the policy and one per environment
-    keys = jax.random.split(key, (num_steps, 1 + num_envs))
+    # for the policy and one per environment (per-env), or one for all the environments (batched)
+    keys = jax.random.split(key, (num_steps, 1 + (num_envs if stepping == "per-env" else 1)))
     return jax.lax.scan(body, runner, keys)

@@ -32,6 +32,7 @@ from obsjax.agents.algorithm import check_settings, setting, traced
 from obsjax.agents.policy import HEADS, INPUT_SCALINGS, NETWORKS
 from obsjax.agents.registry import ALGORITHMS, ALGOS, SETTING_OWNER, get_algorithm
 from obsjax.envs import ENV_IDS
+from obsjax.envs.batched import check_stepping
 from obsjax.observation.memory import FEATURES, check_features
 from obsjax.observation.noise import NOISE_MODELS
 from obsjax.observation.presets import get_preset
@@ -96,6 +97,12 @@ class TrainConfig:
         "what the networks read: raw (the observation as given, the paper) or bounds (each component with "
         "finite bounds mapped to [-1, 1]; beyond the paper)",
     )
+    stepping: str = setting(
+        "per-env",
+        "how the rollout's envs draw their random numbers: per-env (a key per env per step, gymnax's way) or "
+        "batched (one key per step for the batch, reset states drawn only as often as needed: faster with many "
+        "envs; the same distributions, other draws)",
+    )
     gamma: float = setting(0.98, "discount factor (Table 3: 0.98)", low=0, high=1)
     lam: float = setting(0.9, "GAE lambda (Table 3: 0.9)", low=0, high=1)
     truncation_as_termination: bool = setting(
@@ -156,6 +163,7 @@ class TrainConfig:
             raise ValueError(f"unknown policy {self.policy!r}; valid: {', '.join(NETWORKS)}")
         if self.policy_head not in HEADS:
             raise ValueError(f"unknown policy_head {self.policy_head!r}; valid: {', '.join(HEADS)}")
+        check_stepping(self.stepping)
         if self.input_scaling not in INPUT_SCALINGS:
             raise ValueError(f"unknown input_scaling {self.input_scaling!r}; valid: {', '.join(INPUT_SCALINGS)}")
         check_settings(self)
@@ -249,6 +257,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     # Each algorithm's settings are listed under its name.
     "large-batch": {
         "num_envs": 2048,
+        "stepping": "batched",  # 2048 envs: random numbers drawn per batch (envs.batched) step ~2x faster
         "timesteps_per_batch": 32768,
         "trpo": {"vf_minibatch": 4096, "vf_iters": 3},
         "ppo": {"minibatch": 4096, "epochs": 4},

@@ -170,7 +170,9 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
     def update(state: TrainState, hyper: Hyper | None = None):
         hyper = default_hyper if hyper is None else hyper
         key, k_collect, k_update = jax.random.split(state.key, 3)
-        runner, traj = collect(policy, env, state.params["actor"], state.runner, k_collect, hyper.env_params, num_steps)
+        runner, traj = collect(
+            policy, env, state.params["actor"], state.runner, k_collect, hyper.env_params, num_steps, config.stepping
+        )
         batch = make_batch(state.params, traj, hyper)
         params, opt_state, stats = algorithm.update(policy, state.params, state.opt_state, batch, k_update, hyper.algo)
         done = traj.terminated | traj.truncated

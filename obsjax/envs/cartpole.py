@@ -39,6 +39,7 @@ class CartPole(environment.Environment[EnvState, EnvParams]):
     """CartPole-v1. Observation ``[x, x_dot, theta, theta_dot]``; action 0 (push left) or 1 (right)."""
 
     obs_names = ("x", "x_dot", "theta", "theta_dot")
+    step_uses_key = False  # step_env draws nothing (envs.batched gives it no key of its own)
 
     @property
     def default_params(self) -> EnvParams:

@@ -50,6 +50,7 @@ class MountainCarContinuous(environment.Environment[EnvState, EnvParams]):
     """MountainCarContinuous-v0. Observation ``[position, velocity]``; action a force of shape (1,)."""
 
     obs_names = ("position", "velocity")
+    step_uses_key = False  # step_env draws nothing (envs.batched gives it no key of its own)
 
     @property
     def default_params(self) -> EnvParams:

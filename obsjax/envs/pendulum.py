@@ -48,6 +48,7 @@ class Pendulum(environment.Environment[EnvState, EnvParams]):
     """Pendulum. Observation ``[cos(theta), sin(theta), theta_dot]``; action a torque of shape (1,)."""
 
     obs_names = ("cos_theta", "sin_theta", "theta_dot")
+    step_uses_key = False  # step_env draws nothing (envs.batched gives it no key of its own)
 
     def __init__(self, version: str = "v1"):
         super().__init__()

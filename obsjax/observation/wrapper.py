@@ -36,6 +36,7 @@ from flax import struct
 from gymnax.environments import environment, spaces
 from jax.experimental import checkify
 
+from obsjax.envs.batched import step_uses_key
 from obsjax.observation.scenarios import Scenario, get_scenario
 from obsjax.observation.sensors import Sensors, identity
 
@@ -371,6 +372,11 @@ class CostlyObservation(environment.Environment):
     @property
     def name(self) -> str:
         return f"{self._env.name}/{self.scenario.name}"
+
+    @property
+    def step_uses_key(self) -> bool:
+        """Whether ``step_env`` draws from its key: a noisy reading, a random schedule, or an inner env that draws."""
+        return self.scenario.uses_key or step_uses_key(self._env)
 
     @property
     def decision_family(self) -> str | None:

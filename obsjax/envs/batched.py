@@ -1,0 +1,113 @@
+"""Stepping a batch of environments with randomness drawn per batch, not per environment.
+
+gymnax's API steps one env with one key: vmapped over N envs, every step splits N keys, each env
+splits its own again (one half for the step, one for the reset), and every env draws a fresh
+reset state on every step, which is kept only where its episode ended. On this CPU one threefry
+word costs ~5.5 ns against ~10 ns for a whole CartPole step (docs/benchmarks.md), so that
+bookkeeping, not the physics, was the cost of stepping. ``batch_step`` is the same transition
+with the randomness drawn once for the batch:
+
+- one key per batch step. An env whose ``step_env`` draws nothing (``step_uses_key(env)`` is
+  False: ours, and a ``CostlyObservation`` whose scenario draws no noise) gets no key of its own;
+  one that does gets one from a single ``split`` of the batch's key;
+- reset states drawn only as often as needed: a pool of ``reset_pool`` states (default N // 16)
+  per step, in one vmapped draw, handed to the envs whose episode ended, in order of their index.
+  When more episodes end in one step than the pool holds, that step draws a state for every env
+  instead (``lax.cond``): no env ever shares a reset state, so each new episode starts from its
+  own independent draw of the env's reset distribution, exactly as with gymnax's step.
+
+What differs from gymnax's vmapped ``env.step`` is only which random numbers are drawn: states,
+rewards, ``terminated``, ``truncated`` and ``info["final_observation"]`` follow the same rules,
+and for a deterministic env and the same actions everything but the new episodes' start states
+is equal. Without auto-reset (evaluation: one episode per env) ``batch_step`` hands an env that
+draws the same key gymnax's vmapped ``step_env`` would get, so evaluation is bit for bit as before.
+
+``STEPPINGS`` names the two paths for the training config (``TrainConfig.stepping``): ``per-env``
+(gymnax's, a key per env per step) and ``batched`` (this module).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+STEPPINGS = ("per-env", "batched")
+RESET_POOL_DIVISOR = 16  # the default pool: one reset state per 16 envs per step
+
+
+def step_uses_key(env: Any) -> bool:
+    """Whether ``env.step_env`` draws random numbers from its key (an env that does not say: True)."""
+    return bool(getattr(env, "step_uses_key", True))
+
+
+def check_stepping(stepping: str) -> str:
+    if stepping not in STEPPINGS:
+        raise ValueError(f"unknown stepping {stepping!r}; valid: {', '.join(STEPPINGS)}")
+    return stepping
+
+
+def default_reset_pool(num_envs: int) -> int:
+    return max(1, num_envs // RESET_POOL_DIVISOR)
+
+
+def _step_keys(env, key: jax.Array, n: int):
+    """The keys of the batch's envs, and their vmap axis: ``split(key, n)`` if the env draws, else ``key`` for all."""
+    return (jax.random.split(key, n), 0) if step_uses_key(env) else (key, None)
+
+
+def _select(done: jax.Array, new: Any, old: Any) -> Any:
+    def pick(a, b):
+        return jnp.where(done.reshape(done.shape + (1,) * (a.ndim - 1)), a, b)
+
+    return jax.tree.map(pick, new, old)
+
+
+def reset_states(env, key: jax.Array, params: Any, done: jax.Array, reset_pool: int | None = None):
+    """``(obs, state)`` per env, fresh where ``done``: env i's is the pool's ``rank(i)``-th draw, its rank
+    among the done envs, or, when more than ``reset_pool`` are done, a draw of its own. Where not
+    ``done`` the values are some valid reset state, to be discarded by the caller."""
+    n = done.shape[0]
+    pool = default_reset_pool(n) if reset_pool is None else int(reset_pool)
+    if not 1 <= pool:
+        raise ValueError(f"reset_pool must be >= 1, got {reset_pool}")
+    reset = jax.vmap(env.reset_env, in_axes=(0, None))
+    if pool >= n:
+        return reset(jax.random.split(key, n), params)
+
+    def pooled(key):
+        drawn = reset(jax.random.split(key, pool), params)
+        rank = jnp.clip(jnp.cumsum(done) - 1, 0, pool - 1)
+        return jax.tree.map(lambda x: x[rank], drawn)
+
+    def every(key):
+        return reset(jax.random.split(key, n), params)
+
+    return jax.lax.cond(jnp.sum(done) > pool, every, pooled, key)
+
+
+def batch_step(env, key: jax.Array, state: Any, action: Any, params: Any, auto_reset: bool = True, reset_pool=None):
+    """One step of a batch of envs (leading axis N) with one key: gymnax's ``step`` semantics.
+
+    Returns ``(obs, state, reward, terminated, truncated, info)``, batched. With ``auto_reset`` a
+    finished episode restarts (the returned obs is the new episode's first), and ``info`` carries
+    ``terminated``, ``truncated`` and ``final_observation`` as gymnax's ``step`` does; without it
+    the envs step through ``step_env`` alone and ``truncated`` is ``env.is_truncated``.
+    ``env.step`` must be gymnax's own (``acting.steps_itself``): a wrapper that does work in
+    ``step`` would be bypassed.
+    """
+    n = jax.tree.leaves(state)[0].shape[0]
+    if auto_reset:
+        key, k_reset = jax.random.split(key)
+    keys, key_axis = _step_keys(env, key, n)
+    obs_st, state_st, reward, terminated, info = jax.vmap(env.step_env, in_axes=(key_axis, 0, 0, None))(
+        keys, state, action, params
+    )
+    truncated = jax.vmap(env.is_truncated, in_axes=(0, None))(state_st, params)
+    if not auto_reset:
+        return obs_st, state_st, reward, terminated, truncated, info
+    done = jnp.logical_or(terminated, truncated)
+    obs_re, state_re = reset_states(env, k_reset, params, done, reset_pool)
+    info = {**info, "terminated": terminated, "truncated": truncated, "final_observation": obs_st}
+    return _select(done, obs_re, obs_st), _select(done, state_re, state_st), reward, terminated, truncated, info

@@ -1,0 +1,161 @@
+"""The batched stepping path (``obsjax.envs.batched``): same transitions, same distributions, other draws."""
+
+from __future__ import annotations
+
+import gymnax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from gymnax.wrappers import LogWrapper
+from scipy import stats
+
+import obsjax
+from obsjax.agents.acting import act_and_step
+from obsjax.agents.config import TrainConfig
+from obsjax.envs import cartpole
+from obsjax.envs.batched import batch_step, default_reset_pool, reset_states, step_uses_key
+from obsjax.experiment import build_trainer
+
+N = 4096
+
+
+def _cartpole_states(n, x):
+    """``n`` CartPole states at position ``x`` (|x| > 2.4 terminates on the next step)."""
+    z = jnp.zeros(n, jnp.float32)
+    return cartpole.EnvState(x=jnp.asarray(x, jnp.float32), x_dot=z, theta=z, theta_dot=z, time=jnp.zeros(n, jnp.int32))
+
+
+@pytest.mark.parametrize("ending", [100, N], ids=["from-the-pool", "more-than-the-pool"])
+def test_every_new_episode_starts_from_its_own_draw_of_the_reset_distribution(ending):
+    """``ending`` envs end their episode in one step: with 100 (< the pool of N // 16) they take pool
+    states, with all N the step draws one per env. Either way each new episode's start is its own
+    (no two alike) and uniform on [-0.05, 0.05]^4, as CartPole's reset draws it; the others go on."""
+    env = cartpole.CartPole()
+    params = env.default_params
+    assert ending < default_reset_pool(N) or ending == N
+    x = jnp.where(jnp.arange(N) < ending, 2.45, 0.0)
+    step = jax.jit(lambda k: batch_step(env, k, _cartpole_states(N, x), jnp.ones(N, jnp.int32), params))
+    starts = []
+    for seed in range(8 if ending < N else 1):
+        obs, state, _, term, trunc, info = step(jax.random.PRNGKey(seed))
+        assert np.array_equal(np.asarray(term), np.arange(N) < ending) and not np.any(trunc)
+        kept = np.asarray(info["final_observation"])[ending:]
+        np.testing.assert_array_equal(np.asarray(obs)[ending:], kept)  # the others step on
+        fresh = np.asarray(obs)[:ending]
+        assert len(np.unique(fresh, axis=0)) == ending  # no two episodes share a start
+        assert np.all(np.asarray(state.time)[:ending] == 0)
+        starts.append(fresh)
+    starts = np.concatenate(starts)
+    assert np.all(np.abs(starts) <= 0.05)
+    for column in starts.T:  # each component uniform on [-0.05, 0.05]
+        assert stats.kstest(column, stats.uniform(-0.05, 0.1).cdf).pvalue > 1e-3
+    np.testing.assert_allclose(starts.mean(0), 0.0, atol=4 * 0.1 / np.sqrt(12 * len(starts)))
+
+
+def close(x, y):
+    np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("scenario", [None, "B", "A"])
+def test_batched_and_per_env_steps_agree_on_everything_that_is_not_random(scenario):
+    """From the same states with the same actions: the same rewards, ends and final observations
+    (noise aside, in A), and the same next state for every env whose episode goes on (to the last
+    bit XLA may round differently in two differently fused programs)."""
+    env, params = obsjax.make("CartPole-v1", scenario)
+    obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.PRNGKey(0), 256), params)
+    space = env.action_space(params)
+    per_env = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))  # both compiled: eager ops round otherwise
+    batched = jax.jit(lambda k, s, a: batch_step(env, k, s, a, params))
+    key = jax.random.PRNGKey(1)
+    for _ in range(40):
+        key, k_act, k_a, k_b = jax.random.split(key, 4)
+        actions = jax.vmap(space.sample)(jax.random.split(k_act, 256))
+        a = per_env(jax.random.split(k_a, 256), state, actions, params)
+        b = batched(k_b, state, actions)
+        for i in (2, 3, 4):  # reward, terminated, truncated
+            np.testing.assert_array_equal(np.asarray(a[i]), np.asarray(b[i]))
+        going_on = ~np.asarray(a[3] | a[4])
+        if scenario != "A":  # A's readings are noisy: other keys, other noise
+            close(a[5]["final_observation"], b[5]["final_observation"])
+            close(np.asarray(a[0])[going_on], np.asarray(b[0])[going_on])
+        true_a = a[5].get("true_obs", a[5]["final_observation"])
+        true_b = b[5].get("true_obs", b[5]["final_observation"])
+        close(true_a, true_b)
+        state = b[1]
+    assert not step_uses_key(obsjax.make("CartPole-v1", "B")[0]) and step_uses_key(obsjax.make("CartPole-v1", "A")[0])
+
+
+def test_batched_noise_keeps_its_distribution():
+    """Scenario A's readings stepped batched: (reading - truth) / (Q beta) is uniform on [-1, 1] per sensor."""
+    env, params = obsjax.make("Pendulum-v0", "A")
+    obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.PRNGKey(0), N), params)
+    beta = jnp.full((N, env.n), 0.5)
+    step = jax.jit(lambda k: batch_step(env, k, state, (jnp.zeros((N, 1)), beta), params, auto_reset=False))
+    _, _, _, _, _, info = step(jax.random.PRNGKey(3))
+    assert env.sensors.names == ("theta", "theta_dot")
+    readings = np.asarray(jax.vmap(env.sensors.read)(step(jax.random.PRNGKey(3))[0]))
+    truth = np.asarray(jax.vmap(env.sensors.read)(info["true_obs"]))
+    delta = readings - truth
+    delta[:, 0] = (delta[:, 0] + np.pi) % (2 * np.pi) - np.pi  # the angle, read back from cos and sin
+    scaled = delta / (np.asarray(params.Q) * 0.5)
+    for column in scaled.T:
+        assert stats.kstest(column, stats.uniform(-1, 2).cdf).pvalue > 1e-3
+
+
+def test_without_auto_reset_batched_steps_as_the_per_env_keys_would():
+    """Evaluation's step (no reset): an env that draws gets split(key, N), gymnax's keys, so
+    evaluation is bit for bit what it was with a key per env."""
+    env, params = obsjax.make("CartPole-v1", "A")
+    obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.PRNGKey(0), 64), params)
+    act = lambda carry, o, k: (carry, (jnp.ones(64, jnp.int32), jnp.full((64, 4), 0.3)), None)  # noqa: E731
+    key = jax.random.PRNGKey(5)
+    per_env = act_and_step(env, params, act, (), obs, state, key, jax.random.split(key, 64), auto_reset=False)[2]
+    batched = act_and_step(env, params, act, (), obs, state, key, key, auto_reset=False, stepping="batched")[2]
+    for x, y in zip(jax.tree.leaves(per_env), jax.tree.leaves(batched), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_under_vmap_each_lane_steps_as_it_would_alone():
+    """vmapped over seeds (the pool's ``cond`` becomes a select), each lane equals its own batch_step."""
+    env = cartpole.CartPole()
+    params = env.default_params
+    n = 64
+    x = jnp.stack([jnp.where(jnp.arange(n) < 2, 2.45, 0.0), jnp.full(n, 2.45)])  # lane 0 pooled, lane 1 every env
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    actions = jnp.ones(n, jnp.int32)
+    lanes = jax.vmap(lambda k, x: batch_step(env, k, _cartpole_states(n, x), actions, params))(keys, x)
+    for i in range(2):
+        alone = batch_step(env, keys[i], _cartpole_states(n, x[i]), actions, params)
+        for lane, one in zip(jax.tree.leaves(lanes), jax.tree.leaves(alone), strict=True):
+            np.testing.assert_array_equal(np.asarray(lane)[i], np.asarray(one))
+
+
+def test_a_wrapper_that_works_in_step_is_stepped_per_env_not_bypassed():
+    env = LogWrapper(gymnax.make("CartPole-v1")[0])
+    params = env._env.default_params
+    obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.PRNGKey(0), 8), params)
+    act = lambda carry, o, k: (carry, jnp.ones(8, jnp.int32), None)  # noqa: E731
+    key = jax.random.PRNGKey(1)
+    step = act_and_step(env, params, act, (), obs, state, key, key, stepping="batched")[2]
+    assert np.all(np.asarray(step.env_state.episode_lengths) == 1)  # LogWrapper's own bookkeeping ran
+
+
+def test_reset_pool_and_stepping_names_are_checked():
+    env = cartpole.CartPole()
+    with pytest.raises(ValueError, match="reset_pool must be >= 1"):
+        reset_states(env, jax.random.PRNGKey(0), env.default_params, jnp.ones(4, bool), reset_pool=0)
+    with pytest.raises(ValueError, match="unknown stepping 'fast'; valid: per-env, batched"):
+        TrainConfig.create(stepping="fast").validate()
+
+
+def test_training_with_batched_stepping_is_deterministic_and_differs_only_in_its_draws():
+    """Same seed, same run; and per-env and batched runs of one seed are different draws of the same training."""
+    base = TrainConfig.create(env="CartPole-v1", scenario="B", total_timesteps=512, num_envs=8, timesteps_per_batch=256)
+    runs = {}
+    for stepping in ("batched", "batched", "per-env"):
+        trainer = build_trainer(base.replace(stepping=stepping))
+        _, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(0))
+        runs.setdefault(stepping, []).append(np.asarray(metrics.value_loss))
+    np.testing.assert_array_equal(runs["batched"][0], runs["batched"][1])
+    assert not np.array_equal(runs["batched"][0], runs["per-env"][0])
