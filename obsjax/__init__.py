@@ -8,11 +8,15 @@ from __future__ import annotations
 
 from typing import Any
 
-from obsjax import envs, observation
-from obsjax.envs import ENV_IDS
-from obsjax.observation import PRESETS, SCENARIOS, CostlyObservation, ObsParams
-from obsjax.observation.presets import wrap
-from obsjax.observation.scenarios import Scenario
+from obsjax import processes
+
+processes.start_from_command_line()  # python -m obsjax.train/sweep --coordinator ...: before gymnax starts JAX
+
+from obsjax import envs, observation  # noqa: E402
+from obsjax.envs import ENV_IDS  # noqa: E402
+from obsjax.observation import PRESETS, SCENARIOS, CostlyObservation, ObsParams  # noqa: E402
+from obsjax.observation.presets import wrap  # noqa: E402
+from obsjax.observation.scenarios import Scenario  # noqa: E402
 
 __version__ = "0.1.0"
 

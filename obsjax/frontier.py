@@ -39,6 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from obsjax import processes
 from obsjax.agents.config import TrainConfig
 from obsjax.evaluation import make_evaluate, summarize
 from obsjax.experiment import build_trainer
@@ -167,13 +168,16 @@ def _train_family_locked(family: Family, folder: pathlib.Path, log, tensorboard:
         write_json(grid_path, family.describe())
     config = family.config
     done, total = int(np.asarray(state.update)[0]), config.num_updates
+    # over every device of every process where they divide the agents; else each process runs them all
+    state = processes.shard(state, family.size, "agents", required=False)
+    hyper = processes.to_host(family.hyper) if processes.count() > 1 else family.hyper
     if done:
         log(f"[{family.name}] resuming at update {done}/{total}")
     writer = MetricsWriter(folder / METRICS, keep_until_update=done if resume else None)
-    if not resume and writer.path.exists():
+    if not resume and writer.path.exists() and processes.is_writer():
         writer.path.unlink()
     board = None
-    if tensorboard and done < total:
+    if tensorboard and done < total and processes.is_writer():
         steps_done = done * config.timesteps_per_batch
         board = _TensorBoardWriter(
             folder / TENSORBOARD,
@@ -188,8 +192,8 @@ def _train_family_locked(family: Family, folder: pathlib.Path, log, tensorboard:
     def on_compile(n, s):
         log(f"[{family.name}] compiled {n} updates x {family.size} agents in {s:.1f} s")
 
-    for c in run_in_chunks(run, state, family.hyper, total, config.chunk_updates, ckpt_path, "agents", on_compile):
-        state, metrics = c.state, jax.tree.map(np.asarray, c.metrics)
+    for c in run_in_chunks(run, state, hyper, total, config.chunk_updates, ckpt_path, "agents", on_compile):
+        state, metrics = c.state, c.metrics
         rate = family.size * config.timesteps_per_batch * c.n / c.seconds
         rows = family_rows(family, metrics_rows(metrics, sensor_names, rate, c.started - t_start, c.seconds))
         writer.append(rows)
@@ -205,7 +209,7 @@ def _train_family_locked(family: Family, folder: pathlib.Path, log, tensorboard:
         )
     if board is not None:
         board.close()
-    return state
+    return processes.to_host(state)  # gathered: evaluation is then local to each process
 
 
 def evaluate_family(family: Family, state, episodes: int, mode: str) -> list[dict]:
@@ -258,7 +262,7 @@ def run_family(
             )
         t0 = time.perf_counter()
         state = train_family(family, folder, log, tensorboard)
-        if (folder / METRICS).exists():
+        if (folder / METRICS).exists() and processes.is_writer():
             refresh_learning_curves(folder)
         if not trained:
             log(

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import serialization, traverse_util
 
-from obsjax import binning
+from obsjax import binning, processes
 from obsjax.agents.config import TrainConfig
 from obsjax.agents.trainer import Metrics, Trainer
 from obsjax.evaluation import aggregate, make_evaluate, summarize
@@ -80,6 +80,8 @@ class FolderLock:
     def __enter__(self) -> FolderLock:
         import fcntl
 
+        if not processes.is_writer():
+            return self  # several processes (jax.distributed): only process 0 writes, so only it locks
         self.folder.mkdir(parents=True, exist_ok=True)
         self._key = str(self.folder.resolve())
         if self._key in FolderLock._held:
@@ -107,6 +109,8 @@ class FolderLock:
         return self
 
     def __exit__(self, *exc) -> None:
+        if not self._key:
+            return
         FolderLock._held[self._key] -= 1
         if FolderLock._held[self._key] == 0:
             del FolderLock._held[self._key]
@@ -147,8 +151,11 @@ def unique_folder(base: str | os.PathLike) -> pathlib.Path:
 
 # ---------------------------------------------------------------------------------------------- files
 def atomic_write(path: str | os.PathLike, data: bytes | str) -> pathlib.Path:
-    """Write ``data`` to ``path`` atomically: a temporary file beside it, flushed, fsynced, renamed over it."""
+    """Write ``data`` to ``path`` atomically: a temporary file beside it, flushed, fsynced, renamed over it.
+    In a process other than 0 of several (``processes.is_writer``), nothing is written."""
     path = pathlib.Path(path)
+    if not processes.is_writer():
+        return path
     raw = data.encode() if isinstance(data, str) else data
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -188,6 +195,7 @@ def save_figure(fig, path: str | os.PathLike, **kwargs) -> pathlib.Path:
 def save_checkpoint(path: str | os.PathLike, state: Any, meta: dict | None = None) -> None:
     """A whole training state as msgpack (``flax.serialization``), written atomically, with ``meta``:
     what it was trained with (``checkpoint_meta``), so that a resume or an evaluation can check it."""
+    state = processes.to_host(state)  # across processes a gather: every process calls this
     payload = {"format": CHECKPOINT_FORMAT, "meta": json.dumps(meta or {}), "state": serialization.to_state_dict(state)}
     atomic_write(path, serialization.msgpack_serialize(payload))
 
@@ -343,15 +351,6 @@ def initial_states(trainer: Trainer):
     return init(seed_keys(trainer.config), trainer.hyper)
 
 
-def _sharding(seeds: int):
-    """Shard the seed axis over local devices when there are several and they divide the seeds."""
-    devices = jax.local_devices()
-    if len(devices) < 2 or seeds % len(devices):
-        return None
-    mesh = jax.sharding.Mesh(np.array(devices), ("seeds",))
-    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
-
-
 def is_run(run_dir: str | os.PathLike) -> bool:
     run_dir = pathlib.Path(run_dir)
     return (run_dir / CHECKPOINT).exists() and (run_dir / CONFIG).exists()
@@ -454,6 +453,8 @@ class MetricsWriter:
         atomic_write(self.path, text.getvalue())
 
     def append(self, rows):
+        if not processes.is_writer():
+            return
         new = not self.path.exists() or self.path.stat().st_size == 0
         with open(self.path, "a", newline="") as f:
             w = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -554,7 +555,7 @@ def read_metrics(path: str | os.PathLike) -> list[dict]:
 # ---------------------------------------------------------------------------------------------- training
 class Chunk(NamedTuple):
     state: Any  # the batched training state after the chunk
-    metrics: Metrics  # its per-update metrics, leaves (batch, n, ...)
+    metrics: Metrics  # its per-update metrics on the host (NumPy), leaves (batch, n, ...)
     done: int  # updates done after it
     n: int  # updates in it
     started: float  # time.perf_counter() when it started
@@ -580,22 +581,22 @@ def run_in_chunks(
     ``members`` of the batch and the updates) instead, so the caller's last checkpoint at
     ``ckpt_path`` is never overwritten with it.
     """
-    done = int(np.asarray(state.update)[0])
+    done = int(processes.to_host(state.update)[0])
     length = min(chunk, max(total - done, 1))
     compiled = None
     while done < total:
         n = min(length, total - done)
         if compiled is None:
             t0 = time.perf_counter()
-            compiled = jax.jit(run, static_argnums=2).lower(state, hyper, length, jnp.int32(n)).compile()
+            compiled = jax.jit(run, static_argnums=2).lower(state, hyper, length, np.int32(n)).compile()
             if on_compile is not None:
                 on_compile(length, time.perf_counter() - t0)
         t0 = time.perf_counter()
-        new_state, metrics = compiled(state, hyper, jnp.int32(n))
+        new_state, metrics = compiled(state, hyper, np.int32(n))
         jax.block_until_ready(new_state)
         seconds = time.perf_counter() - t0
-        metrics = jax.tree.map(lambda x, n=n: x[:, :n], metrics)
-        finite = np.asarray(metrics.params_finite)
+        metrics = jax.tree.map(lambda x, n=n: x[:, :n], processes.to_host(metrics))  # gathered, across processes
+        finite = metrics.params_finite
         if not finite.all():
             bad = np.flatnonzero(~finite.all(axis=1)).tolist()
             kept = (
@@ -607,8 +608,22 @@ def run_in_chunks(
                 f"parameters became non-finite ({members} {bad}) in updates {done + 1}-{done + n}; training stopped. "
                 + kept
             )
-        state, done = new_state, done + n
+        state, done = _sharded_as(new_state, state), done + n
         yield Chunk(state, metrics, done, n, t0, seconds)
+
+
+def _sharded_as(new: Any, old: Any) -> Any:
+    """``new`` with ``old``'s sharding wherever that is a ``NamedSharding`` (a zero-size leaf comes
+    out of a sharded program replicated, and the compiled chunk takes only the sharding it was
+    compiled for)."""
+
+    def leaf(n, o):
+        wanted = getattr(o, "sharding", None)
+        if isinstance(wanted, jax.sharding.NamedSharding) and n.sharding != wanted:
+            return jax.device_put(n, wanted)
+        return n
+
+    return jax.tree.map(leaf, new, old)
 
 
 def write_config(out: pathlib.Path, config: TrainConfig, trainer: Trainer) -> None:
@@ -622,7 +637,8 @@ def write_config(out: pathlib.Path, config: TrainConfig, trainer: Trainer) -> No
             "sensors": list(trainer.env.sensors.names),
             "num_steps_per_env": config.num_steps,
             "num_updates": config.num_updates,
-            "devices": [str(d) for d in jax.local_devices()],
+            "devices": [str(d) for d in jax.devices()],  # every process's, with jax.distributed
+            "processes": processes.count(),
             "jax": jax.__version__,
         },
     }
@@ -667,19 +683,19 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
             f"{ckpt_path} holds update {done}, past this config's {config.num_updates} updates "
             f"(total_timesteps {config.total_timesteps}); a resume can only extend a run"
         )
-    sharding = _sharding(config.seeds)
-    if sharding is not None:
-        state = jax.device_put(state, sharding)
+    state = processes.shard(state, config.seeds)  # over every device of every process
+    if processes.count() > 1:
+        hyper = processes.to_host(hyper)  # host values: the same on every process, replicated
     write_config(out, config, trainer)  # on resume too: the budget or evaluation may have changed
     if resume:
         log(f"resumed {out} at update {done}/{config.num_updates}")
     writer = MetricsWriter(out / METRICS, keep_until_update=done if resume else None)
     if writer.missing:
         log(f"warning: {writer.path} was missing; a new one starts with update {done + 1}")
-    if not resume and writer.path.exists():
+    if not resume and writer.path.exists() and processes.is_writer():
         writer.path.unlink()
     board = None
-    if tensorboard:
+    if tensorboard and processes.is_writer():
         steps_done = done * config.timesteps_per_batch
         board = TensorBoardWriter(out / TENSORBOARD, resume_after_steps=steps_done if resume else None)
 
@@ -694,7 +710,7 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
     chunks = run_in_chunks(run, state, hyper, config.num_updates, config.chunk_updates, ckpt_path, "seeds", on_compile)
     for c in chunks:
         state, done, n, dt = c.state, c.done, c.n, c.seconds
-        metrics = jax.tree.map(np.asarray, c.metrics)  # to the host once, for the rows and the line
+        metrics = c.metrics  # on the host (run_in_chunks gathers it), for the rows and the line
         rows = metrics_rows(metrics, sensor_names, batch * n / dt, c.started - t_start, dt)
         writer.append(rows)
         if board is not None:
@@ -706,7 +722,8 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
             + f" | {_clock(time.perf_counter() - t_start)} elapsed, {_clock(eta)} to go")  # fmt: skip
     if board is not None:
         board.close()
-    return evaluate_run(trainer, state, out, eval_mode, log=log)
+    # evaluated from host values: a computation local to each process (only process 0 writes)
+    return evaluate_run(trainer, processes.to_host(state), out, eval_mode, log=log)
 
 
 def _clock(seconds: float) -> str:

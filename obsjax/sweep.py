@@ -11,6 +11,7 @@ import argparse
 import math
 import sys
 
+from obsjax import processes
 from obsjax.agents.acting import POLICY_MODES
 from obsjax.agents.config import TrainConfig
 from obsjax.agents.policy import NETWORKS
@@ -109,12 +110,21 @@ def build_parser() -> argparse.ArgumentParser:
         "tensorboardX: pip install 'obsjax[tensorboard]'; off by default)",
     )
     add_compilation_cache_flag(parser)
+    processes.add_process_flags(parser)
     return parser
 
 
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    problem = processes.check_process_flags(args)
+    if problem:
+        parser.error(problem)
+    try:  # before anything touches JAX's backend; the processes meet here, having written nothing
+        processes.initialize(args)
+    except RuntimeError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     kappas = args.kappas or default_kappas(
         args.env, args.scenario, QUICK_KAPPA_MULTIPLES if args.quick else KAPPA_MULTIPLES
     )
@@ -152,10 +162,11 @@ def main(argv=None) -> int:
             check_tensorboard()  # before anything is compiled or written
     except (RunFolderError, ValueError) as error:
         parser.error(str(error))
-    print(
+    say = (lambda s: print(s, flush=True)) if processes.is_writer() else (lambda s: None)
+    say(
         f"sweep {args.env} / {args.scenario}: kappas {[f'{k:.3g}' for k in kappas]} x {seeds} seeds, "
-        f"{config.num_updates} updates of {config.timesteps_per_batch} env-steps each -> {out}",
-        flush=True,
+        f"{config.num_updates} updates of {config.timesteps_per_batch} env-steps each -> {out}"
+        + (f", {processes.count()} processes" if processes.count() > 1 else "")
     )
     enable_compilation_cache(args.compilation_cache)
     try:
@@ -166,7 +177,7 @@ def main(argv=None) -> int:
             args.baselines,
             episodes,
             args.mode,
-            log=lambda s: print(s, flush=True),
+            log=say,
             memory={
                 "features": tuple(args.features),
                 "policy": args.policy,

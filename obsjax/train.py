@@ -20,6 +20,7 @@ import time
 import typing
 from typing import Any
 
+from obsjax import processes
 from obsjax.agents.acting import POLICY_MODES
 from obsjax.agents.algorithm import parse_text
 from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
@@ -131,6 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
         "pip install 'obsjax[tensorboard]'; off by default)",
     )
     add_compilation_cache_flag(parser)
+    processes.add_process_flags(parser)
     return parser
 
 
@@ -190,6 +192,16 @@ def resume_config(args: argparse.Namespace) -> tuple[pathlib.Path, TrainConfig]:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    problem = processes.check_process_flags(args)
+    if problem:
+        parser.error(problem)
+    if processes.wants_processes(args) and not (args.out or args.resume):
+        parser.error("with several processes give --out (or --resume): every process must name the same run folder")
+    try:  # before anything touches JAX's backend; the processes meet here, having written nothing
+        processes.initialize(args)
+    except RuntimeError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     try:
         if args.tensorboard:
             check_tensorboard()  # before anything is compiled or written
@@ -208,11 +220,16 @@ def main(argv: list[str] | None = None) -> int:
             resume = False
     except ValueError as error:
         parser.error(str(error))
-    print(
+    try:
+        processes.sharding(config.seeds)  # the seeds must divide among every process's devices
+    except ValueError as error:
+        parser.error(str(error))
+    say = (lambda s: print(s, flush=True)) if processes.is_writer() else (lambda s: None)
+    say(
         f"run folder {out}: {config.env} / scenario {config.scenario} / {config.algo}, "
         f"{config.seeds} seed(s) x {config.num_updates} updates of {config.timesteps_per_batch} env-steps "
-        f"({config.num_envs} envs x {config.num_steps} steps)",
-        flush=True,
+        f"({config.num_envs} envs x {config.num_steps} steps)"
+        + (f", {processes.count()} processes" if processes.count() > 1 else "")
     )
     enable_compilation_cache(args.compilation_cache)
     try:
@@ -221,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
             out,
             resume=resume,
             eval_mode=args.eval_mode,
-            log=lambda s: print(s, flush=True),
+            log=say,
             tensorboard=args.tensorboard,
         )
     except TrainingDiverged as error:

@@ -20,6 +20,7 @@ RANKS = {
     "obsjax.paper": 0,
     "obsjax.machine": 0,
     "obsjax.binning": 0,
+    "obsjax.processes": 0,
     "obsjax.observation": 1,
     "obsjax.agents": 2,
     "obsjax.evaluation": 3,

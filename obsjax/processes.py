@@ -1,0 +1,206 @@
+"""One run over several processes and hosts, on ``jax.distributed``.
+
+``python -m obsjax.train --seeds N`` and ``python -m obsjax.sweep`` take the same flags here:
+``--coordinator ADDR:PORT --num-processes N --process-id I`` start each process explicitly, and
+``--distributed`` alone lets ``jax.distributed.initialize`` detect the cluster (SLURM, Open MPI, ...).
+Every process then runs the same program (SPMD): the batch of seeds (a sweep's agents) is sharded
+over the global device mesh, every process's devices together, and the compiled chunks run on all
+of them at once. The rules that keeps, learned by probing two CPU processes:
+
+- every computation on a sharded array is run by every process, in the same order; so is every
+  gather to the host (``to_host``), which each process calls at the same points;
+- a computation on host arrays alone (evaluation, after ``to_host``) is local to a process;
+- only process 0 writes (``is_writer``): run folder, checkpoints, metrics, figures. The others
+  hold no folder lock and write nothing. A resumed run reads its folder from every process, so
+  resuming across hosts needs the folder on a filesystem they share.
+
+With one process (no flags) all of this is the identity, and nothing changes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from typing import Any
+
+import jax
+import numpy as np
+
+DEFAULT_TIMEOUT_S = 60
+COMMANDS = ("obsjax.train", "obsjax.sweep")  # the commands that take the flags
+_early_error: str | None = None  # why starting from the command line failed, told by initialize()
+
+
+def start_from_command_line() -> None:
+    """Start ``jax.distributed`` for ``python -m obsjax.train|sweep`` given the process flags.
+
+    ``obsjax/__init__`` calls this first, since ``jax.distributed.initialize`` must run before
+    anything starts JAX's backend, and importing gymnax does. It reads the flags from
+    ``sys.orig_argv`` only for those two commands; otherwise, or with flags the command's own
+    parser will refuse, it does nothing (the command's ``initialize`` then reports the error)."""
+    global _early_error
+    argv = list(getattr(sys, "orig_argv", []))
+    if "-m" not in argv:
+        return
+    i = argv.index("-m")
+    if i + 1 >= len(argv) or argv[i + 1] not in COMMANDS:
+        return
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    add_process_flags(parser)
+    try:
+        args, _ = parser.parse_known_args(argv[i + 2 :])
+    except SystemExit:
+        return
+    if check_process_flags(args) is not None or not wants_processes(args):
+        return
+    try:
+        initialize(args)
+    except RuntimeError as error:
+        _early_error = str(error)
+
+
+def add_process_flags(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("several processes (jax.distributed; the same flags for train and sweep)")
+    group.add_argument(
+        "--coordinator",
+        metavar="ADDR:PORT",
+        help="process 0's address, where every process meets (with --num-processes and --process-id)",
+    )
+    group.add_argument("--num-processes", type=int, metavar="N", help="how many processes run this job")
+    group.add_argument("--process-id", type=int, metavar="I", help="this process's index, 0 to N - 1 (0 writes)")
+    group.add_argument(
+        "--distributed",
+        action="store_true",
+        help="start jax.distributed from the cluster's environment (SLURM, Open MPI, ...) without the flags above",
+    )
+    group.add_argument(
+        "--init-timeout",
+        type=int,
+        default=DEFAULT_TIMEOUT_S,
+        metavar="S",
+        help=f"seconds to wait for every process to meet before giving up (default {DEFAULT_TIMEOUT_S})",
+    )
+
+
+def check_process_flags(args: argparse.Namespace) -> str | None:
+    """What is wrong with the process flags, or None: checked before anything starts."""
+    explicit = [args.coordinator is not None, args.num_processes is not None, args.process_id is not None]
+    if any(explicit) and not all(explicit):
+        return "--coordinator, --num-processes and --process-id go together: give all three, or none"
+    if all(explicit) and args.distributed:
+        return "--distributed detects the cluster itself: give it, or --coordinator/--num-processes/--process-id"
+    if args.init_timeout < 1:
+        return f"--init-timeout must be >= 1 second, got {args.init_timeout}"
+    if all(explicit):
+        if args.num_processes < 1:
+            return f"--num-processes must be >= 1, got {args.num_processes}"
+        if not 0 <= args.process_id < args.num_processes:
+            last = args.num_processes - 1
+            return f"--process-id must be in 0..{last} for --num-processes {args.num_processes}, got {args.process_id}"
+        if not re.fullmatch(r"[^\s:]+:\d{1,5}", args.coordinator):
+            return f"--coordinator must be ADDR:PORT (such as 127.0.0.1:12355), got {args.coordinator!r}"
+    return None
+
+
+def wants_processes(args: argparse.Namespace) -> bool:
+    return bool(args.distributed or args.coordinator is not None)
+
+
+def initialize(args: argparse.Namespace) -> None:
+    """Start ``jax.distributed`` as the flags say; raises ``RuntimeError`` with a clear message when the
+    processes do not meet within ``--init-timeout`` (an unreachable coordinator, a missing process)."""
+    if not wants_processes(args) or args.num_processes == 1:
+        return  # one process: nothing to meet
+    if _early_error is not None:
+        raise RuntimeError(_early_error)
+    if jax.distributed.is_initialized():
+        return  # started from the command line (start_from_command_line)
+    kwargs: dict[str, Any] = {"initialization_timeout": args.init_timeout}
+    if args.coordinator is not None and args.process_id != 0:
+        # XLA's client aborts the whole process when it cannot register: reach the coordinator first
+        _wait_for(args.coordinator, args.init_timeout)
+    if args.coordinator is not None:
+        kwargs.update(
+            coordinator_address=args.coordinator, num_processes=args.num_processes, process_id=args.process_id
+        )
+    try:
+        jax.distributed.initialize(**kwargs)
+    except Exception as error:  # XLA's runtime error: DEADLINE_EXCEEDED, UNAVAILABLE, ...
+        if "must be called before" in str(error):
+            raise RuntimeError(
+                "jax.distributed must start before JAX does: run the command as python -m obsjax.train (or "
+                "obsjax.sweep) with the process flags, not from a program that has already used JAX"
+            ) from None
+        where = f"coordinator {args.coordinator}" if args.coordinator else "the cluster's coordinator"
+        raise RuntimeError(
+            f"the processes did not meet at {where} within {args.init_timeout} s "
+            f"(is process 0 running, and are --num-processes and the address the same everywhere?): "
+            f"{str(error).splitlines()[0] if str(error) else type(error).__name__}"
+        ) from None
+
+
+def _wait_for(coordinator: str, timeout_s: float) -> None:
+    """Return once ``coordinator`` (ADDR:PORT) accepts a TCP connection; ``RuntimeError`` after ``timeout_s``."""
+    import socket
+    import time
+
+    host, port = coordinator.rsplit(":", 1)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            with socket.create_connection((host, int(port)), timeout=1.0):
+                return
+        except OSError as error:
+            if time.monotonic() >= deadline:
+                raise RuntimeError(
+                    f"cannot reach the coordinator {coordinator} (process 0) within {timeout_s:g} s ({error}); "
+                    "start process 0 with the same --coordinator, or check the address"
+                ) from None
+            time.sleep(0.2)
+
+
+def count() -> int:
+    return jax.process_count()
+
+
+def is_writer() -> bool:
+    """Whether this process writes the run's files: process 0 (the only one, without jax.distributed)."""
+    return jax.process_index() == 0
+
+
+def sharding(size: int, what: str = "seeds", required: bool = True):
+    """A ``NamedSharding`` of a batch axis of ``size`` over every device of every process, or None
+    (one device, or a batch the devices do not divide). Across processes the devices must divide
+    it (``ValueError``), unless not ``required``: then every process runs the whole batch itself."""
+    devices = jax.devices()
+    if len(devices) < 2:
+        return None
+    if size % len(devices):
+        if count() > 1 and required:
+            raise ValueError(
+                f"{size} {what} cannot be shared by the {len(devices)} devices of {count()} processes: "
+                f"use a multiple of {len(devices)}"
+            )
+        return None
+    mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+
+
+def shard(tree: Any, size: int, what: str = "seeds", required: bool = True) -> Any:
+    """``tree`` (the same values on every process) with its leading axis sharded as ``sharding`` says."""
+    target = sharding(size, what, required)
+    return tree if target is None else jax.device_put(tree, target)
+
+
+def to_host(tree: Any) -> Any:
+    """Every leaf as a whole NumPy array on this process. A leaf sharded across processes is
+    gathered, so every process must call this at the same point of the program."""
+    from jax.experimental import multihost_utils
+
+    def leaf(x):
+        if isinstance(x, jax.Array) and not x.is_fully_addressable:
+            return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+        return np.asarray(x)
+
+    return jax.tree.map(leaf, tree)
