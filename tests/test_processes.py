@@ -1,0 +1,148 @@
+"""Several processes on jax.distributed (``obsjax.processes``): the same results as one process, clear errors."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import pathlib
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from obsjax import sweep as sweep_cli
+from obsjax import train as train_cli
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+VOLATILE = {"env_steps_per_s", "wall_s"}
+TRAIN = [
+    "--env", "Pendulum-v0", "--scenario", "A", "--num-envs", "4", "--timesteps-per-batch", "64",
+    "--vf-minibatch", "32", "--eval-episodes", "8", "--chunk-updates", "1", "--total-timesteps", "128",
+    "--seeds", "2", "--cg-damping", "0.1", "--compilation-cache", "off",
+]  # fmt: skip
+SWEEP = [
+    "--env", "CartPole-v1", "--scenario", "B", "--kappas", "0.04", "--seeds", "2", "--total-timesteps", "2048",
+    "--episodes", "20", "--baselines", "random-skip", "--chunk-updates", "1", "--compilation-cache", "off",
+]  # fmt: skip
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _env(devices: int = 1) -> dict:
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    if devices > 1:
+        env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={devices}").strip()
+    return env
+
+
+def _run(command: str, args: list[str], devices: int = 1, timeout: int = 240) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", command, *args], env=_env(devices), cwd=ROOT, capture_output=True, text=True,
+        timeout=timeout,
+    )  # fmt: skip
+
+
+def _processes(command: str, args: list[str], n: int = 2, timeout: int = 240) -> list[subprocess.CompletedProcess]:
+    """``n`` processes of ``command`` meeting on 127.0.0.1, started together, each waited for with a timeout."""
+    flags = ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", str(n)]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-m", command, *args, *flags, "--process-id", str(i)],
+            env=_env(),
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )  # fmt: skip
+        for i in range(n)
+    ]
+    done = []
+    try:
+        for p in procs:
+            out, _ = p.communicate(timeout=timeout)
+            done.append(subprocess.CompletedProcess(p.args, p.returncode, out, ""))
+    finally:
+        for p in procs:
+            p.kill()
+    return done
+
+
+def _rows(path: pathlib.Path) -> list[dict]:
+    with open(path) as f:
+        return [{k: v for k, v in r.items() if k not in VOLATILE} for r in csv.DictReader(f)]
+
+
+@pytest.mark.slow
+def test_two_processes_train_exactly_as_one_process_with_two_devices(tmp_path):
+    """Each process holds one device, each device one seed: the same program as one process with
+    two devices, so metrics, evaluation and checkpoint agree to the last bit; only process 0 writes."""
+    one = _run("obsjax.train", [*TRAIN, "--out", str(tmp_path / "one")], devices=2)
+    assert one.returncode == 0, one.stderr
+    two = _processes("obsjax.train", [*TRAIN, "--out", str(tmp_path / "two")])
+    assert [p.returncode for p in two] == [0, 0], two[0].stdout[-3000:] + two[1].stdout[-3000:]
+    assert "2 processes" in two[0].stdout and "evaluation" in two[0].stdout
+    assert "evaluation" not in two[1].stdout  # process 1 says nothing and writes nothing
+    a, b = tmp_path / "one", tmp_path / "two"
+    assert _rows(a / "metrics.csv") == _rows(b / "metrics.csv") and len(_rows(a / "metrics.csv")) == 4
+    assert json.loads((a / "eval.json").read_text()) == json.loads((b / "eval.json").read_text())
+    assert (a / "checkpoint.msgpack").read_bytes() == (b / "checkpoint.msgpack").read_bytes()
+    resolved = json.loads((b / "config.json").read_text())["resolved"]
+    assert resolved["processes"] == 2 and len(resolved["devices"]) == 2
+    assert not list(b.glob(".*.tmp"))
+
+
+@pytest.mark.slow
+def test_two_processes_sweep_exactly_as_one_process_with_two_devices(tmp_path):
+    one = _run("obsjax.sweep", [*SWEEP, "--out", str(tmp_path / "one")], devices=2)
+    assert one.returncode == 0, one.stderr
+    two = _processes("obsjax.sweep", [*SWEEP, "--out", str(tmp_path / "two")])
+    assert [p.returncode for p in two] == [0, 0], two[0].stdout[-3000:] + two[1].stdout[-3000:]
+    a, b = (json.loads((tmp_path / d / "sweep.json").read_text()) for d in ("one", "two"))
+    assert a["points"] == b["points"] and len(a["points"]) == 2 + 2  # learned and random-skip, 2 seeds each
+    for family in ("learned", "random-skip"):
+        assert _rows(tmp_path / "one" / family / "metrics.csv") == _rows(tmp_path / "two" / family / "metrics.csv")
+
+
+@pytest.mark.slow
+def test_a_coordinator_that_cannot_be_reached_fails_clearly_within_the_timeout(tmp_path):
+    t0 = time.perf_counter()
+    flags = ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", "2", "--process-id", "1"]
+    proc = _run("obsjax.train", [*TRAIN, "--out", str(tmp_path / "never"), *flags, "--init-timeout", "2"], timeout=60)
+    assert proc.returncode == 2
+    assert "cannot reach the coordinator 127.0.0.1:" in proc.stderr and "within 2 s" in proc.stderr
+    assert time.perf_counter() - t0 < 45  # the timeout, an interpreter start and JAX's import
+    assert not (tmp_path / "never").exists()
+
+
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--coordinator", "127.0.0.1:1234"], "go together"),
+        (["--coordinator", "127.0.0.1:1234", "--num-processes", "2", "--process-id", "2"], "must be in 0..1"),
+        (["--coordinator", "localhost", "--num-processes", "2", "--process-id", "0"], "must be ADDR:PORT"),
+        (["--coordinator", "h:1", "--num-processes", "2", "--process-id", "0", "--distributed"], "detects the cluster"),
+        (["--num-processes", "0", "--process-id", "0", "--coordinator", "h:1"], "--num-processes must be >= 1"),
+        (["--distributed", "--init-timeout", "0"], "--init-timeout must be >= 1"),
+    ],
+)
+@pytest.mark.parametrize("cli", [train_cli, sweep_cli], ids=["train", "sweep"])
+def test_bad_process_flags_are_refused_before_anything_starts(tmp_path, capsys, cli, flags, message):
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main([*flags, "--out", str(out)])
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_several_processes_need_one_named_run_folder(capsys):
+    with pytest.raises(SystemExit):
+        train_cli.main(["--coordinator", "127.0.0.1:1234", "--num-processes", "2", "--process-id", "0"])
+    assert "give --out (or --resume)" in capsys.readouterr().err
