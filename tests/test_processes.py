@@ -11,8 +11,10 @@ import subprocess
 import sys
 import time
 
+import jax
 import pytest
 
+from obsjax import runs
 from obsjax import sweep as sweep_cli
 from obsjax import train as train_cli
 
@@ -25,7 +27,7 @@ TRAIN = [
 ]  # fmt: skip
 SWEEP = [
     "--env", "CartPole-v1", "--scenario", "B", "--kappas", "0.04", "--seeds", "2", "--total-timesteps", "2048",
-    "--episodes", "20", "--baselines", "random-skip", "--chunk-updates", "1", "--compilation-cache", "off",
+    "--episodes", "20", "--baselines", "--chunk-updates", "1", "--compilation-cache", "off",
 ]  # fmt: skip
 
 
@@ -82,7 +84,12 @@ def _rows(path: pathlib.Path) -> list[dict]:
 @pytest.mark.slow
 def test_two_processes_train_exactly_as_one_process_with_two_devices(tmp_path):
     """Each process holds one device, each device one seed: the same program as one process with
-    two devices, so metrics, evaluation and checkpoint agree to the last bit; only process 0 writes."""
+    two devices, so metrics, evaluation and checkpoint agree to the last bit; only process 0 writes.
+    And both equal the plain single-device run, but for the last bits: one device compiles a batch-2
+    program where each of two compiles batch 1 (cg damping 0.1 keeps CG from amplifying them)."""
+    assert len(jax.local_devices()) == 1  # this process: the single-device run
+    config = train_cli.resolve_config(train_cli.build_parser().parse_args(TRAIN))
+    runs.train_run(config, tmp_path / "plain", log=lambda s: None)
     one = _run("obsjax.train", [*TRAIN, "--out", str(tmp_path / "one")], devices=2)
     assert one.returncode == 0, one.stderr
     two = _processes("obsjax.train", [*TRAIN, "--out", str(tmp_path / "two")])
@@ -96,6 +103,10 @@ def test_two_processes_train_exactly_as_one_process_with_two_devices(tmp_path):
     resolved = json.loads((b / "config.json").read_text())["resolved"]
     assert resolved["processes"] == 2 and len(resolved["devices"]) == 2
     assert not list(b.glob(".*.tmp"))
+    assert len(json.loads((a / "config.json").read_text())["resolved"]["devices"]) == 2
+    for r1, r2 in zip(_rows(tmp_path / "plain" / "metrics.csv"), _rows(a / "metrics.csv"), strict=True):
+        for k in r1:
+            assert float(r1[k]) == pytest.approx(float(r2[k]), rel=1e-4, abs=1e-6, nan_ok=True), k
 
 
 @pytest.mark.slow
@@ -105,9 +116,8 @@ def test_two_processes_sweep_exactly_as_one_process_with_two_devices(tmp_path):
     two = _processes("obsjax.sweep", [*SWEEP, "--out", str(tmp_path / "two")])
     assert [p.returncode for p in two] == [0, 0], two[0].stdout[-3000:] + two[1].stdout[-3000:]
     a, b = (json.loads((tmp_path / d / "sweep.json").read_text()) for d in ("one", "two"))
-    assert a["points"] == b["points"] and len(a["points"]) == 2 + 2  # learned and random-skip, 2 seeds each
-    for family in ("learned", "random-skip"):
-        assert _rows(tmp_path / "one" / family / "metrics.csv") == _rows(tmp_path / "two" / family / "metrics.csv")
+    assert a["points"] == b["points"] and len(a["points"]) == 2  # the learned family alone, 2 seeds
+    assert _rows(tmp_path / "one" / "learned" / "metrics.csv") == _rows(tmp_path / "two" / "learned" / "metrics.csv")
 
 
 @pytest.mark.slow

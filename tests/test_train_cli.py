@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import pathlib
 import subprocess
 import sys
@@ -271,63 +270,6 @@ def test_kappa_grid_times_seeds_in_one_compiled_call_equals_separate_runs():
     assert spread > 100 * 2e-5  # the kappas move the parameters far more than the tolerance
     # the cost really enters: kappa rewards inaccuracy, so the value targets (and losses) differ
     assert not np.allclose(np.asarray(grid.value_loss[0, 0]), np.asarray(grid.value_loss[2, 0]))
-
-
-SHARD_SCRIPT = """
-import json, pathlib, sys
-import jax
-from obsjax import runs
-from obsjax import train as cli
-args = cli.build_parser().parse_args(sys.argv[2:])
-config = cli.resolve_config(args)
-out = pathlib.Path(sys.argv[1])
-runs.train_run(config, out, log=lambda s: None)
-print(json.dumps({"devices": len(jax.local_devices())}))
-"""
-
-
-@pytest.mark.slow
-def test_seeds_sharded_over_two_devices_equal_the_single_device_run(tmp_path):
-    # Pendulum in Scenario A: all samples continuous in the parameters (see the kappa-grid test)
-    args = [
-        *TINY,
-        "--env",
-        "Pendulum-v0",
-        "--scenario",
-        "A",
-        "--total-timesteps",
-        "128",
-        "--seeds",
-        "2",
-        "--cg-damping",
-        "0.1",
-    ]
-    outs = {1: tmp_path / "d1", 2: tmp_path / "d2"}
-    assert len(jax.local_devices()) == 1  # this process: the single-device run
-    runs.train_run(cli.resolve_config(cli.build_parser().parse_args(args)), outs[1], log=lambda s: None)
-    flags = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"  # keeps conftest's
-    env = {**os.environ, "XLA_FLAGS": flags.strip(), "JAX_PLATFORMS": "cpu"}
-    log = tmp_path / "d2.log"
-    with open(log, "w") as f:
-        proc = subprocess.run(
-            [sys.executable, "-c", SHARD_SCRIPT, str(outs[2]), *args],
-            env=env,
-            stdout=f,
-            stderr=subprocess.STDOUT,
-            cwd=pathlib.Path(__file__).resolve().parent.parent,
-            timeout=300,
-        )
-    text = log.read_text()
-    assert proc.returncode == 0, text
-    assert json.loads(text.strip().splitlines()[-1])["devices"] == 2
-    assert len(json.loads((outs[2] / "config.json").read_text())["resolved"]["devices"]) == 2
-    rows1, rows2 = _rows(outs[1]), _rows(outs[2])
-    assert len(rows1) == 4
-    # Each device compiles a batch-1 program where one device compiles batch 2, so the last bits can
-    # differ (damping 0.1 keeps CG from amplifying them, as in the kappa-grid test).
-    for r1, r2 in zip(rows1, rows2):
-        for k in r1:
-            assert float(r1[k]) == pytest.approx(float(r2[k]), rel=1e-4, abs=1e-6, nan_ok=True), k
 
 
 def test_a_masked_chunk_equals_the_plain_run_and_a_shorter_one():
