@@ -29,6 +29,7 @@ from benchmarks.machine import summary  # noqa: E402
 from benchmarks.part import write  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
+VOLATILE = ("env_steps_per_s", "wall_s")
 
 
 def _train(out: pathlib.Path, seeds: int, steps: int, processes: int) -> dict:
@@ -56,7 +57,7 @@ def _train(out: pathlib.Path, seeds: int, steps: int, processes: int) -> dict:
         rows = list(csv.DictReader(f))
     rates = [float(r["env_steps_per_s"]) for r in rows if r["seed"] == "0"]
     return {"processes": processes, "env_steps_per_s": sum(rates[1:]) / max(len(rates) - 1, 1), "wall_s": wall,
-            "metrics": [{k: v for k, v in r.items() if k not in ("env_steps_per_s", "wall_s")} for r in rows]}  # fmt: skip
+            "metrics": [{k: v for k, v in r.items() if k not in VOLATILE} for r in rows]}  # fmt: skip
 
 
 def markdown(results: dict) -> str:

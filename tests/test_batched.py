@@ -152,10 +152,8 @@ def test_reset_pool_and_stepping_names_are_checked():
 def test_training_with_batched_stepping_is_deterministic_and_differs_only_in_its_draws():
     """Same seed, same run; and per-env and batched runs of one seed are different draws of the same training."""
     base = TrainConfig.create(env="CartPole-v1", scenario="B", total_timesteps=512, num_envs=8, timesteps_per_batch=256)
-    runs = {}
-    for stepping in ("batched", "batched", "per-env"):
-        trainer = build_trainer(base.replace(stepping=stepping))
-        _, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(0))
-        runs.setdefault(stepping, []).append(np.asarray(metrics.value_loss))
-    np.testing.assert_array_equal(runs["batched"][0], runs["batched"][1])
-    assert not np.array_equal(runs["batched"][0], runs["per-env"][0])
+    batched = jax.jit(build_trainer(base.replace(stepping="batched")).train)  # compiled once, run twice
+    per_env = jax.jit(build_trainer(base).train)
+    first, again = (np.asarray(batched(jax.random.PRNGKey(0))[1].value_loss) for _ in range(2))
+    np.testing.assert_array_equal(first, again)
+    assert not np.array_equal(first, np.asarray(per_env(jax.random.PRNGKey(0))[1].value_loss))

@@ -1,0 +1,185 @@
+"""obsjax's PPO against rejax's, a JAX peer, at identical settings, side by side in one run.
+
+    python benchmarks/versus_rejax.py [--venv benchmarks/.venv-rejax] [--envs CartPole-v1 Pendulum-v1]
+                                      [--steps 131072] [--seeds 16] [--out benchmarks/results/rejax]
+
+rejax 0.1.3 unpacks gymnax's old five-value ``step`` and breaks on the gymnax 1.0 obsjax is built
+on, so it runs in a virtual environment of its own (``--venv``: made on first use with
+``pip install rejax==0.1.3 gymnax==0.0.9`` and this process's JAX version; if that cannot be made,
+the comparison is skipped with a message). Both sides train each env's original task, with the
+same settings: 16 envs x 128 steps per update, 10 epochs of 8 minibatches, Adam at 3e-4, gamma
+0.99, GAE lambda 0.95, clip 0.2, no entropy term, value coefficient 0.5, gradient norm clipped
+at 0.5, 64x64 tanh actor and critic, no observation or reward normalisation, and the same
+env-step budget. For each: compile time, env-steps/s (compile excluded) for 1 seed and for
+``--seeds`` seeds vmapped in one call, and the final return: each library's own evaluation of its
+trained policy, 128 episodes with sampled actions (rejax's ``evaluate``; obsjax's ``make_evaluate``).
+
+Where the algorithms differ at these settings (their own choices, kept): rejax clips the value
+loss and steps actor and critic with two optimisers; obsjax (stable-baselines3's PPO) does neither
+and uses Adam's eps 1e-5. obsjax trains through its costly-observation wrapper in scenario
+``none`` (every observation taken, free), rejax the bare gymnax env.
+Writes ``rejax.json`` and ``rejax.md`` into ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import subprocess
+import sys
+import time
+from typing import Any
+
+import jax
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
+
+from benchmarks.machine import summary  # noqa: E402
+from benchmarks.part import write  # noqa: E402
+
+ENVS = ("CartPole-v1", "Pendulum-v1")
+SETTINGS: dict[str, Any] = {"num_envs": 16, "num_steps": 128, "epochs": 10, "minibatches": 8, "lr": 3e-4, "gamma": 0.99,
+            "lam": 0.95, "clip": 0.2, "ent": 0.0, "vf": 0.5, "max_grad_norm": 0.5, "hidden": (64, 64)}  # fmt: skip
+EVAL_EPISODES = 128
+
+REJAX_SIDE = r"""
+import json, sys, time
+import jax, jax.numpy as jnp
+from rejax import PPO
+env_id, steps, seeds, s = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), json.loads(sys.argv[4])
+algo = PPO.create(env=env_id, num_envs=s["num_envs"], num_steps=s["num_steps"], num_epochs=s["epochs"],
+                  num_minibatches=s["minibatches"], learning_rate=s["lr"], gamma=s["gamma"], gae_lambda=s["lam"],
+                  clip_eps=s["clip"], ent_coef=s["ent"], vf_coef=s["vf"], max_grad_norm=s["max_grad_norm"],
+                  total_timesteps=steps, eval_freq=steps, skip_initial_evaluation=True,
+                  agent_kwargs={"activation": "tanh", "hidden_layer_sizes": s["hidden"]})
+out = {"jax": jax.__version__}
+for n in (1, seeds):
+    keys = jax.random.split(jax.random.PRNGKey(0), n)
+    fn = jax.jit(jax.vmap(algo.train))
+    t0 = time.perf_counter(); compiled = fn.lower(keys).compile(); compile_s = time.perf_counter() - t0
+    jax.block_until_ready(compiled(keys))  # warm
+    t0 = time.perf_counter(); ts, (lengths, returns) = jax.block_until_ready(compiled(keys))
+    run_s = time.perf_counter() - t0
+    out[str(n)] = {"compile_s": compile_s, "env_steps_per_s": n * steps / run_s,
+                   "final_return": float(jnp.mean(returns[:, -1]))}
+print("RESULT " + json.dumps(out))
+"""
+
+
+def ensure_venv(venv: pathlib.Path, log=print) -> pathlib.Path | None:
+    """The rejax venv's python, made on first use; None (and why, logged) when it cannot be made."""
+    python = venv / "bin" / "python"
+    if python.exists():
+        return python
+    log(f"making {venv} for rejax (rejax 0.1.3, gymnax 0.0.9, jax {jax.__version__}); once")
+    try:
+        subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, capture_output=True, timeout=300)
+        subprocess.run([str(python), "-m", "pip", "install", "-q", "rejax==0.1.3", "gymnax==0.0.9",
+                        f"jax=={jax.__version__}"], check=True, capture_output=True, timeout=1800)  # fmt: skip
+    except (subprocess.SubprocessError, OSError) as error:
+        detail = getattr(error, "stderr", b"") or b""
+        log(f"rejax is skipped: its environment could not be made ({error}; {detail.decode()[-300:]})")
+        return None
+    return python
+
+
+def rejax_side(python: pathlib.Path, env_id: str, steps: int, seeds: int) -> dict:
+    proc = subprocess.run([str(python), "-c", REJAX_SIDE, env_id, str(steps), str(seeds), json.dumps(SETTINGS)],
+                          capture_output=True, text=True, timeout=3600, env={"JAX_PLATFORMS": "cpu"})  # fmt: skip
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("RESULT ")]
+    if proc.returncode or not lines:
+        raise RuntimeError(f"rejax on {env_id} failed: {proc.stderr[-2000:]}")
+    return json.loads(lines[-1].removeprefix("RESULT "))
+
+
+def obsjax_side(env_id: str, steps: int, seeds: int) -> dict:
+    import numpy as np
+
+    from obsjax.agents import TrainConfig
+    from obsjax.evaluation import make_evaluate
+    from obsjax.experiment import build_trainer
+
+    s = SETTINGS
+    batch = s["num_envs"] * s["num_steps"]
+    config = TrainConfig.create(env=env_id, scenario="none", algo="ppo", num_envs=s["num_envs"],
+                                timesteps_per_batch=batch, total_timesteps=steps, epochs=s["epochs"],
+                                minibatch=batch // s["minibatches"], lr=s["lr"], gamma=s["gamma"], lam=s["lam"],
+                                clip_eps=s["clip"], ent_coef=s["ent"], vf_coef=s["vf"],
+                                max_grad_norm=s["max_grad_norm"], hidden=s["hidden"]).validate()  # fmt: skip
+    trainer = build_trainer(config)
+    evaluate = make_evaluate(trainer.env, trainer.policy, EVAL_EPISODES)
+    out = {}
+    for n in (1, seeds):
+        keys = jax.random.split(jax.random.PRNGKey(0), n)
+        fn = jax.jit(jax.vmap(lambda k: trainer.train(k)[0]))
+        t0 = time.perf_counter()
+        compiled = fn.lower(keys).compile()
+        compile_s = time.perf_counter() - t0
+        jax.block_until_ready(compiled(keys))  # warm
+        t0 = time.perf_counter()
+        state = jax.block_until_ready(compiled(keys))
+        run_s = time.perf_counter() - t0
+        eval_keys = jax.random.split(jax.random.PRNGKey(1), n)
+        stats = jax.jit(jax.vmap(evaluate, in_axes=(0, 0, None)))(
+            state.params["actor"], eval_keys, trainer.hyper.env_params
+        )
+        out[str(n)] = {"compile_s": compile_s, "env_steps_per_s": n * steps / run_s,
+                       "final_return": float(np.mean(np.asarray(stats.task_return)))}  # fmt: skip
+    return out
+
+
+def markdown(results: dict) -> str:
+    n = results["seeds"]
+    lines = [f"PPO at identical settings ({results['settings']}), {results['steps']:,} env-steps a seed; "
+             f"machine: {results['machine']}; rejax {results.get('rejax_jax', '?')} JAX.", "",
+             f"| env | library | compile s | env-steps/s, 1 seed | env-steps/s, {n} seeds | final return, 1 seed | "
+             f"final return, {n} seeds (mean) |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for row in results["rows"]:
+        for lib in ("obsjax", "rejax"):
+            r = row.get(lib)
+            if r is None:
+                continue
+            lines.append(f"| {row['env']} | {lib} | {r['1']['compile_s']:.1f} | {r['1']['env_steps_per_s']:,.0f} | "
+                         f"{r[str(n)]['env_steps_per_s']:,.0f} | {r['1']['final_return']:.1f} | "
+                         f"{r[str(n)]['final_return']:.1f} |")  # fmt: skip
+        if row.get("rejax"):
+            o, x = row["obsjax"], row["rejax"]
+            one = o["1"]["env_steps_per_s"] / x["1"]["env_steps_per_s"]
+            many = o[str(n)]["env_steps_per_s"] / x[str(n)]["env_steps_per_s"]
+            lines.append(f"| {row['env']} | obsjax / rejax | | {one:.2f}x | {many:.2f}x | | |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--venv", default="benchmarks/.venv-rejax", help="rejax's own virtual environment")
+    parser.add_argument("--envs", nargs="+", choices=ENVS, default=list(ENVS))
+    parser.add_argument("--steps", type=int, default=131_072, help="env-steps per seed")
+    parser.add_argument("--seeds", type=int, default=16, help="seeds vmapped in one call")
+    parser.add_argument("--out", default="benchmarks/results/rejax")
+    args = parser.parse_args(argv)
+    batch = SETTINGS["num_envs"] * SETTINGS["num_steps"]
+    if args.steps < batch or args.steps % batch or args.seeds < 2:
+        parser.error(f"--steps must be a positive multiple of the batch ({batch}) and --seeds >= 2")
+    python = ensure_venv(pathlib.Path(args.venv))
+    rows = []
+    rejax_jax = None
+    for env_id in args.envs:  # alternating: each env's rejax run, then obsjax's
+        row: dict = {"env": env_id}
+        if python is not None:
+            x = rejax_side(python, env_id, args.steps, args.seeds)
+            rejax_jax = x.pop("jax")
+            row["rejax"] = x
+        row["obsjax"] = obsjax_side(env_id, args.steps, args.seeds)
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    results = {"machine": summary(), "steps": args.steps, "seeds": args.seeds, "settings": SETTINGS,
+               "rejax_jax": rejax_jax, "rows": rows}  # fmt: skip
+    write(pathlib.Path(args.out), "rejax", results, markdown)
+    print(markdown(results))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
