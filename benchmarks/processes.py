@@ -69,8 +69,10 @@ def markdown(results: dict) -> str:
     for r in results["rows"]:
         lines.append(f"| {r['processes']} | {r['env_steps_per_s']:,.0f} | {r['wall_s']:.1f} | "
                      f"{r['env_steps_per_s'] / base:.2f}x |")  # fmt: skip
-    lines += ["", f"Metrics equal to the last digit: {results['equal']} (1 process: one device, all seeds in one "
-              "program; N processes: a device each, the seeds sharded)."]  # fmt: skip
+    lines += ["", f"Metrics equal to the last digit: {results['equal']}. One process compiles one program for all "
+              "the seeds, N processes one each for their share, and XLA may round the two differently in the last "
+              "bits (a sampled discrete action can then flip). tests/test_processes.py checks N processes against "
+              "one process with N devices, the same programs: equal to the last bit."]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
