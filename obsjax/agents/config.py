@@ -100,8 +100,8 @@ class TrainConfig:
     stepping: str = setting(
         "per-env",
         "how the rollout's envs draw their random numbers: per-env (a key per env per step, gymnax's way) or "
-        "batched (one key per step for the batch, reset states drawn only as often as needed: faster with many "
-        "envs; the same distributions, other draws)",
+        "batched (one key per step for the batch, reset states drawn only as often as needed: the same "
+        "distributions, other draws; stepping alone is 2-4x faster at thousands of envs, training measured no faster)",
     )
     gamma: float = setting(0.98, "discount factor (Table 3: 0.98)", low=0, high=1)
     lam: float = setting(0.9, "GAE lambda (Table 3: 0.9)", low=0, high=1)
@@ -257,7 +257,6 @@ PRESETS: dict[str, dict[str, Any]] = {
     # Each algorithm's settings are listed under its name.
     "large-batch": {
         "num_envs": 2048,
-        "stepping": "batched",  # 2048 envs: random numbers drawn per batch (envs.batched) step ~2x faster
         "timesteps_per_batch": 32768,
         "trpo": {"vf_minibatch": 4096, "vf_iters": 3},
         "ppo": {"minibatch": 4096, "epochs": 4},
