@@ -117,15 +117,30 @@ def initialize(args: argparse.Namespace) -> None:
     if jax.distributed.is_initialized():
         return  # started from the command line (start_from_command_line)
     kwargs: dict[str, Any] = {"initialization_timeout": args.init_timeout}
-    if args.coordinator is not None and args.process_id != 0:
-        # XLA's client aborts the whole process when it cannot register: reach the coordinator first
+    # XLA's client aborts the whole process when it cannot register, with its own message: check
+    # first what can be checked (process 0's port is free, the others can reach it), and say what
+    # is being waited for, so that an abort after it reads as the missing process it is
+    if args.coordinator is not None and args.process_id == 0:
+        _check_port_free(args.coordinator)
+    elif args.coordinator is not None:
         _wait_for(args.coordinator, args.init_timeout)
+    if args.coordinator is not None:
+        print(
+            f"process {args.process_id}: meeting {args.num_processes} processes at {args.coordinator} "
+            f"(up to {args.init_timeout} s)",
+            file=sys.stderr,
+            flush=True,
+        )
     if args.coordinator is not None:
         kwargs.update(
             coordinator_address=args.coordinator, num_processes=args.num_processes, process_id=args.process_id
         )
     try:
         jax.distributed.initialize(**kwargs)
+        if args.coordinator is not None:
+            _check_agreement(args.num_processes, args.process_id)
+    except RuntimeError:
+        raise
     except Exception as error:  # XLA's runtime error: DEADLINE_EXCEEDED, UNAVAILABLE, ...
         if "must be called before" in str(error):
             raise RuntimeError(
@@ -138,6 +153,41 @@ def initialize(args: argparse.Namespace) -> None:
             f"(is process 0 running, and are --num-processes and the address the same everywhere?): "
             f"{str(error).splitlines()[0] if str(error) else type(error).__name__}"
         ) from None
+
+
+def _check_agreement(num_processes: int, process_id: int) -> None:
+    """Every process's ``--num-processes`` and ``--process-id`` against what the coordinator made of
+    them (its count rules, and a mismatch would otherwise pass silently); the same ``RuntimeError``
+    in every process, since each sees every process's flags (one gather, right after meeting)."""
+    from jax.experimental import multihost_utils
+
+    mine = np.array([[num_processes, process_id, jax.process_index()]], np.int32)
+    table = np.asarray(multihost_utils.process_allgather(mine, tiled=True)).reshape(-1, 3)
+    wrong = [
+        f"process {index} was started with --num-processes {n} --process-id {i}"
+        for n, i, index in table.tolist()
+        if n != jax.process_count() or i != index
+    ]
+    if wrong:
+        raise RuntimeError(
+            f"the processes disagree: {jax.process_count()} met, but {'; '.join(wrong)}. Give every process the "
+            "same --num-processes and each its own --process-id"
+        )
+
+
+def _check_port_free(coordinator: str) -> None:
+    """``RuntimeError`` if ``coordinator``'s port is taken here (another process 0, or another program)."""
+    import socket
+
+    port = int(coordinator.rsplit(":", 1)[1])
+    with socket.socket() as probe:
+        try:
+            probe.bind(("", port))
+        except OSError as error:
+            raise RuntimeError(
+                f"process 0 cannot serve {coordinator}: port {port} is taken ({error.strerror}); is another "
+                "process 0 running? Give one process --process-id 0 and the others 1..N-1, or use another port"
+            ) from None
 
 
 def _wait_for(coordinator: str, timeout_s: float) -> None:

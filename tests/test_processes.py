@@ -156,3 +156,48 @@ def test_several_processes_need_one_named_run_folder(capsys):
     with pytest.raises(SystemExit):
         train_cli.main(["--coordinator", "127.0.0.1:1234", "--num-processes", "2", "--process-id", "0"])
     assert "give --out (or --resume)" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_processes_that_disagree_on_the_count_or_share_an_id_fail_clearly(tmp_path):
+    """--num-processes 2 beside --num-processes 3: every process stops with the same message, before
+    anything is written (the coordinator's count would otherwise pass silently). Two processes 0: the
+    second finds the port taken."""
+    port = _free_port()
+    common = [*TRAIN, "--out", str(tmp_path / "never"), "--coordinator", f"127.0.0.1:{port}", "--init-timeout", "20"]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-m", "obsjax.train", *common, "--num-processes", n, "--process-id", i],
+            env=_env(),
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )  # fmt: skip
+        for n, i in (("2", "0"), ("3", "1"))
+    ]
+    try:
+        outs = [p.communicate(timeout=120)[0] for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
+    assert [p.returncode for p in procs] == [2, 2], outs
+    for out in outs:
+        assert "the processes disagree: 2 met, but process 1 was started with --num-processes 3" in out
+    assert not (tmp_path / "never").exists()
+
+    first = subprocess.Popen(
+        [sys.executable, "-m", "obsjax.train", *common, "--num-processes", "2", "--process-id", "0"],
+        env=_env(), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        for _ in range(200):  # until the first process 0 serves the port
+            if "meeting 2 processes" in (first.stderr.readline() if first.stderr else ""):
+                break
+        time.sleep(1.0)
+        second = _run("obsjax.train", [*common, "--num-processes", "2", "--process-id", "0"], timeout=60)
+    finally:
+        first.kill()
+        first.communicate()
+    assert second.returncode == 2
+    assert f"process 0 cannot serve 127.0.0.1:{port}: port {port} is taken" in second.stderr
