@@ -201,3 +201,32 @@ def test_processes_that_disagree_on_the_count_or_share_an_id_fail_clearly(tmp_pa
         first.communicate()
     assert second.returncode == 2
     assert f"process 0 cannot serve 127.0.0.1:{port}: port {port} is taken" in second.stderr
+
+
+@pytest.mark.slow
+def test_distributed_finds_the_processes_from_the_clusters_environment(tmp_path):
+    """``--distributed`` under a (simulated) SLURM step of two tasks on this host: jax's cluster
+    detection finds the coordinator, count and ids; process 0 writes a run of 2 processes."""
+    out = tmp_path / "run"
+    slurm = {"SLURM_JOB_ID": str(_free_port()), "SLURM_STEP_NODELIST": "localhost", "SLURM_NTASKS": "2",
+             "SLURM_LOCALID": "0"}  # fmt: skip
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-m", "obsjax.train", *TRAIN, "--out", str(out), "--distributed"],
+            env={**_env(), **slurm, "SLURM_PROCID": str(i)},
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )  # fmt: skip
+        for i in range(2)
+    ]
+    try:
+        outs = [p.communicate(timeout=240)[0] for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
+    assert [p.returncode for p in procs] == [0, 0], outs
+    assert "2 processes" in outs[0] and "evaluation" in outs[0] and "evaluation" not in outs[1]
+    assert json.loads((out / "config.json").read_text())["resolved"]["processes"] == 2
+    assert len(_rows(out / "metrics.csv")) == 4
