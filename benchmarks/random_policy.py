@@ -29,12 +29,20 @@ class RolloutStats(NamedTuple):
 
 
 def packed_ints(key: jax.Array, shape: tuple[int, ...], n: int, dtype=jnp.int32) -> jax.Array:
-    """Uniform integers in [0, n) of ``shape``. For n a power of two, log2(n) bits each, packed 32 bits
-    to a random word (CartPole's push: 32 actions a word, where ``randint`` hashes two words an
-    action); else ``jax.random.randint``. Exactly uniform either way."""
+    """Uniform integers in [0, n) of ``shape``, from as few random words as can serve. For n a power
+    of two, log2(n) bits each, packed 32 bits to a word (CartPole's push: 32 actions a word, where
+    ``randint`` hashes two words an action): exactly uniform. For other n up to 2^16, one word
+    each, mapped by multiply-shift, floor(u n / 2^32) (Lemire's; each value's probability is off
+    1/n by less than 1/2^32). Larger n: ``jax.random.randint``."""
     count = math.prod(shape)
-    if n < 1 or n & (n - 1) or n > 2**16:
+    if n < 1 or n > 2**16:
         return jax.random.randint(key, shape, 0, n, dtype=dtype)
+    if n & (n - 1):
+        u = jax.random.bits(key, shape, jnp.uint32)
+        m = jnp.uint32(n)
+        # floor(u n / 2^32) in 32-bit arithmetic: u = a 2^16 + b, so it is floor((a n + floor(b n / 2^16)) / 2^16)
+        high = (u >> 16) * m + (((u & jnp.uint32(0xFFFF)) * m) >> 16)
+        return (high >> 16).astype(dtype)
     width = max(1, n.bit_length() - 1)
     per_word = 32 // width
     words = jax.random.bits(key, (-(-count // per_word),), jnp.uint32)
