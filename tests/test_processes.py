@@ -51,19 +51,18 @@ def _run(command: str, args: list[str], devices: int = 1, timeout: int = 240) ->
     )  # fmt: skip
 
 
-def _processes(command: str, args: list[str], n: int = 2, timeout: int = 240) -> list[subprocess.CompletedProcess]:
-    """``n`` processes of ``command`` meeting on 127.0.0.1, started together, each waited for with a timeout."""
-    flags = ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", str(n)]
+def _together(argvs: list[list[str]], envs: list[dict] | None = None, timeout: int = 240):
+    """``python -m ...`` for each of ``argvs``, started together and each waited for with a timeout."""
     procs = [
         subprocess.Popen(
-            [sys.executable, "-m", command, *args, *flags, "--process-id", str(i)],
-            env=_env(),
+            [sys.executable, "-m", *argv],
+            env=(envs or [_env()] * len(argvs))[i],
             cwd=ROOT,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
         )  # fmt: skip
-        for i in range(n)
+        for i, argv in enumerate(argvs)
     ]
     done = []
     try:
@@ -74,6 +73,12 @@ def _processes(command: str, args: list[str], n: int = 2, timeout: int = 240) ->
         for p in procs:
             p.kill()
     return done
+
+
+def _processes(command: str, args: list[str], n: int = 2, timeout: int = 240) -> list[subprocess.CompletedProcess]:
+    """``n`` processes of ``command`` meeting on 127.0.0.1."""
+    flags = ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", str(n)]
+    return _together([[command, *args, *flags, "--process-id", str(i)] for i in range(n)], timeout=timeout)
 
 
 def _rows(path: pathlib.Path) -> list[dict]:
@@ -165,25 +170,11 @@ def test_processes_that_disagree_on_the_count_or_share_an_id_fail_clearly(tmp_pa
     second finds the port taken."""
     port = _free_port()
     common = [*TRAIN, "--out", str(tmp_path / "never"), "--coordinator", f"127.0.0.1:{port}", "--init-timeout", "20"]
-    procs = [
-        subprocess.Popen(
-            [sys.executable, "-m", "obsjax.train", *common, "--num-processes", n, "--process-id", i],
-            env=_env(),
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )  # fmt: skip
-        for n, i in (("2", "0"), ("3", "1"))
-    ]
-    try:
-        outs = [p.communicate(timeout=120)[0] for p in procs]
-    finally:
-        for p in procs:
-            p.kill()
-    assert [p.returncode for p in procs] == [2, 2], outs
-    for out in outs:
-        assert "the processes disagree: 2 met, but process 1 was started with --num-processes 3" in out
+    procs = _together([["obsjax.train", *common, "--num-processes", n, "--process-id", i]
+                       for n, i in (("2", "0"), ("3", "1"))], timeout=120)  # fmt: skip
+    assert [p.returncode for p in procs] == [2, 2], [p.stdout for p in procs]
+    for p in procs:
+        assert "the processes disagree: 2 met, but process 1 was started with --num-processes 3" in p.stdout
     assert not (tmp_path / "never").exists()
 
     first = subprocess.Popen(
@@ -210,22 +201,9 @@ def test_distributed_finds_the_processes_from_the_clusters_environment(tmp_path)
     out = tmp_path / "run"
     slurm = {"SLURM_JOB_ID": str(_free_port()), "SLURM_STEP_NODELIST": "localhost", "SLURM_NTASKS": "2",
              "SLURM_LOCALID": "0"}  # fmt: skip
-    procs = [
-        subprocess.Popen(
-            [sys.executable, "-m", "obsjax.train", *TRAIN, "--out", str(out), "--distributed"],
-            env={**_env(), **slurm, "SLURM_PROCID": str(i)},
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )  # fmt: skip
-        for i in range(2)
-    ]
-    try:
-        outs = [p.communicate(timeout=240)[0] for p in procs]
-    finally:
-        for p in procs:
-            p.kill()
+    argv = ["obsjax.train", *TRAIN, "--out", str(out), "--distributed"]
+    procs = _together([argv, argv], [{**_env(), **slurm, "SLURM_PROCID": str(i)} for i in range(2)])
+    outs = [p.stdout for p in procs]
     assert [p.returncode for p in procs] == [0, 0], outs
     assert "2 processes" in outs[0] and "evaluation" in outs[0] and "evaluation" not in outs[1]
     assert json.loads((out / "config.json").read_text())["resolved"]["processes"] == 2
