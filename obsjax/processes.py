@@ -117,31 +117,26 @@ def initialize(args: argparse.Namespace) -> None:
     if jax.distributed.is_initialized():
         return  # started from the command line (start_from_command_line)
     kwargs: dict[str, Any] = {"initialization_timeout": args.init_timeout}
-    # XLA's client aborts the whole process when it cannot register, with its own message: check
-    # first what can be checked (process 0's port is free, the others can reach it), and say what
-    # is being waited for, so that an abort after it reads as the missing process it is
-    if args.coordinator is not None and args.process_id == 0:
-        _check_port_free(args.coordinator)
-    elif args.coordinator is not None:
-        _wait_for(args.coordinator, args.init_timeout)
     if args.coordinator is not None:
+        # XLA's client aborts the whole process when it cannot register, with its own message: check
+        # first what can be checked (process 0's port is free, the others can reach it), and say what
+        # is being waited for, so that an abort after it reads as the missing process it is
+        if args.process_id == 0:
+            _check_port_free(args.coordinator)
+        else:
+            _wait_for(args.coordinator, args.init_timeout)
         print(
             f"process {args.process_id}: meeting {args.num_processes} processes at {args.coordinator} "
             f"(up to {args.init_timeout} s)",
             file=sys.stderr,
             flush=True,
         )
-    if args.coordinator is not None:
         kwargs.update(
             coordinator_address=args.coordinator, num_processes=args.num_processes, process_id=args.process_id
         )
     try:
         jax.distributed.initialize(**kwargs)
-        if args.coordinator is not None:
-            _check_agreement(args.num_processes, args.process_id)
-    except RuntimeError:
-        raise
-    except Exception as error:  # XLA's runtime error: DEADLINE_EXCEEDED, UNAVAILABLE, ...
+    except Exception as error:  # jax's RuntimeError, XLA's runtime error: DEADLINE_EXCEEDED, UNAVAILABLE, ...
         if "must be called before" in str(error):
             raise RuntimeError(
                 "jax.distributed must start before JAX does: run the command as python -m obsjax.train (or "
@@ -153,6 +148,33 @@ def initialize(args: argparse.Namespace) -> None:
             f"(is process 0 running, and are --num-processes and the address the same everywhere?): "
             f"{str(error).splitlines()[0] if str(error) else type(error).__name__}"
         ) from None
+    if args.coordinator is not None:
+        _check_agreement(args.num_processes, args.process_id)
+
+
+def start(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int | None:
+    """A command's start: the process flags checked (``parser.error`` says what is wrong) and
+    ``jax.distributed`` started; the exit status 2, after the message, if the processes did not meet."""
+    problem = check_process_flags(args)
+    if problem:
+        parser.error(problem)
+    try:
+        initialize(args)
+    except RuntimeError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    return None
+
+
+def say(line: str) -> None:
+    """A command's progress line, printed by process 0 alone."""
+    if is_writer():
+        print(line, flush=True)
+
+
+def note() -> str:
+    """``, N processes`` for a command's first line when there are several; else nothing."""
+    return f", {count()} processes" if count() > 1 else ""
 
 
 def _check_agreement(num_processes: int, process_id: int) -> None:

@@ -208,3 +208,14 @@ def test_distributed_finds_the_processes_from_the_clusters_environment(tmp_path)
     assert "2 processes" in outs[0] and "evaluation" in outs[0] and "evaluation" not in outs[1]
     assert json.loads((out / "config.json").read_text())["resolved"]["processes"] == 2
     assert len(_rows(out / "metrics.csv")) == 4
+
+
+def test_process_flags_after_jax_has_started_say_how_to_run_them(tmp_path, capsys):
+    """In a program that has already used JAX (this one), jax.distributed cannot start: the command
+    says so and how to run it, instead of jax's own message."""
+    flags = ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", "2", "--process-id", "0"]
+    assert train_cli.main([*TRAIN, "--out", str(tmp_path / "never"), *flags, "--init-timeout", "2"]) == 2
+    assert "jax.distributed must start before JAX does: run the command as python -m obsjax.train" in (
+        capsys.readouterr().err
+    )
+    assert not (tmp_path / "never").exists()
