@@ -168,16 +168,11 @@ def _train_family_locked(family: Family, folder: pathlib.Path, log, tensorboard:
         write_json(grid_path, family.describe())
     config = family.config
     done, total = int(np.asarray(state.update)[0]), config.num_updates
-    # over every device of every process where they divide the agents; else each process runs them all
-    state = processes.shard(state, family.size, "agents", required=False)
-    hyper = processes.to_host(family.hyper) if processes.count() > 1 else family.hyper
     if done:
         log(f"[{family.name}] resuming at update {done}/{total}")
     writer = MetricsWriter(folder / METRICS, keep_until_update=done if resume else None)
-    if not resume and writer.path.exists() and processes.is_writer():
-        writer.path.unlink()
     board = None
-    if tensorboard and done < total and processes.is_writer():
+    if tensorboard and done < total:
         steps_done = done * config.timesteps_per_batch
         board = _TensorBoardWriter(
             folder / TENSORBOARD,
@@ -192,7 +187,10 @@ def _train_family_locked(family: Family, folder: pathlib.Path, log, tensorboard:
     def on_compile(n, s):
         log(f"[{family.name}] compiled {n} updates x {family.size} agents in {s:.1f} s")
 
-    for c in run_in_chunks(run, state, hyper, total, config.chunk_updates, ckpt_path, "agents", on_compile):
+    chunks = run_in_chunks(  # agents the devices do not divide: every process runs them all
+        run, state, family.hyper, total, config.chunk_updates, ckpt_path, "agents", on_compile, shard_required=False
+    )
+    for c in chunks:
         state, metrics = c.state, c.metrics
         rate = family.size * config.timesteps_per_batch * c.n / c.seconds
         rows = family_rows(family, metrics_rows(metrics, sensor_names, rate, c.started - t_start, c.seconds))

@@ -433,16 +433,20 @@ def metrics_rows(
 
 
 class MetricsWriter:
-    """Appends rows to metrics.csv; on resume keeps the rows up to the checkpoint's update.
+    """Appends rows to metrics.csv; on resume keeps the rows up to the checkpoint's update, and
+    for a new run (``keep_until_update`` None) starts the file anew.
 
     A torn last line (a write killed mid-row) is dropped; a file that is not metrics at all is
-    refused, naming it. ``missing`` tells that a resumed run had no metrics.csv to continue."""
+    refused, naming it. ``missing`` tells that a resumed run had no metrics.csv to continue. In a
+    process other than 0 of several it writes nothing (``processes.is_writer``)."""
 
     def __init__(self, path: pathlib.Path, keep_until_update: int | None = None):
         self.path = path
         self.missing = keep_until_update is not None and not path.exists()
         if keep_until_update is not None and path.exists():
             self._rewrite([r for r in read_metrics(path) if int(r["update"]) <= keep_until_update])
+        elif keep_until_update is None and path.exists() and processes.is_writer():
+            path.unlink()
 
     def _rewrite(self, rows):
         text = io.StringIO()
@@ -498,11 +502,15 @@ class TensorBoardWriter:
         check_tensorboard()
         from tensorboardX import SummaryWriter
 
-        purge = None if resume_after_steps is None else resume_after_steps + 1
-        self._writer = SummaryWriter(logdir=str(logdir), purge_step=purge, flush_secs=30)
         self._name, self._group = name, group
+        self._writer = None
+        if processes.is_writer():  # several processes: process 0 alone writes the event files
+            purge = None if resume_after_steps is None else resume_after_steps + 1
+            self._writer = SummaryWriter(logdir=str(logdir), purge_step=purge, flush_secs=30)
 
     def append(self, rows: list[dict]) -> None:
+        if self._writer is None:
+            return
         by_step: dict[int, list[dict]] = {}
         for row in rows:
             by_step.setdefault(int(row["env_steps"]), []).append(row)
@@ -520,7 +528,8 @@ class TensorBoardWriter:
         self._writer.flush()
 
     def close(self) -> None:
-        self._writer.close()
+        if self._writer is not None:
+            self._writer.close()
 
 
 def read_metrics(path: str | os.PathLike) -> list[dict]:
@@ -571,6 +580,7 @@ def run_in_chunks(
     ckpt_path,
     members: str = "seeds",
     on_compile: Callable[[int, float], None] | None = None,
+    shard_required: bool = True,
 ) -> Iterator[Chunk]:
     """Run a vmapped ``Trainer.run_masked`` from ``state``'s update count to ``total`` updates, ``chunk`` per call.
 
@@ -581,8 +591,14 @@ def run_in_chunks(
     ``members`` of the batch and the updates) instead, so the caller's last checkpoint at
     ``ckpt_path`` is never overwritten with it.
     """
-    done = int(processes.to_host(state.update)[0])
+    updates = processes.to_host(state.update)  # (batch,)
+    done = int(updates[0])
     length = min(chunk, max(total - done, 1))
+    # the batch over every device of every process (``processes.shard``; a batch they do not divide
+    # is refused across processes, or, not ``shard_required``, run whole by each); ``hyper`` as host
+    # values, the same on every process
+    state = processes.shard(state, len(updates), members, shard_required)
+    hyper = processes.to_host(hyper) if processes.count() > 1 else hyper
     compiled = None
     while done < total:
         n = min(length, total - done)
@@ -683,19 +699,14 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
             f"{ckpt_path} holds update {done}, past this config's {config.num_updates} updates "
             f"(total_timesteps {config.total_timesteps}); a resume can only extend a run"
         )
-    state = processes.shard(state, config.seeds)  # over every device of every process
-    if processes.count() > 1:
-        hyper = processes.to_host(hyper)  # host values: the same on every process, replicated
     write_config(out, config, trainer)  # on resume too: the budget or evaluation may have changed
     if resume:
         log(f"resumed {out} at update {done}/{config.num_updates}")
     writer = MetricsWriter(out / METRICS, keep_until_update=done if resume else None)
     if writer.missing:
         log(f"warning: {writer.path} was missing; a new one starts with update {done + 1}")
-    if not resume and writer.path.exists() and processes.is_writer():
-        writer.path.unlink()
     board = None
-    if tensorboard and processes.is_writer():
+    if tensorboard:
         steps_done = done * config.timesteps_per_batch
         board = TensorBoardWriter(out / TENSORBOARD, resume_after_steps=steps_done if resume else None)
 

@@ -117,14 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    problem = processes.check_process_flags(args)
-    if problem:
-        parser.error(problem)
-    try:  # before anything touches JAX's backend; the processes meet here, having written nothing
-        processes.initialize(args)
-    except RuntimeError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    failed = processes.start(parser, args)  # before anything touches JAX's backend; nothing written yet
+    if failed is not None:
+        return failed
     kappas = args.kappas or default_kappas(
         args.env, args.scenario, QUICK_KAPPA_MULTIPLES if args.quick else KAPPA_MULTIPLES
     )
@@ -162,11 +157,9 @@ def main(argv=None) -> int:
             check_tensorboard()  # before anything is compiled or written
     except (RunFolderError, ValueError) as error:
         parser.error(str(error))
-    say = (lambda s: print(s, flush=True)) if processes.is_writer() else (lambda s: None)
-    say(
+    processes.say(
         f"sweep {args.env} / {args.scenario}: kappas {[f'{k:.3g}' for k in kappas]} x {seeds} seeds, "
-        f"{config.num_updates} updates of {config.timesteps_per_batch} env-steps each -> {out}"
-        + (f", {processes.count()} processes" if processes.count() > 1 else "")
+        f"{config.num_updates} updates of {config.timesteps_per_batch} env-steps each -> {out}" + processes.note()
     )
     enable_compilation_cache(args.compilation_cache)
     try:
@@ -177,7 +170,7 @@ def main(argv=None) -> int:
             args.baselines,
             episodes,
             args.mode,
-            log=say,
+            log=processes.say,
             memory={
                 "features": tuple(args.features),
                 "policy": args.policy,

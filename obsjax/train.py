@@ -192,16 +192,11 @@ def resume_config(args: argparse.Namespace) -> tuple[pathlib.Path, TrainConfig]:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    problem = processes.check_process_flags(args)
-    if problem:
-        parser.error(problem)
     if processes.wants_processes(args) and not (args.out or args.resume):
         parser.error("with several processes give --out (or --resume): every process must name the same run folder")
-    try:  # before anything touches JAX's backend; the processes meet here, having written nothing
-        processes.initialize(args)
-    except RuntimeError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    failed = processes.start(parser, args)  # before anything touches JAX's backend; nothing written yet
+    if failed is not None:
+        return failed
     try:
         if args.tensorboard:
             check_tensorboard()  # before anything is compiled or written
@@ -224,12 +219,10 @@ def main(argv: list[str] | None = None) -> int:
         processes.sharding(config.seeds)  # the seeds must divide among every process's devices
     except ValueError as error:
         parser.error(str(error))
-    say = (lambda s: print(s, flush=True)) if processes.is_writer() else (lambda s: None)
-    say(
+    processes.say(
         f"run folder {out}: {config.env} / scenario {config.scenario} / {config.algo}, "
         f"{config.seeds} seed(s) x {config.num_updates} updates of {config.timesteps_per_batch} env-steps "
-        f"({config.num_envs} envs x {config.num_steps} steps)"
-        + (f", {processes.count()} processes" if processes.count() > 1 else "")
+        f"({config.num_envs} envs x {config.num_steps} steps)" + processes.note()
     )
     enable_compilation_cache(args.compilation_cache)
     try:
@@ -238,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
             out,
             resume=resume,
             eval_mode=args.eval_mode,
-            log=say,
+            log=processes.say,
             tensorboard=args.tensorboard,
         )
     except TrainingDiverged as error:
