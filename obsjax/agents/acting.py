@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from obsjax.envs.batched import batch_step, check_stepping
+from obsjax.envs.batched import batch_step, check_stepping, step_envs
 
 POLICY_MODES = ("stochastic", "deterministic")
 
@@ -89,11 +89,7 @@ def act_and_step(
     if auto_reset:
         out = jax.vmap(env.step, in_axes=(0, 0, 0, None))(env_keys, env_state, action, env_params)
         return carry, record, EnvStep(*out)
-    obs, env_state, reward, term, info = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))(
-        env_keys, env_state, action, env_params
-    )
-    trunc = jax.vmap(env.is_truncated, in_axes=(0, None))(env_state, env_params)
-    return carry, record, EnvStep(obs, env_state, reward, term, trunc, info)
+    return carry, record, EnvStep(*step_envs(env, env_keys, 0, env_state, action, env_params))
 
 
 @struct.dataclass

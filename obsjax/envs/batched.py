@@ -70,7 +70,7 @@ def reset_states(env, key: jax.Array, params: Any, done: jax.Array, reset_pool: 
     ``done`` the values are some valid reset state, to be discarded by the caller."""
     n = done.shape[0]
     pool = default_reset_pool(n) if reset_pool is None else int(reset_pool)
-    if not 1 <= pool:
+    if pool < 1:
         raise ValueError(f"reset_pool must be >= 1, got {reset_pool}")
     reset = jax.vmap(env.reset_env, in_axes=(0, None))
     if pool >= n:
@@ -87,6 +87,17 @@ def reset_states(env, key: jax.Array, params: Any, done: jax.Array, reset_pool: 
     return jax.lax.cond(jnp.sum(done) > pool, every, pooled, key)
 
 
+def step_envs(env, keys: jax.Array, key_axis: int | None, state: Any, action: Any, params: Any):
+    """Every env of a batch one step through ``step_env``, no reset: ``(obs, state, reward,
+    terminated, truncated, info)`` with ``truncated`` from ``env.is_truncated``. ``keys`` has a key per
+    env (``key_axis`` 0) or is one key for all (None)."""
+    obs, state, reward, terminated, info = jax.vmap(env.step_env, in_axes=(key_axis, 0, 0, None))(
+        keys, state, action, params
+    )
+    truncated = jax.vmap(env.is_truncated, in_axes=(0, None))(state, params)
+    return obs, state, reward, terminated, truncated, info
+
+
 def batch_step(env, key: jax.Array, state: Any, action: Any, params: Any, auto_reset: bool = True, reset_pool=None):
     """One step of a batch of envs (leading axis N) with one key: gymnax's ``step`` semantics.
 
@@ -101,12 +112,10 @@ def batch_step(env, key: jax.Array, state: Any, action: Any, params: Any, auto_r
     if auto_reset:
         key, k_reset = jax.random.split(key)
     keys, key_axis = _step_keys(env, key, n)
-    obs_st, state_st, reward, terminated, info = jax.vmap(env.step_env, in_axes=(key_axis, 0, 0, None))(
-        keys, state, action, params
-    )
-    truncated = jax.vmap(env.is_truncated, in_axes=(0, None))(state_st, params)
+    stepped = step_envs(env, keys, key_axis, state, action, params)
     if not auto_reset:
-        return obs_st, state_st, reward, terminated, truncated, info
+        return stepped
+    obs_st, state_st, reward, terminated, truncated, info = stepped
     done = jnp.logical_or(terminated, truncated)
     obs_re, state_re = reset_states(env, k_reset, params, done, reset_pool)
     info = {**info, "terminated": terminated, "truncated": truncated, "final_observation": obs_st}
