@@ -2,9 +2,9 @@
 
     python benchmarks/env_throughput.py [--quick] [--out benchmarks/results]
 
-Random actions throughout (integers packed log2(n) bits to a random word). For each env, the
-unwrapped obsjax env and every learned observation mode of the wrapper run at 1, 64, 1024, 8192
-and 65536 environments (one jit-compiled ``lax.scan`` of vmapped steps, compile time apart),
+Random actions throughout (integers from as few random words as serve: ``uniform_ints``). For
+each env, the unwrapped obsjax env and every learned observation mode of the wrapper run at 1,
+64, 1024, 8192 and 65536 environments (one jit-compiled ``lax.scan`` of vmapped steps, compile time apart),
 stepped by ``obsjax.envs.batched`` (randomness drawn per batch, as training's ``--stepping
 batched`` and evaluation step); the unwrapped env also through gymnax's API (a key per env per
 step, ``per-env keys``, training's default); beside them, in the same run and alternating

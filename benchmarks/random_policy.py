@@ -28,7 +28,7 @@ class RolloutStats(NamedTuple):
     sampled_fraction: jax.Array  # share of (step, sensor) readings that were fresh; 1 unwrapped
 
 
-def packed_ints(key: jax.Array, shape: tuple[int, ...], n: int, dtype=jnp.int32) -> jax.Array:
+def uniform_ints(key: jax.Array, shape: tuple[int, ...], n: int, dtype=jnp.int32) -> jax.Array:
     """Uniform integers in [0, n) of ``shape``, from as few random words as can serve. For n a power
     of two, log2(n) bits each, packed 32 bits to a word (CartPole's push: 32 actions a word, where
     ``randint`` hashes two words an action): exactly uniform. For other n up to 2^16, one word
@@ -54,8 +54,8 @@ def packed_ints(key: jax.Array, shape: tuple[int, ...], n: int, dtype=jnp.int32)
 def batch_sample(space, key: jax.Array, n: int) -> Any:
     """``n`` uniform samples of a gymnax space in one draw per sub-space (not one key split per env).
 
-    Handles ``Discrete``, ``Box``, ``Tuple`` and ``MultiBinary`` (their integers packed,
-    ``packed_ints``); other spaces fall back to a vmapped ``space.sample``.
+    Handles ``Discrete``, ``Box``, ``Tuple`` and ``MultiBinary`` (their integers from as few random
+    words as serve, ``uniform_ints``); other spaces fall back to a vmapped ``space.sample``.
     """
     from gymnax.environments import spaces
 
@@ -65,9 +65,9 @@ def batch_sample(space, key: jax.Array, n: int) -> Any:
         keys = jax.random.split(key, len(space.spaces))
         return tuple(batch_sample(s, k, n) for s, k in zip(space.spaces, keys))
     if isinstance(space, spaces.Discrete):
-        return packed_ints(key, (n,), int(space.n), space.dtype)
+        return uniform_ints(key, (n,), int(space.n), space.dtype)
     if isinstance(space, MultiBinary):
-        return packed_ints(key, (n, *space.shape), 2, space.dtype)
+        return uniform_ints(key, (n, *space.shape), 2, space.dtype)
     if isinstance(space, spaces.Box):
         shape = (n, *space.shape)
         return jax.random.uniform(key, shape, minval=space.low, maxval=space.high).astype(space.dtype)

@@ -42,16 +42,16 @@ def test_stepping_flags_are_checked_before_anything_runs(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("n", [2, 4, 3, 10, 70_000])
-def test_packed_random_actions_are_uniform(n):
+def test_random_actions_are_uniform(n):
     """The random policy's integers (packed log2(n) bits each, multiply-shift for other n, randint past
     2^16) are uniform on [0, n)."""
     import jax
     import numpy as np
     from scipy import stats
 
-    from benchmarks.random_policy import packed_ints
+    from benchmarks.random_policy import uniform_ints
 
-    draws = np.asarray(packed_ints(jax.random.PRNGKey(0), (5000, 3), n))
+    draws = np.asarray(uniform_ints(jax.random.PRNGKey(0), (5000, 3), n))
     assert draws.shape == (5000, 3) and draws.min() >= 0 and draws.max() <= n - 1
     if n > 1000:  # too many values to see each: the mean and spread of a uniform on [0, n)
         assert abs(draws.mean() / (n - 1) - 0.5) < 0.01 and abs(draws.std() / n - 12**-0.5) < 0.01
