@@ -279,7 +279,9 @@ def check_trained_with(path: pathlib.Path, meta: dict | None, config: TrainConfi
     if meta is None:
         return  # a checkpoint written before checkpoints recorded their settings
     settings = trained_settings(config)
-    saved = meta.get("settings", {})
+    # a setting added to obsjax after the checkpoint was written is absent from its record: it was
+    # trained with that setting's default (a new setting's default keeps the old behaviour)
+    saved = {**trained_settings(TrainConfig(algo=config.algo)), **meta.get("settings", {})}
     differ = [
         f"{k} {settings.get(k)!r} (checkpoint: {saved.get(k)!r})"
         for k in sorted(set(settings) | set(saved))

@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import json
 import pathlib
+import re
 import shutil
 import subprocess
 import sys
@@ -242,6 +243,20 @@ def test_resume_and_evaluate_refuse_a_config_json_the_checkpoint_was_not_trained
         code, line = _call(main, argv, capsys)
         assert code == 2 and "trained with other settings" in line and named in line, line
     assert (_files(run), (run / "checkpoint.msgpack").read_bytes()) == before
+
+
+def test_a_checkpoint_from_before_a_setting_existed_was_trained_with_its_default(tmp_path):
+    # a checkpoint written before obsjax had some setting records nothing for it: it holds that
+    # setting's default (an older version's behaviour), so the default is accepted and another value refused
+    config = TrainConfig()
+    meta = runs.checkpoint_meta(config, 3)
+    for added in ("input_scaling", "stepping", "features", "fill"):
+        del meta["settings"][added]
+    runs.check_trained_with(tmp_path / "checkpoint.msgpack", meta, config)
+    for changed, named in (({"input_scaling": "bounds"}, "input_scaling 'bounds' (checkpoint: 'raw')"),
+                           ({"features": ("age",)}, "features ['age'] (checkpoint: [])")):  # fmt: skip
+        with pytest.raises(runs.RunFolderError, match=re.escape(named)):
+            runs.check_trained_with(tmp_path / "checkpoint.msgpack", meta, config.replace(**changed))
 
 
 def test_resume_accepts_only_what_may_change(trained, tmp_path, capsys):
