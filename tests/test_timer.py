@@ -27,6 +27,22 @@ def _run(env, params, decisions, controls, seed=0):
     return jax.tree.map(np.asarray, rec)
 
 
+def _bookkeeping(decisions, done):
+    """Plain bookkeeping: (whether each step's decision is read, whether it samples). A decision is
+    read when the agent has just seen a fresh reading."""
+    T = len(decisions)
+    ready, wait, read, sampled = True, 0, np.zeros(T, bool), np.zeros(T, bool)
+    for t in range(T):
+        if ready:
+            wait, read[t] = int(decisions[t]) + 1, True
+        wait -= 1
+        sampled[t] = wait == 0
+        ready = sampled[t] or bool(done[t])  # an episode starts with a fresh (free) observation
+        if done[t]:
+            wait = 0
+    return read, sampled
+
+
 def test_sample_times_equal_the_chosen_delays_and_running_decisions_are_ignored():
     env, params = obsjax.make("CartPole-v1", "timer", kappa=0.25)
     K = env.decision_space(params).n
@@ -37,17 +53,7 @@ def test_sample_times_equal_the_chosen_delays_and_running_decisions_are_ignored(
     controls = jnp.asarray(rng.integers(0, 2, T), jnp.int32)
     obs, reward, task, done, sampled, cost = _run(env, params, decisions, controls)
     assert done.sum() >= 3  # resets inside the record
-    # plain bookkeeping: a decision is read when the agent has just seen a fresh reading
-    ready, wait, read = True, 0, np.zeros(T, bool)
-    expected = np.zeros(T, bool)
-    for t in range(T):
-        if ready:
-            wait, read[t] = int(decisions[t]) + 1, True
-        wait -= 1
-        expected[t] = wait == 0
-        ready = expected[t] or bool(done[t])  # an episode starts with a fresh (free) observation
-        if done[t]:
-            wait = 0
+    read, expected = _bookkeeping(decisions, done)
     np.testing.assert_array_equal(sampled, expected)
     np.testing.assert_allclose(cost, 0.25 * expected)  # kappa per sample, nothing for a held step
     np.testing.assert_allclose(reward, task - cost)
@@ -85,3 +91,43 @@ def test_an_invalid_delay_samples_now_at_full_cost_and_bad_settings_are_refused(
     from obsjax.experiment import build_env
 
     assert build_env(config)[0].decision_space().n == 4
+
+
+def test_unread_decisions_are_reported_and_training_ignores_them():
+    from jax.flatten_util import ravel_pytree
+
+    from obsjax.agents.acting import collect
+    from obsjax.agents.registry import get_algorithm
+    from obsjax.agents.trainer import make_trainer
+    from obsjax.experiment import build_env
+
+    config = TrainConfig.create(scenario="timer", timesteps_per_batch=256, vf_minibatch=64, total_timesteps=256)
+    env, params = build_env(config)
+    plain, _ = obsjax.make("CartPole-v1", "B")
+    assert not env.reads_every_decision and plain.reads_every_decision
+    trainer = make_trainer(config, env, params)
+    state = trainer.init(jax.random.PRNGKey(0))
+    _, traj = collect(trainer.policy, env, state.params["actor"], state.runner, jax.random.PRNGKey(1), params, 256)
+    decisions, done = np.asarray(traj.actions[1][:, 0]), np.asarray(traj.terminated | traj.truncated)[:, 0]
+    read = np.asarray(traj.decision_read[:, 0])
+    np.testing.assert_array_equal(read, _bookkeeping(decisions, done)[0])  # info["decision_read"]
+    assert 0 < read.sum() < len(read)
+    # the batch's log-prob is of the control alone where the decision was not read
+    batch = trainer.make_batch(state.params, traj, trainer.hyper)
+    dist = trainer.policy.dist
+    p = trainer.policy.actor(state.params["actor"], (), batch.obs)[1]
+    control_lp = np.asarray(dist.control.log_prob(p[0], batch.actions[0]))
+    full = np.asarray(traj.log_prob[:, 0])
+    np.testing.assert_allclose(np.asarray(batch.log_prob), np.where(read, full, control_lp), rtol=1e-5, atol=1e-6)
+    # so another unread decision changes no update, TRPO's or PPO's; without the mask it does
+    unread_other = jnp.where(traj.decision_read, traj.actions[1], (traj.actions[1] + 3) % 10)
+    other = traj._replace(actions=(traj.actions[0], unread_other))
+    for algo in ("trpo", "ppo"):
+        for mask in (True, False):
+            cfg = config.replace(algo=algo, mask_unread=mask, **({"minibatch": 64} if algo == "ppo" else {}))
+            t = make_trainer(cfg, env, params)
+            s0 = t.init(jax.random.PRNGKey(0))
+            update = jax.jit(lambda b: get_algorithm(algo).update(t.policy, s0.params, s0.opt_state, b,
+                                                                  jax.random.PRNGKey(2), t.hyper.algo)[0])  # fmt: skip
+            actors = [ravel_pytree(update(t.make_batch(s0.params, tr, t.hyper))["actor"])[0] for tr in (traj, other)]
+            assert np.array_equal(actors[0], actors[1]) == mask, (algo, mask)

@@ -121,6 +121,9 @@ class Trajectory(NamedTuple):
     # critic reads); () for an MLP
     carry: Any = ()
     memory: Any = ()
+    # (T, N) whether the env read each step's decision (``info["decision_read"]``, the timer's);
+    # () for an env that reads every decision
+    decision_read: Any = ()
 
 
 def init_runner(policy, env, env_params, key, num_envs: int) -> RunnerState:
@@ -159,6 +162,7 @@ def collect(policy, env, actor_params, runner: RunnerState, key, env_params, num
             final_obs=info["final_observation"],
             beta=info["beta"],
             sampled=info["sampled"],
+            decision_read=info.get("decision_read", ()),
             ep_task_return=jnp.where(done, task, 0.0),
             ep_shaped_return=jnp.where(done, shaped, 0.0),
             ep_length=jnp.where(done, length, 0),

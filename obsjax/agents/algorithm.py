@@ -156,13 +156,16 @@ class Sequences(NamedTuple):
     memory: Any  # the policy's state after each step (its critic reads it)
     starts: jax.Array  # (T, N): an episode begins at this step (the carry is zeroed before it)
     carry: Any  # (T, N, ...): the policy's carry before each step, as collected
+    decision_read: Any = None  # (T, N) as ``Batch.decision_read``
 
 
 class Batch(NamedTuple):
     """One update's data, flattened time-major (index t * num_envs + n).
 
     For a recurrent policy also ``memory`` (its state after each step, which its critic reads) and
-    ``sequences``, the same data unflattened; both None for an MLP."""
+    ``sequences``, the same data unflattened; both None for an MLP. ``decision_read``: where the
+    env read the decision (the timer's), to leave the others out of log-probs, entropy and KL
+    (``log_prob`` is then of the read parts alone); None: every decision counts."""
 
     obs: jax.Array
     actions: Any
@@ -171,6 +174,7 @@ class Batch(NamedTuple):
     targets: jax.Array
     memory: Any = None
     sequences: Sequences | None = None
+    decision_read: jax.Array | None = None
 
 
 def batch_dist_params(policy, actor_params, batch: Batch) -> Any:

@@ -65,6 +65,11 @@ class TrainConfig:
         None, "fixed schedules only: skip probability (random-skip), period k (periodic), beta (fixed-beta)"
     )
     timer_max: int = setting(10, "timer scenario only: the longest delay K the agent may choose, in steps", low=1)
+    mask_unread: bool = setting(
+        True,
+        "timer scenario only: leave the decisions the env did not read (while the countdown runs) out of the "
+        "policy's log-prob, entropy and KL (false: every step's decision counts, as before)",
+    )
     noise: str = setting("uniform", "noise model of noisy readings: uniform (the paper) or gaussian")
     sensor_preset: str = setting(
         "default", "what the agent's sensors read (Pendulum: angle, the default, or components: cos, sin, theta_dot)"

@@ -8,6 +8,8 @@ are the sums over its parts:
     H[pi]     = H[pi_c] + H[pi_d]
     KL(p||q)  = KL(p_c||q_c) + KL(p_d||q_d)
 
+with the decision's term left out of each at samples where the env did not read the decision (``read``).
+
 Parts (each a small set of pure functions):
 
 - ``categorical(k)``: logits (k,); sample an int scalar.
@@ -202,14 +204,21 @@ class ActionDist(NamedTuple):
     def mode(self, p):
         return self.control.mode(p[0]), self.decision.mode(p[1])
 
-    def log_prob(self, p, a):
-        return self.control.log_prob(p[0], a[0]) + self.decision.log_prob(p[1], a[1])
+    # ``read`` (optional, a bool per sample): whether the env read the decision at that sample (the
+    # timer scenario reads none while its countdown runs). Where it did not, the decision changed
+    # nothing, so its term is left out: log pi(a) = log pi_c(control), likewise entropy and KL.
+    def log_prob(self, p, a, read=None):
+        return self.control.log_prob(p[0], a[0]) + _where_read(read, self.decision.log_prob(p[1], a[1]))
 
-    def entropy(self, p):
-        return self.control.entropy(p[0]) + self.decision.entropy(p[1])
+    def entropy(self, p, read=None):
+        return self.control.entropy(p[0]) + _where_read(read, self.decision.entropy(p[1]))
 
-    def kl(self, p, q):
-        return self.control.kl(p[0], q[0]) + self.decision.kl(p[1], q[1])
+    def kl(self, p, q, read=None):
+        return self.control.kl(p[0], q[0]) + _where_read(read, self.decision.kl(p[1], q[1]))
+
+
+def _where_read(read, term):
+    return term if read is None else jnp.where(read, term, 0.0)
 
 
 FAMILIES = ("categorical", "bernoulli", "gaussian")

@@ -85,12 +85,12 @@ def ppo_step(
 
     def loss_fn(params, mb):
         p = dist_of(params["actor"], mb)
-        logp = dist.log_prob(p, mb.actions)
+        logp = dist.log_prob(p, mb.actions, mb.decision_read)
         ratio = jnp.exp(logp - mb.log_prob)
         adv = (mb.advantages - mb.advantages.mean()) / (mb.advantages.std() + 1e-8)
         pg = -jnp.mean(jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - hp.clip_eps, 1 + hp.clip_eps) * adv))
         v_loss = jnp.mean((policy.critic(params["critic"], mb.obs, mb.memory) - mb.targets) ** 2)
-        entropy = jnp.mean(dist.entropy(p))
+        entropy = jnp.mean(dist.entropy(p, mb.decision_read))
         loss = pg + hp.vf_coef * v_loss - hp.ent_coef * entropy
         approx_kl = jnp.mean((ratio - 1) - (logp - mb.log_prob))
         clipped = jnp.mean((jnp.abs(ratio - 1) > hp.clip_eps).astype(jnp.float32))

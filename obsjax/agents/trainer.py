@@ -26,7 +26,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from obsjax.agents.acting import RunnerState, collect, init_runner
-from obsjax.agents.algorithm import Batch, Sequences
+from obsjax.agents.algorithm import Batch, Sequences, batch_dist_params
 from obsjax.agents.config import Hyper, TrainConfig, hyper_from_config
 from obsjax.agents.gae import gae
 from obsjax.agents.policy import Policy, make_policy
@@ -119,6 +119,9 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
     )
     default_hyper = hyper_from_config(config, env_params)
     num_envs, num_steps = config.num_envs, config.num_steps
+    # leave unread decisions (the timer's, while it runs) out of log-probs, entropy and KL: they
+    # changed nothing, so their score terms are pure noise in the gradient (zero in expectation)
+    mask_unread = config.mask_unread and not getattr(env, "reads_every_decision", True)
 
     def init(key, hyper: Hyper | None = None) -> TrainState:
         hyper = default_hyper if hyper is None else hyper
@@ -157,7 +160,7 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
         if policy.recurrent:
             starts = jnp.concatenate([jnp.zeros_like(done[:1]), done[:-1]])  # the step after an episode's end
             sequences = Sequences(traj.obs, traj.actions, traj.log_prob, adv, targets, memory, starts, traj.carry)
-        return Batch(
+        batch = Batch(
             obs=flat(traj.obs),
             actions=jax.tree.map(flat, traj.actions),
             log_prob=flat(traj.log_prob),
@@ -166,6 +169,17 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
             memory=None if memory is None else flat(memory),
             sequences=sequences,
         )
+        if not mask_unread:
+            return batch
+        # the collecting policy's log-prob of the read parts alone: its distributions again (the
+        # params have not changed since collection), with the unread decisions left out
+        read = flat(traj.decision_read)
+        log_prob = policy.dist.log_prob(batch_dist_params(policy, params["actor"], batch), batch.actions, read)
+        if sequences is not None:
+            sequences = sequences._replace(
+                log_prob=log_prob.reshape(traj.log_prob.shape), decision_read=traj.decision_read
+            )
+        return batch._replace(log_prob=log_prob, decision_read=read, sequences=sequences)
 
     def update(state: TrainState, hyper: Hyper | None = None):
         hyper = default_hyper if hyper is None else hyper

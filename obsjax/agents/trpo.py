@@ -197,20 +197,22 @@ def policy_step(
             return policy.actor(unravel(theta), (), batch.obs[::fvp_subsample])[1]
 
     old = jax.lax.stop_gradient(dist_all(theta0))
+    read = batch.decision_read  # None: every decision was read
+    sub_read = None if read is None else read[::fvp_subsample]
 
     def objective(theta):
         p = dist_all(theta)
-        ratio = jnp.exp(dist.log_prob(p, batch.actions) - batch.log_prob)
-        return jnp.mean(ratio * adv) + hp.entcoeff * jnp.mean(dist.entropy(p)), p
+        ratio = jnp.exp(dist.log_prob(p, batch.actions, read) - batch.log_prob)
+        return jnp.mean(ratio * adv) + hp.entcoeff * jnp.mean(dist.entropy(p, read)), p
 
     def objective_and_kl(theta):
         f, p = objective(theta)
-        return f, jnp.mean(dist.kl(old, p))
+        return f, jnp.mean(dist.kl(old, p, read))
 
     sub_old = jax.tree.map(lambda x: x[::fvp_subsample], old)
 
     def mean_kl_sub(theta):
-        return jnp.mean(dist.kl(sub_old, dist_sub(theta)))
+        return jnp.mean(dist.kl(sub_old, dist_sub(theta), sub_read))
 
     (f0, p0), g = jax.value_and_grad(objective, has_aux=True)(theta0)
 
@@ -225,7 +227,7 @@ def policy_step(
     fullstep = jnp.where(usable, fullstep, 0.0)
     result = line_search(objective_and_kl, theta0, fullstep, f0, hp.max_kl, tries, early_exit=early_exit)
     result = result._replace(accepted=result.accepted & usable, theta=jnp.where(usable, result.theta, theta0))
-    return unravel(result.theta), result, jnp.mean(dist.entropy(p0))
+    return unravel(result.theta), result, jnp.mean(dist.entropy(p0, read))
 
 
 def value_step(policy, critic_params, opt_state, batch, key, lr, *, epochs: int, minibatch: int):

@@ -113,6 +113,11 @@ class Scenario:
     # a scenario that remembers something between steps (the timer's countdown): () -> its value at
     # an episode's start; ``acquire`` then also takes ``carry=`` and returns ``(Acquisition, carry)``
     initial_carry: Callable[[], Any] | None = None
+    # a scenario that does not read every decision (the timer, while its countdown runs): carry (its
+    # value before the step) -> whether this step's decision is read; None: every decision is read.
+    # The wrapper reports it as ``info["decision_read"]``, and training leaves unread decisions out
+    # of the policy's log-prob, entropy and KL (``TrainConfig.mask_unread``)
+    reads_decision: Callable[[Any], Any] | None = None
     # the noise model of its noisy readings (None: every reading it takes is exact), for the Kalman fill
     noise: NoiseModel | None = None
 
@@ -415,6 +420,7 @@ def timer(max_delay: int = TIMER_MAX) -> Scenario:
         uses_key=False,
         valid=lambda decision, params: _index_below(decision, K),
         initial_carry=lambda: jnp.int32(0),
+        reads_decision=lambda carry: carry == 0,
     )
 
 

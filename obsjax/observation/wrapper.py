@@ -11,7 +11,9 @@ plotting need:
 - ``beta``: the accuracy applied per sensor, after clipping (1 for a skipped sensor);
 - ``sampled``: per sensor, whether a fresh reading was taken;
 - ``invalid_decision``: the decision was not one the scenario defines, and a full-accuracy sample
-  at full cost was taken instead; ``nonfinite_action``: the control or decision held NaN or inf.
+  at full cost was taken instead; ``nonfinite_action``: the control or decision held NaN or inf;
+- ``decision_read``, only for a scenario that leaves some decisions unread (the timer, while its
+  countdown runs; ``reads_every_decision`` is False): whether this step's decision was read.
 
 Like gymnax's ``final_observation``, these describe the step's own outcome, before any
 auto-reset.
@@ -294,6 +296,8 @@ class CostlyObservation(environment.Environment):
         if self.fill == "kalman":  # the update step: the readings taken this step, weighed by their noise
             mean, carry["filter"] = self._kalman_update(held, prior_cov, got, params)
             got = got._replace(seen=mean)
+        if self.scenario.reads_decision is not None:  # read from the countdown before this step
+            flags = {**flags, "decision_read": jnp.asarray(self.scenario.reads_decision(state.carry["scenario"]))}
         reward = jnp.asarray(reward, jnp.float32)
         info = {
             **info,
@@ -377,6 +381,11 @@ class CostlyObservation(environment.Environment):
     def step_uses_key(self) -> bool:
         """Whether ``step_env`` draws from its key: a noisy reading, a random schedule, or an inner env that draws."""
         return self.scenario.uses_key or step_uses_key(self._env)
+
+    @property
+    def reads_every_decision(self) -> bool:
+        """Whether every step's decision is read; if not, ``info["decision_read"]`` says which are."""
+        return self.scenario.reads_decision is None
 
     @property
     def decision_family(self) -> str | None:
