@@ -94,10 +94,7 @@ def test_an_invalid_delay_samples_now_at_full_cost_and_bad_settings_are_refused(
 
 
 def test_unread_decisions_are_reported_and_training_ignores_them():
-    from jax.flatten_util import ravel_pytree
-
     from obsjax.agents.acting import collect
-    from obsjax.agents.registry import get_algorithm
     from obsjax.agents.trainer import make_trainer
     from obsjax.experiment import build_env
 
@@ -125,9 +122,21 @@ def test_unread_decisions_are_reported_and_training_ignores_them():
     for algo in ("trpo", "ppo"):
         for mask in (True, False):
             cfg = config.replace(algo=algo, mask_unread=mask, **({"minibatch": 64} if algo == "ppo" else {}))
-            t = make_trainer(cfg, env, params)
-            s0 = t.init(jax.random.PRNGKey(0))
-            update = jax.jit(lambda b: get_algorithm(algo).update(t.policy, s0.params, s0.opt_state, b,
-                                                                  jax.random.PRNGKey(2), t.hyper.algo)[0])  # fmt: skip
-            actors = [ravel_pytree(update(t.make_batch(s0.params, tr, t.hyper))["actor"])[0] for tr in (traj, other)]
+            actors = [_updated_actor(cfg, env, params, tr) for tr in (traj, other)]
             assert np.array_equal(actors[0], actors[1]) == mask, (algo, mask)
+
+
+def _updated_actor(config, env, params, traj):
+    """The actor's parameters, flat, after one update of ``config``'s algorithm on ``traj``."""
+    from jax.flatten_util import ravel_pytree
+
+    from obsjax.agents.registry import get_algorithm
+    from obsjax.agents.trainer import make_trainer
+
+    t = make_trainer(config, env, params)
+    s0 = t.init(jax.random.PRNGKey(0))
+    batch = t.make_batch(s0.params, traj, t.hyper)
+    algorithm = get_algorithm(config.algo)
+    key = jax.random.PRNGKey(2)
+    out = jax.jit(lambda b: algorithm.update(t.policy, s0.params, s0.opt_state, b, key, t.hyper.algo))(batch)
+    return np.asarray(ravel_pytree(out[0]["actor"])[0])

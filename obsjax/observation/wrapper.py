@@ -286,6 +286,8 @@ class CostlyObservation(environment.Environment):
             held = self._predict(state.held_obs, control, params)
         else:  # kalman: the prediction step; the held (and shown, for a skip) observation is the prior mean
             held, prior_cov = self._kalman_predict(state.held_obs, carry["filter"], control, params)
+        if self.scenario.reads_decision is not None:  # from the countdown before this step
+            flags = {**flags, "decision_read": jnp.asarray(self.scenario.reads_decision(carry["scenario"]))}
         if self.scenario.initial_carry is None:
             got = self.scenario.acquire(key_obs, decision, obs, held, params, self.sensors, t)
         else:
@@ -296,8 +298,6 @@ class CostlyObservation(environment.Environment):
         if self.fill == "kalman":  # the update step: the readings taken this step, weighed by their noise
             mean, carry["filter"] = self._kalman_update(held, prior_cov, got, params)
             got = got._replace(seen=mean)
-        if self.scenario.reads_decision is not None:  # read from the countdown before this step
-            flags = {**flags, "decision_read": jnp.asarray(self.scenario.reads_decision(state.carry["scenario"]))}
         reward = jnp.asarray(reward, jnp.float32)
         info = {
             **info,
