@@ -98,7 +98,9 @@ def test_unread_decisions_are_reported_and_training_ignores_them():
     from obsjax.agents.trainer import make_trainer
     from obsjax.experiment import build_env
 
-    config = TrainConfig.create(scenario="timer", timesteps_per_batch=256, vf_minibatch=64, total_timesteps=256)
+    config = TrainConfig.create(
+        scenario="timer", mask_unread=True, timesteps_per_batch=256, vf_minibatch=64, total_timesteps=256
+    )
     env, params = build_env(config)
     plain, _ = obsjax.make("CartPole-v1", "B")
     assert not env.reads_every_decision and plain.reads_every_decision

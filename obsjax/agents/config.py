@@ -66,9 +66,10 @@ class TrainConfig:
     )
     timer_max: int = setting(10, "timer scenario only: the longest delay K the agent may choose, in steps", low=1)
     mask_unread: bool = setting(
-        True,
+        False,
         "timer scenario only: leave the decisions the env did not read (while the countdown runs) out of the "
-        "policy's log-prob, entropy and KL (false: every step's decision counts, as before)",
+        "policy's log-prob, entropy and KL (default false: every step's decision counts; measured on CartPole "
+        "with memory features, 5 seeds x 1M env-steps, the two give the same return and rate)",
     )
     noise: str = setting("uniform", "noise model of noisy readings: uniform (the paper) or gaussian")
     sensor_preset: str = setting(
