@@ -13,7 +13,7 @@ import sys
 
 from obsjax import processes
 from obsjax.agents.acting import POLICY_MODES
-from obsjax.agents.config import TrainConfig
+from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
 from obsjax.agents.policy import NETWORKS
 from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
@@ -92,6 +92,18 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"--scenario timer: the longest delay K (default {defaults.timer_max})",
     )
     parser.add_argument("--algo", choices=tuple(ALGORITHMS), default="trpo", help="training algorithm (default trpo)")
+    parser.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        help="named training settings for every family (as train's --preset): "
+        + "; ".join(f"{k}: {v}" for k, v in PRESETS.items())
+        + " (default: the paper's)",
+    )
+    parser.add_argument(
+        "--sensor-preset",
+        default=defaults.sensor_preset,
+        help="what the sensors read (Pendulum: angle, the default, or components: cos, sin, theta_dot)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     parser.add_argument(
         "--chunk-updates",
@@ -148,7 +160,9 @@ def main(argv=None) -> int:
             chunk_updates=args.chunk_updates,
             eval_episodes=episodes,
             timer_max=args.timer_max,
-        ).validate()
+            sensor_preset=args.sensor_preset,
+        )
+        config = (config if args.preset is None else apply_preset(config, args.preset)).validate()
     except ValueError as error:
         parser.error(str(error))
     try:

@@ -149,6 +149,8 @@ def test_reproduce_refuses_zero_instead_of_taking_the_default(tmp_path, capsys, 
         (["--kappas", "nan"], "--kappas must be finite"),
         (["--kappas", "-1"], "--kappas must be finite and >= 0"),
         (["--baselines", "fixed-beta"], "unknown baselines"),
+        (["--sensor-preset", "components"], "unknown sensor preset 'components' for CartPole-v1"),
+        (["--preset", "fast"], "invalid choice: 'fast'"),
     ],
 )
 def test_sweep_refuses_bad_values_before_writing(tmp_path, capsys, flags, message):

@@ -136,6 +136,8 @@ def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
         "random-skip",
         "--features",
         "age",
+        "--preset",
+        "sparse-reward",
         "--out",
         str(out),
     ]
@@ -147,6 +149,9 @@ def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
     assert set(families) == {"learned", "learned+age", "random-skip+age"}  # the baseline sees the same age
     assert json.loads((out / "random-skip+age" / "grid.json").read_text())["config"]["features"] == ["age"]
     assert json.loads((out / "learned" / "grid.json").read_text())["config"]["features"] == []
+    for family in ("learned", "learned+age", "random-skip+age"):  # --preset: every family trains with it
+        trained = json.loads((out / family / "grid.json").read_text())["config"]
+        assert (trained["input_scaling"], trained["gamma"], trained["entcoeff"]) == ("bounds", 0.999, 0.03)
     learned = [p for p in points if p["family"] in ("learned", "learned+age")]
     assert sorted({p["kappa"] for p in learned}) == [0.0, 0.04]
     # the random-skip baseline is set to both learned families' rates (the mean over seeds of each kappa)
