@@ -290,6 +290,26 @@ def test_a_masked_chunk_equals_the_plain_run_and_a_shorter_one():
     np.testing.assert_array_equal(np.asarray(m_plain.value_loss), np.asarray(m_masked.value_loss))
 
 
+def test_kappa_warmup_ramps_the_rollouts_kappa_from_zero():
+    """kappa_warmup = 2 batches: the updates collect at kappa 0, kappa / 2, then kappa, exactly as
+    a run whose kappa is set so by hand; the paper's constant kappa trains otherwise."""
+    fields = dict(scenario="B", num_envs=4, timesteps_per_batch=64, vf_minibatch=32, total_timesteps=192, kappa=0.5)
+    warm = build_trainer(TrainConfig.create(**fields, kappa_warmup=128))
+    plain = build_trainer(TrainConfig.create(**fields))
+    state = warm.init(jax.random.PRNGKey(0))
+    warmed = by_hand = constant = state
+    for kappa in (0.0, 0.25, 0.5):  # (hyper passed in each: a closed-over one is folded, rounding otherwise)
+        warmed, _ = jax.jit(warm.update)(warmed, warm.hyper)
+        hyper = plain.hyper.replace(env_params=plain.hyper.env_params.replace(kappa=jnp.float32(kappa)))
+        by_hand, _ = jax.jit(plain.update)(by_hand, hyper)
+        constant, _ = jax.jit(plain.update)(constant, plain.hyper)
+    for a, b in zip(jax.tree.leaves(warmed), jax.tree.leaves(by_hand)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert not all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(warmed), jax.tree.leaves(constant)))
+    with pytest.raises(ValueError, match="kappa_warmup must be >= 0"):
+        TrainConfig.create(kappa_warmup=-1).validate()
+
+
 @pytest.mark.slow
 def test_the_persistent_compilation_cache_changes_nothing_but_compile_time(tmp_path):
     cache = tmp_path / "cache"

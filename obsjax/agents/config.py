@@ -60,6 +60,13 @@ class TrainConfig:
     seeds: int = setting(1, "independent seeds, trained together in one vmapped call", low=1)
     seed: int = setting(0, "base seed; seed i uses fold_in(PRNGKey(seed), i)")
     kappa: float | None = setting(None, "observation cost weight (default: the paper's Table 2 value)", low=0)
+    kappa_warmup: int = setting(
+        0,
+        "env-steps over which training's kappa ramps linearly from 0 to its value, so that observing is "
+        "free while the task is first learned (beyond the paper; 0: the full kappa from the start, the "
+        "paper's). Evaluation always charges the full kappa",
+        low=0,
+    )
     Q: tuple[float, ...] | None = setting(None, "noise scale per sensor (default: the paper's, A.2)")
     schedule: float | None = setting(
         None, "fixed schedules only: skip probability (random-skip), period k (periodic), beta (fixed-beta)"

@@ -181,11 +181,23 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
             )
         return batch._replace(log_prob=log_prob, decision_read=read, sequences=sequences)
 
+    if config.kappa_warmup > 0 and not hasattr(env_params, "kappa"):
+        raise ValueError(f"kappa_warmup needs an env whose params have a kappa (a CostlyObservation); {env} has none")
+
+    def collect_params(env_params, update):
+        """The env params the rollout of ``update`` collects with: kappa ramped over ``kappa_warmup``
+        env-steps, kappa_t = kappa * min(1, t / warmup) at the batch's first env-step t."""
+        if config.kappa_warmup == 0:
+            return env_params
+        steps = update.astype(jnp.float32) * (num_envs * num_steps)
+        return env_params.replace(kappa=env_params.kappa * jnp.minimum(1.0, steps / config.kappa_warmup))
+
     def update(state: TrainState, hyper: Hyper | None = None):
         hyper = default_hyper if hyper is None else hyper
         key, k_collect, k_update = jax.random.split(state.key, 3)
+        env_params = collect_params(hyper.env_params, state.update)
         runner, traj = collect(
-            policy, env, state.params["actor"], state.runner, k_collect, hyper.env_params, num_steps, config.stepping
+            policy, env, state.params["actor"], state.runner, k_collect, env_params, num_steps, config.stepping
         )
         batch = make_batch(state.params, traj, hyper)
         params, opt_state, stats = algorithm.update(policy, state.params, state.opt_state, batch, k_update, hyper.algo)
