@@ -10,9 +10,11 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import typing
 
 from obsjax import processes
 from obsjax.agents.acting import POLICY_MODES
+from obsjax.agents.algorithm import parse_text
 from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
 from obsjax.agents.policy import NETWORKS
 from obsjax.agents.registry import ALGORITHMS
@@ -100,6 +102,14 @@ def build_parser() -> argparse.ArgumentParser:
         + " (default: the paper's)",
     )
     parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="any other training setting for every family, by its config name (repeatable; e.g. --set "
+        "entcoeff=0 --set kappa_warmup=100000), applied after --preset",
+    )
+    parser.add_argument(
         "--sensor-preset",
         default=defaults.sensor_preset,
         help="what the sensors read (Pendulum: angle, the default, or components: cos, sin, theta_dot)",
@@ -124,6 +134,35 @@ def build_parser() -> argparse.ArgumentParser:
     add_compilation_cache_flag(parser)
     processes.add_process_flags(parser)
     return parser
+
+
+# what the sweep's own flags set (or the sweep varies): not for --set
+OWN_FLAGS = {"env": "--env", "scenario": "--scenario", "algo": "--algo", "seeds": "--seeds", "seed": "--seed",
+             "total_timesteps": "--total-timesteps", "eval_episodes": "--episodes", "kappa": "--kappas",
+             "chunk_updates": "--chunk-updates", "timer_max": "--timer-max", "features": "--features",
+             "policy": "--policy", "gru_size": "--gru-size", "fill": "--fill", "sensor_preset": "--sensor-preset",
+             "schedule": "--baselines"}  # fmt: skip
+
+
+def parse_settings(pairs: list[str], config: TrainConfig) -> dict:
+    """``--set FIELD=VALUE`` words as typed settings of ``config`` (a TrainConfig field or its
+    algorithm's); a tuple's elements separated by commas. ``ValueError`` naming what is wrong."""
+    hints = {**typing.get_type_hints(TrainConfig), **typing.get_type_hints(type(config.algo_config))}
+    hints.pop("algo_config", None)
+    settings = {}
+    for text in pairs:
+        name, sep, value = text.partition("=")
+        name = name.strip().replace("-", "_")
+        if not sep or not name:
+            raise ValueError(f"--set {text!r} is not FIELD=VALUE")
+        if name in OWN_FLAGS:
+            raise ValueError(f"--set {name}: the sweep's {OWN_FLAGS[name]} sets it")
+        if name not in hints:
+            valid = ", ".join(sorted(set(hints) - set(OWN_FLAGS)))
+            raise ValueError(f"--set {name}: no such setting of {config.algo}; valid: {valid}")
+        parsed = [parse_text(name, v.strip(), hints[name]) for v in value.split(",")]
+        settings[name] = tuple(parsed) if typing.get_origin(hints[name]) is tuple else parsed[0]
+    return settings
 
 
 def main(argv=None) -> int:
@@ -162,7 +201,8 @@ def main(argv=None) -> int:
             timer_max=args.timer_max,
             sensor_preset=args.sensor_preset,
         )
-        config = (config if args.preset is None else apply_preset(config, args.preset)).validate()
+        config = config if args.preset is None else apply_preset(config, args.preset)
+        config = config.replace(**parse_settings(args.set, config)).validate()
     except ValueError as error:
         parser.error(str(error))
     try:

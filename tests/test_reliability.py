@@ -151,6 +151,12 @@ def test_reproduce_refuses_zero_instead_of_taking_the_default(tmp_path, capsys, 
         (["--baselines", "fixed-beta"], "unknown baselines"),
         (["--sensor-preset", "components"], "unknown sensor preset 'components' for CartPole-v1"),
         (["--preset", "fast"], "invalid choice: 'fast'"),
+        (["--set", "entcoef=0"], "--set entcoef: no such setting of trpo; valid: "),
+        (["--set", "entcoeff"], "--set 'entcoeff' is not FIELD=VALUE"),
+        (["--set", "entcoeff=much"], "entcoeff must be a number, got 'much'"),
+        (["--set", "entcoeff=-1"], "entcoeff must be >= 0"),
+        (["--set", "seeds=2"], "--set seeds: the sweep's --seeds sets it"),
+        (["--set", "lr=0.1"], "--set lr: no such setting of trpo"),
     ],
 )
 def test_sweep_refuses_bad_values_before_writing(tmp_path, capsys, flags, message):

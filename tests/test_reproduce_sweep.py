@@ -138,6 +138,10 @@ def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
         "age",
         "--preset",
         "sparse-reward",
+        "--set",
+        "kappa_warmup=512",
+        "--set",
+        "hidden=32,32",
         "--out",
         str(out),
     ]
@@ -152,6 +156,7 @@ def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
     for family in ("learned", "learned+age", "random-skip+age"):  # --preset: every family trains with it
         trained = json.loads((out / family / "grid.json").read_text())["config"]
         assert (trained["input_scaling"], trained["gamma"], trained["entcoeff"]) == ("bounds", 0.999, 0.03)
+        assert (trained["kappa_warmup"], trained["hidden"]) == (512, [32, 32])  # and --set
     learned = [p for p in points if p["family"] in ("learned", "learned+age")]
     assert sorted({p["kappa"] for p in learned}) == [0.0, 0.04]
     # the random-skip baseline is set to both learned families' rates (the mean over seeds of each kappa)
