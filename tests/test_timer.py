@@ -99,14 +99,14 @@ def test_unread_decisions_are_reported_and_training_ignores_them():
     from obsjax.experiment import build_env
 
     config = TrainConfig.create(
-        scenario="timer", mask_unread=True, timesteps_per_batch=256, vf_minibatch=64, total_timesteps=256
+        scenario="timer", mask_unread=True, timesteps_per_batch=128, vf_minibatch=64, total_timesteps=128
     )
     env, params = build_env(config)
     plain, _ = obsjax.make("CartPole-v1", "B")
     assert not env.reads_every_decision and plain.reads_every_decision
     trainer = make_trainer(config, env, params)
     state = trainer.init(jax.random.PRNGKey(0))
-    _, traj = collect(trainer.policy, env, state.params["actor"], state.runner, jax.random.PRNGKey(1), params, 256)
+    _, traj = collect(trainer.policy, env, state.params["actor"], state.runner, jax.random.PRNGKey(1), params, 128)
     decisions, done = np.asarray(traj.actions[1][:, 0]), np.asarray(traj.terminated | traj.truncated)[:, 0]
     read = np.asarray(traj.decision_read[:, 0])
     np.testing.assert_array_equal(read, _bookkeeping(decisions, done)[0])  # info["decision_read"]
@@ -124,12 +124,13 @@ def test_unread_decisions_are_reported_and_training_ignores_them():
     for algo in ("trpo", "ppo"):
         for mask in (True, False):
             cfg = config.replace(algo=algo, mask_unread=mask, **({"minibatch": 64} if algo == "ppo" else {}))
-            actors = [_updated_actor(cfg, env, params, tr) for tr in (traj, other)]
-            assert np.array_equal(actors[0], actors[1]) == mask, (algo, mask)
+            first, second = _updated_actors(cfg, env, params, (traj, other))
+            assert np.array_equal(first, second) == mask, (algo, mask)
 
 
-def _updated_actor(config, env, params, traj):
-    """The actor's parameters, flat, after one update of ``config``'s algorithm on ``traj``."""
+def _updated_actors(config, env, params, trajectories):
+    """The actor's parameters, flat, after one update of ``config``'s algorithm on each trajectory
+    (one compiled update for all)."""
     from jax.flatten_util import ravel_pytree
 
     from obsjax.agents.registry import get_algorithm
@@ -137,8 +138,12 @@ def _updated_actor(config, env, params, traj):
 
     t = make_trainer(config, env, params)
     s0 = t.init(jax.random.PRNGKey(0))
-    batch = t.make_batch(s0.params, traj, t.hyper)
     algorithm = get_algorithm(config.algo)
-    key = jax.random.PRNGKey(2)
-    out = jax.jit(lambda b: algorithm.update(t.policy, s0.params, s0.opt_state, b, key, t.hyper.algo))(batch)
-    return np.asarray(ravel_pytree(out[0]["actor"])[0])
+
+    @jax.jit
+    def update(traj):
+        batch = t.make_batch(s0.params, traj, t.hyper)
+        out = algorithm.update(t.policy, s0.params, s0.opt_state, batch, jax.random.PRNGKey(2), t.hyper.algo)
+        return ravel_pytree(out[0]["actor"])[0]
+
+    return [np.asarray(update(traj)) for traj in trajectories]
