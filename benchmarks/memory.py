@@ -2,6 +2,8 @@
 
     python benchmarks/memory.py speed [--out benchmarks/results/memory]
     python benchmarks/memory.py frontier --env CartPole-v1 [--seeds 5] [--total-timesteps N] [--features ...]
+        [any flag of python -m obsjax.sweep: --kappas ..., --baselines periodic, --set entcoeff=0, ...]
+    python benchmarks/memory.py goals SWEEP_FOLDER --env CartPole-v1
 
 ``speed``: env-steps/s of TRPO and PPO at the paper's batch (1024 steps from one env, 1 seed and
 16 seeds vmapped) on CartPole B for the paper's MLP, the MLP with every memory feature, and the
@@ -9,9 +11,11 @@ GRU, measured one after another in one process (a compiled chunk after a warm-up
 apart). The goal: the MLP with memory features at >= 90% of the plain MLP's rate.
 
 ``frontier``: ``python -m obsjax.sweep`` for the env's Scenario B with the paper's agent, an agent
-with memory (``--features``, ``--policy``, ``--fill``, default every feature on the MLP) and both
-baselines given the same memory, over 7 kappas x ``--seeds`` seeds with 1000 evaluation episodes
-each; then the goals of issue 11 checked on the points (``goals.md``).
+with memory (``--features``, default every feature on the MLP; any other flag is the sweep's) and
+the baselines given the same memory, over the kappas x ``--seeds`` seeds with 1000 evaluation
+episodes each; then the goals of issue 11 checked on the points (``goals.md``): the return goals at
+their observation fractions, and whether each learned family beats the periodic schedule at every
+fraction (each periodic point dominated by a learned one). ``goals`` checks a finished sweep.
 """
 
 from __future__ import annotations
@@ -96,13 +100,12 @@ def speed(out: pathlib.Path, updates: int = 10) -> dict:
     return result
 
 
-def goals(points: list[dict], env: str) -> list[str]:
-    """Each goal of ``env``: the best learned point meeting the fraction limit, and whether it meets the return."""
-    lines = []
+def _setting_means(points: list[dict]) -> list[tuple]:
+    """(family, kappa, schedule, mean task return, mean observation fraction) per setting, over its seeds."""
     by_setting: dict[tuple, list[dict]] = {}
     for p in points:
         by_setting.setdefault((p["family"], p["kappa"], p.get("schedule")), []).append(p)
-    means = [
+    return [
         (
             fam,
             kappa,
@@ -112,6 +115,15 @@ def goals(points: list[dict], env: str) -> list[str]:
         )
         for (fam, kappa, sched), ps in by_setting.items()
     ]
+
+
+def goals(points: list[dict], env: str) -> list[str]:
+    """Each goal of ``env``: the best learned point meeting the fraction limit, and whether it meets
+    the return; then the headline, whether each family of learned agents beats the periodic
+    schedule at every fraction: every periodic point (given the same memory) dominated by one of the
+    family's points, with no more observations and at least its return."""
+    lines = []
+    means = _setting_means(points)
     for target, fraction in GOALS.get(env, []):
         for family in dict.fromkeys(m[0] for m in means):
             eligible = [m for m in means if m[0] == family and m[4] <= fraction]
@@ -123,20 +135,38 @@ def goals(points: list[dict], env: str) -> list[str]:
             verdict = "met" if best[3] >= target else "missed"
             goal = f">= {target:g} at <= {fraction:.0%}"
             lines.append(f"- {goal}: {family} best {best[3]:.1f} at {best[4]:.1%} ({where}): {verdict}")
+    for family in dict.fromkeys(m[0] for m in means if m[0].startswith("learned")):
+        memory = family.removeprefix("learned")
+        learned = [m for m in means if m[0] == family]
+        clock = [m for m in means if m[0] == f"periodic{memory}"]
+        if not clock:
+            continue
+        beaten = [c for c in clock if any(m[4] <= c[4] + 1e-9 and m[3] >= c[3] for m in learned)]
+        unbeaten = ", ".join(f"k = {c[2]:g} ({c[3]:.1f} at {c[4]:.1%})" for c in clock if c not in beaten)
+        verdict = "met" if not unbeaten else f"missed (not beaten: {unbeaten})"
+        lines.append(f"- {family} beats periodic{memory} at every fraction: {len(beaten)} of {len(clock)}: {verdict}")
     return lines
 
 
-def frontier(args) -> None:
-    from obsjax.frontier import default_kappas, sweep
+def frontier(args, sweep_flags: list[str]) -> None:
+    from obsjax import sweep as sweep_cli
 
-    config = TrainConfig(
-        env=args.env, scenario="B", seeds=args.seeds, total_timesteps=args.total_timesteps, chunk_updates=25
-    ).validate()
-    memory = {"features": tuple(args.features), "policy": args.policy, "fill": args.fill}
     out = pathlib.Path(args.out) / f"frontier_{args.env}"
-    result = sweep(config, default_kappas(args.env, "B"), out, None, 1000, "stochastic", memory=memory)
-    lines = [f"{args.env} B, {args.seeds} seeds x {args.total_timesteps:,} env-steps, 1000 episodes each:", ""]
-    lines += goals(result["points"], args.env)
+    argv = ["--env", args.env, "--scenario", args.scenario, "--seeds", str(args.seeds), "--total-timesteps",
+            str(args.total_timesteps), "--out", str(out), *sweep_flags]  # fmt: skip
+    if args.features:
+        argv += ["--features", *args.features]
+    if sweep_cli.main(argv) != 0:
+        raise SystemExit(f"the sweep failed: python -m obsjax.sweep {' '.join(argv)}")
+    check(out, args.env)
+
+
+def check(out: pathlib.Path, env: str) -> None:
+    """The goals, checked on a finished sweep's ``sweep.json``, written to ``goals.md`` beside it."""
+    result = json.loads((out / "sweep.json").read_text())
+    scenario = result["points"][0]["scenario"] if result["points"] else ""
+    lines = [f"{env} {scenario}, the sweep in {out}:", ""]
+    lines += goals(result["points"], env)
     (out / "goals.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
@@ -146,19 +176,29 @@ def main(argv=None) -> int:
     sub = parser.add_subparsers(dest="part", required=True)
     sp = sub.add_parser("speed", help="training speed of the paper's MLP, the MLP with memory features and the GRU")
     sp.add_argument("--out", default="benchmarks/results/memory")
-    fp = sub.add_parser("frontier", help="the Scenario B frontier with an agent with memory, and the goals")
+    fp = sub.add_parser(
+        "frontier",
+        help="the frontier with an agent with memory, and the goals; any other flag goes to python -m obsjax.sweep "
+        "(--kappas, --baselines, --policy, --fill, --set FIELD=VALUE, ...)",
+    )
     fp.add_argument("--env", default="CartPole-v1", choices=sorted(GOALS))
+    fp.add_argument("--scenario", default="B", choices=("B", "timer"))
     fp.add_argument("--seeds", type=int, default=5)
     fp.add_argument("--total-timesteps", type=int, default=1_000_000)
     fp.add_argument("--features", nargs="*", default=list(FEATURES), choices=FEATURES)
-    fp.add_argument("--policy", default="mlp", choices=("mlp", "gru"))
-    fp.add_argument("--fill", default="hold", choices=("hold", "predict"))
     fp.add_argument("--out", default="benchmarks/results/memory")
-    args = parser.parse_args(argv)
+    gp = sub.add_parser("goals", help="the goals checked on a finished sweep's folder (its sweep.json)")
+    gp.add_argument("folder")
+    gp.add_argument("--env", default="CartPole-v1", choices=sorted(GOALS))
+    args, rest = parser.parse_known_args(argv)
+    if rest and args.part != "frontier":
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
     if args.part == "speed":
         speed(pathlib.Path(args.out))
+    elif args.part == "goals":
+        check(pathlib.Path(args.folder), args.env)
     else:
-        frontier(args)
+        frontier(args, rest)
     return 0
 
 

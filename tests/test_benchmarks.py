@@ -61,3 +61,24 @@ def test_random_actions_are_uniform(n):
     assert stats.chisquare(counts).pvalue > 1e-3
     flat = draws.ravel()
     assert abs(np.corrcoef(flat[:-1], flat[1:])[0, 1]) < 0.05  # neighbours in a word are independent
+
+
+def test_the_memory_goals_say_which_periodic_points_a_learned_family_does_not_beat():
+    from benchmarks.memory import goals
+
+    def point(family, ret, frac, kappa=0.0, schedule=None):
+        return {"family": family, "kappa": kappa, "schedule": schedule, "task_return_mean": ret,
+                "observation_fraction": frac}  # fmt: skip
+
+    clock = [point("periodic+age", 499.0, 0.5, schedule=2), point("periodic+age", 490.0, 0.25, schedule=4)]
+    learned = [
+        point("learned+age", 499.5, 0.45, 0.0),
+        point("learned+age", 485.0, 0.14, 0.01),
+        point("learned+age", 487.0, 0.14, 0.01),
+    ]  # fmt: skip (one setting, two seeds: mean 486)
+    lines = goals(clock + learned, "CartPole-v1")
+    assert "- >= 480 at <= 15%: learned+age best 486.0 at 14.0% (kappa 0.01): met" in lines
+    assert any("beats periodic+age at every fraction: 1 of 2: missed (not beaten: k = 4 (490.0 at 25.0%))" in x
+               for x in lines)  # fmt: skip
+    learned.append(point("learned+age", 491.0, 0.2, 0.005))
+    assert any(x.endswith("at every fraction: 2 of 2: met") for x in goals(clock + learned, "CartPole-v1"))
