@@ -158,7 +158,10 @@ def _bits(decision, params):
 
 def _index_below(decision, k):
     """Whether ``decision`` is a whole number in [0, k) (not 0.5, -1, k or NaN)."""
-    d = jnp.asarray(decision, jnp.float32)
+    d = jnp.asarray(decision)
+    if jnp.issubdtype(d.dtype, jnp.integer):  # whole and finite already: only the range to check
+        return (d >= 0) & (d < k)
+    d = d.astype(jnp.float32)
     return jnp.isfinite(d) & (d == jnp.round(d)) & (d >= 0) & (d < k)
 
 
