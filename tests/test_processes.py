@@ -91,13 +91,20 @@ def test_two_processes_train_exactly_as_one_process_with_two_devices(tmp_path):
     """Each process holds one device, each device one seed: the same program as one process with
     two devices, so metrics, evaluation and checkpoint agree to the last bit; only process 0 writes.
     And both equal the plain single-device run, but for the last bits: one device compiles a batch-2
-    program where each of two compiles batch 1 (cg damping 0.1 keeps CG from amplifying them)."""
+    program where each of two compiles batch 1 (cg damping 0.1 keeps CG from amplifying them).
+
+    The two processes start with ``--distributed`` under a (simulated) SLURM step of two tasks on
+    this host: jax's cluster detection finds the coordinator, count and ids (the sweep's test below
+    meets by the explicit flags)."""
     assert len(jax.local_devices()) == 1  # this process: the single-device run
     config = train_cli.resolve_config(train_cli.build_parser().parse_args(TRAIN))
     runs.train_run(config, tmp_path / "plain", log=lambda s: None)
     one = _run("obsjax.train", [*TRAIN, "--out", str(tmp_path / "one")], devices=2)
     assert one.returncode == 0, one.stderr
-    two = _processes("obsjax.train", [*TRAIN, "--out", str(tmp_path / "two")])
+    slurm = {"SLURM_JOB_ID": str(_free_port()), "SLURM_STEP_NODELIST": "localhost", "SLURM_NTASKS": "2",
+             "SLURM_LOCALID": "0"}  # fmt: skip
+    argv = ["obsjax.train", *TRAIN, "--out", str(tmp_path / "two"), "--distributed"]
+    two = _together([argv, argv], [{**_env(), **slurm, "SLURM_PROCID": str(i)} for i in range(2)])
     assert [p.returncode for p in two] == [0, 0], two[0].stdout[-3000:] + two[1].stdout[-3000:]
     assert "2 processes" in two[0].stdout and "evaluation" in two[0].stdout
     assert "evaluation" not in two[1].stdout  # process 1 says nothing and writes nothing
@@ -192,22 +199,6 @@ def test_processes_that_disagree_on_the_count_or_share_an_id_fail_clearly(tmp_pa
         first.communicate()
     assert second.returncode == 2
     assert f"process 0 cannot serve 127.0.0.1:{port}: port {port} is taken" in second.stderr
-
-
-@pytest.mark.slow
-def test_distributed_finds_the_processes_from_the_clusters_environment(tmp_path):
-    """``--distributed`` under a (simulated) SLURM step of two tasks on this host: jax's cluster
-    detection finds the coordinator, count and ids; process 0 writes a run of 2 processes."""
-    out = tmp_path / "run"
-    slurm = {"SLURM_JOB_ID": str(_free_port()), "SLURM_STEP_NODELIST": "localhost", "SLURM_NTASKS": "2",
-             "SLURM_LOCALID": "0"}  # fmt: skip
-    argv = ["obsjax.train", *TRAIN, "--out", str(out), "--distributed"]
-    procs = _together([argv, argv], [{**_env(), **slurm, "SLURM_PROCID": str(i)} for i in range(2)])
-    outs = [p.stdout for p in procs]
-    assert [p.returncode for p in procs] == [0, 0], outs
-    assert "2 processes" in outs[0] and "evaluation" in outs[0] and "evaluation" not in outs[1]
-    assert json.loads((out / "config.json").read_text())["resolved"]["processes"] == 2
-    assert len(_rows(out / "metrics.csv")) == 4
 
 
 def test_process_flags_after_jax_has_started_say_how_to_run_them(tmp_path, capsys):
