@@ -26,6 +26,12 @@ class RolloutStats(NamedTuple):
     episodes: jax.Array  # episodes finished
     task_return_sum: jax.Array  # sum over finished episodes of the task return
     sampled_fraction: jax.Array  # share of (step, sensor) readings that were fresh; 1 unwrapped
+    # the mean of what the agent saw and of the shaped reward on the last step: returned so that the
+    # compiler cannot drop the work that makes them on every step (a random policy reads no
+    # observation, so Scenario A's noise, or a decision that only sets a cost, would otherwise be
+    # dead code; a gymnasium vector env computes its observations whatever the policy reads)
+    last_obs_mean: jax.Array = jnp.zeros(())
+    last_shaped_reward_mean: jax.Array = jnp.zeros(())
 
 
 def uniform_ints(key: jax.Array, shape: tuple[int, ...], n: int, dtype=jnp.int32) -> jax.Array:
@@ -91,7 +97,7 @@ def make_random_rollout(env, params, num_envs: int, num_steps: int, stepping: st
         obs, state = reset(jax.random.split(sub, num_envs), params)
 
         def body(carry, key):
-            state, obs, ep_ret, done_eps, ret_sum, sampled = carry
+            state, obs, ep_ret, done_eps, ret_sum, sampled, _ = carry
             k_act, k_step = jax.random.split(key)
             env_keys = jax.random.split(k_step, num_envs) if stepping == "per-env" else k_step
             _, _, step = act_and_step(env, params, act, (), obs, state, k_act, env_keys, stepping=stepping)
@@ -101,14 +107,15 @@ def make_random_rollout(env, params, num_envs: int, num_steps: int, stepping: st
             ep_ret = ep_ret + r
             done = jnp.logical_or(term, trunc)
             ret_sum = ret_sum + jnp.sum(jnp.where(done, ep_ret, 0.0))
-            carry = (state, obs, jnp.where(done, 0.0, ep_ret), done_eps + done.sum(), ret_sum, sampled + fresh.sum())
+            carry = (state, obs, jnp.where(done, 0.0, ep_ret), done_eps + done.sum(), ret_sum, sampled + fresh.sum(),
+                     jnp.asarray(reward, jnp.float32))  # fmt: skip
             return carry, None
 
         zeros = jnp.zeros(num_envs)
-        init = (state, obs, zeros, jnp.zeros((), jnp.int32), jnp.zeros(()), jnp.zeros(()))
-        (_, _, _, episodes, ret_sum, sampled), _ = jax.lax.scan(body, init, jax.random.split(key, num_steps))
+        init = (state, obs, zeros, jnp.zeros((), jnp.int32), jnp.zeros(()), jnp.zeros(()), zeros)
+        (_, obs, _, episodes, ret_sum, sampled, reward), _ = jax.lax.scan(body, init, jax.random.split(key, num_steps))
         total = num_envs * num_steps
-        return RolloutStats(jnp.asarray(total), episodes, ret_sum, sampled / total)
+        return RolloutStats(jnp.asarray(total), episodes, ret_sum, sampled / total, jnp.mean(obs), jnp.mean(reward))
 
     return jax.jit(rollout)
 

@@ -82,3 +82,21 @@ def test_the_memory_goals_say_which_periodic_points_a_learned_family_does_not_be
                for x in lines)  # fmt: skip
     learned.append(point("learned+age", 491.0, 0.2, 0.005))
     assert any(x.endswith("at every fraction: 2 of 2: met") for x in goals(clock + learned, "CartPole-v1"))
+
+
+def test_the_random_rollout_keeps_the_observations_and_rewards_it_makes():
+    """The stepping workload returns what the agent saw and its shaped reward on the last step, so
+    the compiler cannot drop the work that makes them (it did: Scenario A's noise was dead code)."""
+    import jax
+    import numpy as np
+
+    import obsjax
+    from benchmarks.random_policy import make_random_rollout
+
+    def last(Q, kappa):
+        env, params = obsjax.make("MountainCarContinuous-v0", "A", Q=Q, kappa=kappa)
+        return make_random_rollout(env, params, 64, 3, "batched")(jax.random.PRNGKey(0))
+
+    exact, noisy, charged = last((0.0, 0.0), 0.0), last((0.5, 0.05), 0.0), last((0.5, 0.05), 5.0)
+    assert np.isfinite(float(exact.last_obs_mean)) and float(exact.last_obs_mean) != float(noisy.last_obs_mean)
+    assert float(charged.last_shaped_reward_mean) > float(noisy.last_shaped_reward_mean)  # A's bonus for noise
