@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import types
 import typing
 
 from obsjax import processes
@@ -160,8 +161,11 @@ def parse_settings(pairs: list[str], config: TrainConfig) -> dict:
         if name not in hints:
             valid = ", ".join(sorted(set(hints) - set(OWN_FLAGS)))
             raise ValueError(f"--set {name}: no such setting of {config.algo}; valid: {valid}")
-        parsed = [parse_text(name, v.strip(), hints[name]) for v in value.split(",")]
-        settings[name] = tuple(parsed) if typing.get_origin(hints[name]) is tuple else parsed[0]
+        hint = hints[name]
+        if typing.get_origin(hint) in (typing.Union, types.UnionType):  # X | None: X
+            hint = next(a for a in typing.get_args(hint) if a is not type(None))
+        parsed = [parse_text(name, v.strip(), hint) for v in value.split(",")]
+        settings[name] = tuple(parsed) if typing.get_origin(hint) is tuple else parsed[0]
     return settings
 
 

@@ -166,6 +166,16 @@ def test_sweep_refuses_bad_values_before_writing(tmp_path, capsys, flags, messag
     assert not out.exists()
 
 
+def test_the_sweeps_set_flag_types_each_setting_as_its_field():
+    settings = sweep_cli.parse_settings(
+        ["Q=0.1,0.2,0.3,0.4", "hidden=32", "entcoeff=0", "mask-unread=yes", "kappa_warmup=1000"], TrainConfig()
+    )
+    assert settings == {"Q": (0.1, 0.2, 0.3, 0.4), "hidden": (32,), "entcoeff": 0.0, "mask_unread": True,
+                        "kappa_warmup": 1000}  # fmt: skip
+    with pytest.raises(ValueError, match="kappa_warmup must be an integer, got '1.5'"):
+        sweep_cli.parse_settings(["kappa_warmup=1.5"], TrainConfig())
+
+
 def test_evaluate_and_plot_refuse_bad_folders_with_one_line(tmp_path, capsys):
     code, line = _call(evaluate_cli.main, [str(tmp_path)], capsys)
     assert code == 2 and "not a run folder" in line
