@@ -115,7 +115,7 @@ class Scenario:
     initial_carry: Callable[[], Any] | None = None
     # a scenario that does not read every decision (the timer, while its countdown runs): carry (its
     # value before the step) -> whether this step's decision is read; None: every decision is read.
-    # The wrapper reports it as ``info["decision_read"]``, and training leaves unread decisions out
+    # The wrapper reports it as ``info["decision_read"]``, and training can leave unread decisions out
     # of the policy's log-prob, entropy and KL (``TrainConfig.mask_unread``)
     reads_decision: Callable[[Any], Any] | None = None
     # the noise model of its noisy readings (None: every reading it takes is exact), for the Kalman fill
