@@ -10,12 +10,11 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import types
 import typing
 
 from obsjax import processes
 from obsjax.agents.acting import POLICY_MODES
-from obsjax.agents.algorithm import parse_text
+from obsjax.agents.algorithm import parse_text, without_none
 from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
 from obsjax.agents.policy import NETWORKS
 from obsjax.agents.registry import ALGORITHMS
@@ -161,11 +160,8 @@ def parse_settings(pairs: list[str], config: TrainConfig) -> dict:
         if name not in hints:
             valid = ", ".join(sorted(set(hints) - set(OWN_FLAGS)))
             raise ValueError(f"--set {name}: no such setting of {config.algo}; valid: {valid}")
-        hint = hints[name]
-        if typing.get_origin(hint) in (typing.Union, types.UnionType):  # X | None: X
-            hint = next(a for a in typing.get_args(hint) if a is not type(None))
-        parsed = [parse_text(name, v.strip(), hint) for v in value.split(",")]
-        settings[name] = tuple(parsed) if typing.get_origin(hint) is tuple else parsed[0]
+        parsed = [parse_text(name, v.strip(), hints[name]) for v in value.split(",")]
+        settings[name] = tuple(parsed) if typing.get_origin(without_none(hints[name])) is tuple else parsed[0]
     return settings
 
 

@@ -22,7 +22,7 @@ from typing import Any
 
 from obsjax import processes
 from obsjax.agents.acting import POLICY_MODES
-from obsjax.agents.algorithm import parse_text
+from obsjax.agents.algorithm import parse_text, without_none
 from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
 from obsjax.agents.policy import HEADS, INPUT_SCALINGS, NETWORKS
 from obsjax.agents.registry import ALGORITHMS
@@ -90,8 +90,7 @@ def _add_flags(group, cls) -> list[str]:
         hint = hints[f.name]
         if f.name in choices:
             kw["choices"] = choices[f.name]
-        args = typing.get_args(hint)
-        base = next((a for a in args if a is not type(None)), hint) if args and type(None) in args else hint
+        base = without_none(hint)
         kw["type"] = _parser_for(f.name, hint)
         if base is bool:
             kw["metavar"] = "{true,false}"

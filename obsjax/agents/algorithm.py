@@ -107,14 +107,18 @@ def check_type(name: str, value: Any, hint: Any) -> None:
         raise ValueError(f"{name} must be {_type_name(hint)}, got {value!r} ({type(value).__name__})")
 
 
+def without_none(hint: Any) -> Any:
+    """An optional field's type without its None (``X | None`` -> ``X``); any other type as it is."""
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        return next(a for a in typing.get_args(hint) if a is not type(None))
+    return hint
+
+
 def parse_text(name: str, text: str, hint: Any) -> Any:
     """A command-line word as ``hint``'s type (the element type for a tuple): bools accept
     true/false/1/0/yes/no, anything else is refused with the field's name."""
-    origin = typing.get_origin(hint)
-    if origin in (typing.Union, types.UnionType):
-        hint = next(a for a in typing.get_args(hint) if a is not type(None))
-        origin = typing.get_origin(hint)
-    if origin is tuple:
+    hint = without_none(hint)
+    if typing.get_origin(hint) is tuple:
         hint = typing.get_args(hint)[0]
     if hint is bool:
         words = {"true": True, "1": True, "yes": True, "false": False, "0": False, "no": False}
