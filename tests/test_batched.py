@@ -14,8 +14,11 @@ import obsjax
 from obsjax.agents.acting import act_and_step
 from obsjax.agents.config import TrainConfig
 from obsjax.envs import cartpole
-from obsjax.envs.batched import batch_step, default_reset_pool, reset_states, step_uses_key
+from obsjax.envs.batched import Uniforms, batch_step, default_reset_pool, draws_per_step, reset_states, step_uses_key
 from obsjax.experiment import build_trainer
+from obsjax.observation import CostlyObservation
+from obsjax.observation.noise import NoiseModel
+from obsjax.observation.scenarios import continuous, random_skip
 
 N = 4096
 
@@ -86,21 +89,71 @@ def test_batched_and_per_env_steps_agree_on_everything_that_is_not_random(scenar
     assert not step_uses_key(obsjax.make("CartPole-v1", "B")[0]) and step_uses_key(obsjax.make("CartPole-v1", "A")[0])
 
 
-def test_batched_noise_keeps_its_distribution():
-    """Scenario A's readings stepped batched: (reading - truth) / (Q beta) is uniform on [-1, 1] per sensor."""
+@pytest.mark.parametrize("auto_reset", [False, True], ids=["keys", "drawn-ahead"])
+def test_batched_noise_keeps_its_distribution(auto_reset):
+    """Scenario A's readings stepped batched: (reading - truth) / (Q beta) is uniform on [-1, 1] per
+    sensor, whether each env draws from its key (no reset: evaluation) or the batch's numbers are
+    drawn ahead in one call (training's auto-reset step); and the sensors' draws are independent."""
     env, params = obsjax.make("Pendulum-v0", "A")
+    assert draws_per_step(env) == env.n == 2
     obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.PRNGKey(0), N), params)
     beta = jnp.full((N, env.n), 0.5)
-    step = jax.jit(lambda k: batch_step(env, k, state, (jnp.zeros((N, 1)), beta), params, auto_reset=False))
-    _, _, _, _, _, info = step(jax.random.PRNGKey(3))
+    step = jax.jit(lambda k: batch_step(env, k, state, (jnp.zeros((N, 1)), beta), params, auto_reset=auto_reset))
+    seen, _, _, _, _, info = step(jax.random.PRNGKey(3))
     assert env.sensors.names == ("theta", "theta_dot")
-    readings = np.asarray(jax.vmap(env.sensors.read)(step(jax.random.PRNGKey(3))[0]))
-    truth = np.asarray(jax.vmap(env.sensors.read)(info["true_obs"]))
+    readings = np.asarray(jax.vmap(env.sensors.read)(seen))
+    truth = np.asarray(jax.vmap(env.sensors.read)(info["final_observation"] if auto_reset else info["true_obs"]))
+    if auto_reset:  # Pendulum never ends in one step: every env's reading is of this step
+        assert not np.any(np.asarray(info["terminated"]) | np.asarray(info["truncated"]))
+        truth = np.asarray(jax.vmap(env.sensors.read)(info["true_obs"]))
     delta = readings - truth
     delta[:, 0] = (delta[:, 0] + np.pi) % (2 * np.pi) - np.pi  # the angle, read back from cos and sin
     scaled = delta / (np.asarray(params.Q) * 0.5)
     for column in scaled.T:
         assert stats.kstest(column, stats.uniform(-1, 2).cdf).pvalue > 1e-3
+    assert abs(stats.pearsonr(scaled[:, 0], scaled[:, 1])[0]) < 4 / np.sqrt(N)
+    assert len(np.unique(scaled[:, 0])) > 0.99 * N  # each env its own draw
+
+
+def test_numbers_drawn_ahead_map_to_the_noise_as_the_formulas_say():
+    """Handed ``Uniforms`` u, Scenario A reads o + Q beta u (uniform noise) or o + Q beta sqrt(2)
+    erfinv(u) (Gaussian); a random skip skips exactly when (u + 1) / 2 < p; a key still draws."""
+    u = jnp.asarray([-1.0, -0.5, 0.25, 0.999], jnp.float32)
+    beta = jnp.asarray([0.2, 0.4, 0.6, 1.0], jnp.float32)
+    above_minus_one = jnp.maximum(u, np.nextafter(np.float32(-1.0), np.float32(0.0)))
+    for noise, formula in (("uniform", u), ("gaussian", np.sqrt(2) * jax.scipy.special.erfinv(above_minus_one))):
+        env, params = obsjax.make("CartPole-v1", continuous(noise=noise))
+        _, state = env.reset(jax.random.PRNGKey(0), params)
+        seen, _, _, _, info = env.step_env(Uniforms(u), state, (jnp.int32(1), beta), params)
+        expected = info["true_obs"] + params.Q * beta * formula
+        assert np.all(np.isfinite(np.asarray(seen)))
+        np.testing.assert_allclose(np.asarray(seen), np.asarray(expected), rtol=1e-5, atol=1e-6)
+    env, params = obsjax.make("CartPole-v1", random_skip(0.3))
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    assert draws_per_step(env) == 1
+    for value, taken in ((-0.5, False), (-0.41, False), (-0.39, True), (0.9, True)):  # skip iff u < -0.4
+        got = env.step_env(Uniforms(jnp.asarray([value], jnp.float32)), state, (jnp.int32(0), jnp.zeros(0)), params)
+        assert bool(np.all(np.asarray(got[4]["sampled"]))) == taken, value
+
+
+def test_what_takes_numbers_drawn_ahead_and_what_refuses_them():
+    """Only a scenario that draws, with a noise model that maps uniforms, over an env that draws
+    nothing, takes them; the wrong count or a key-only scenario is refused by name."""
+    cartpole_a, params = obsjax.make("CartPole-v1", "A")
+    assert draws_per_step(cartpole_a) == 4
+    assert draws_per_step(obsjax.make("CartPole-v1", "B")[0]) is None  # an exact sample draws nothing
+    assert draws_per_step(obsjax.make("CartPole-v1", "A", features=("age",))[0]) == 4  # through the memory wrapper
+    assert draws_per_step(object()) is None  # anything that does not say takes a key
+    by_key = NoiseModel("by-key", lambda key, beta, Q: Q * beta * jax.random.uniform(key, beta.shape))
+    assert draws_per_step(CostlyObservation(cartpole.CartPole(), continuous(noise=by_key))) is None
+    assert draws_per_step(CostlyObservation(gymnax.make("CartPole-v1")[0], "A")) is None  # gymnax's may draw
+    _, state = cartpole_a.reset(jax.random.PRNGKey(0), params)
+    action = (jnp.int32(1), jnp.full(4, 0.5))
+    with pytest.raises(ValueError, match=r"numbers drawn ahead have shape \(3,\), this draw needs \(4,\)"):
+        cartpole_a.step_env(Uniforms(jnp.zeros(3)), state, action, params)
+    key_only = CostlyObservation(cartpole.CartPole(), continuous(noise=by_key))
+    with pytest.raises(ValueError, match="scenario 'A' takes a key, not numbers drawn ahead"):
+        key_only.step_env(Uniforms(jnp.zeros(4)), state, action, key_only.default_params)
 
 
 def test_without_auto_reset_batched_steps_as_the_per_env_keys_would():

@@ -9,7 +9,11 @@ with the randomness drawn once for the batch:
 
 - one key per batch step. An env whose ``step_env`` draws nothing (``step_uses_key(env)`` is
   False: ours, and a ``CostlyObservation`` whose scenario draws no noise) gets no key of its own;
-  one that does gets one from a single ``split`` of the batch's key;
+  one that can take its random numbers drawn ahead (``draws_per_step(env)`` = k: Scenario A's
+  noise, a random skip) gets k numbers uniform on [-1, 1), ``Uniforms``, all N k of them drawn
+  in one call laid out (k, N) (threefry with the batch as its minor axis runs ~2x faster here than
+  (N, k), and ~4x faster than a key split per env and again inside it); any other env that draws
+  gets a key from a single ``split`` of the batch's key;
 - reset states drawn only as often as needed: a pool of ``reset_pool`` states (default N // 16)
   per step, in one vmapped draw, handed to the envs whose episode ended, in order of their index.
   When more episodes end in one step than the pool holds, that step draws a state for every env
@@ -20,7 +24,8 @@ What differs from gymnax's vmapped ``env.step`` is only which random numbers are
 rewards, ``terminated``, ``truncated`` and ``info["final_observation"]`` follow the same rules,
 and for a deterministic env and the same actions everything but the new episodes' start states
 is equal. Without auto-reset (evaluation: one episode per env) ``batch_step`` hands an env that
-draws the same key gymnax's vmapped ``step_env`` would get, so evaluation is bit for bit as before.
+draws the same key gymnax's vmapped ``step_env`` would get (never numbers drawn ahead), so
+evaluation is bit for bit as before.
 
 ``STEPPINGS`` names the two paths for the training config (``TrainConfig.stepping``): ``per-env``
 (gymnax's, a key per env per step) and ``batched`` (this module).
@@ -28,7 +33,7 @@ draws the same key gymnax's vmapped ``step_env`` would get, so evaluation is bit
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -37,9 +42,23 @@ STEPPINGS = ("per-env", "batched")
 RESET_POOL_DIVISOR = 16  # the default pool: one reset state per 16 envs per step
 
 
+class Uniforms(NamedTuple):
+    """One env step's random numbers, drawn ahead: ``u`` of shape (k,), uniform on [-1, 1), handed to
+    ``step_env`` in place of its key by an env that declares ``draws_per_step`` = k."""
+
+    u: jax.Array
+
+
 def step_uses_key(env: Any) -> bool:
     """Whether ``env.step_env`` draws random numbers from its key (an env that does not say: True)."""
     return bool(getattr(env, "step_uses_key", True))
+
+
+def draws_per_step(env: Any) -> int | None:
+    """How many U[-1, 1) numbers ``env.step_env`` takes as ``Uniforms`` in place of its key, if it can
+    (None: it draws from a key, or nothing; an env that does not say: None)."""
+    k = getattr(env, "draws_per_step", None)
+    return None if k is None else int(k)
 
 
 def check_stepping(stepping: str) -> str:
@@ -52,9 +71,15 @@ def default_reset_pool(num_envs: int) -> int:
     return max(1, num_envs // RESET_POOL_DIVISOR)
 
 
-def _step_keys(env, key: jax.Array, n: int):
-    """The keys of the batch's envs, and their vmap axis: ``split(key, n)`` if the env draws, else ``key`` for all."""
-    return (jax.random.split(key, n), 0) if step_uses_key(env) else (key, None)
+def _step_keys(env, key: jax.Array, n: int, ahead: bool):
+    """The keys of the batch's envs, and their vmap axis: ``Uniforms`` of shape (k, n) drawn in one call
+    if ``ahead`` and the env takes them, else ``split(key, n)`` if the env draws, else ``key`` for all."""
+    if not step_uses_key(env):
+        return key, None
+    k = draws_per_step(env) if ahead else None
+    if k:
+        return Uniforms(jax.random.uniform(key, (k, n), minval=-1.0, maxval=1.0)), 1
+    return jax.random.split(key, n), 0
 
 
 def _select(done: jax.Array, new: Any, old: Any) -> Any:
@@ -90,7 +115,7 @@ def reset_states(env, key: jax.Array, params: Any, done: jax.Array, reset_pool: 
 def step_envs(env, keys: jax.Array, key_axis: int | None, state: Any, action: Any, params: Any):
     """Every env of a batch one step through ``step_env``, no reset: ``(obs, state, reward,
     terminated, truncated, info)`` with ``truncated`` from ``env.is_truncated``. ``keys`` has a key per
-    env (``key_axis`` 0) or is one key for all (None)."""
+    env (``key_axis`` 0), is one key for all (None), or ``Uniforms`` with the envs on axis 1."""
     obs, state, reward, terminated, info = jax.vmap(env.step_env, in_axes=(key_axis, 0, 0, None))(
         keys, state, action, params
     )
@@ -111,7 +136,7 @@ def batch_step(env, key: jax.Array, state: Any, action: Any, params: Any, auto_r
     n = jax.tree.leaves(state)[0].shape[0]
     if auto_reset:
         key, k_reset = jax.random.split(key)
-    keys, key_axis = _step_keys(env, key, n)
+    keys, key_axis = _step_keys(env, key, n, ahead=auto_reset)
     stepped = step_envs(env, keys, key_axis, state, action, params)
     if not auto_reset:
         return stepped

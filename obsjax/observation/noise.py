@@ -4,6 +4,10 @@ A noise model is a small pure object made by a factory (optax style). Its ``samp
 ``(key, beta, Q) -> delta``, a perturbation with one entry per sensor, which the sensor model then
 adds to the true observation. All take ``beta``, ``Q`` of shape (n,). With beta = 0 every model
 returns exactly 0, so a perfectly accurate observation is the true one, bit for bit.
+
+A model that declares ``takes_uniforms`` also accepts, in place of the key, n numbers uniform on
+[-1, 1) drawn ahead (``obsjax.envs.batched.Uniforms``: the batched stepping draws a whole batch's
+in one call) and maps them to the same distribution; given a key, it draws exactly as before.
 """
 
 from __future__ import annotations
@@ -13,6 +17,9 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+
+from obsjax.envs.batched import Uniforms
 
 
 class NoiseModel(NamedTuple):
@@ -20,15 +27,41 @@ class NoiseModel(NamedTuple):
     sample: Callable[[jax.Array, jax.Array, jax.Array], jax.Array]
     # (beta, Q) -> the variance of each sensor's delta (what the Kalman fill weighs a reading by)
     variance: Callable[[jax.Array, jax.Array], jax.Array] | None = None
+    # whether ``sample`` also takes ``Uniforms`` (numbers drawn ahead) in place of its key
+    takes_uniforms: bool = False
+
+
+def drawn(source: Uniforms, shape: tuple[int, ...]) -> jax.Array:
+    """The numbers drawn ahead in ``source``, checked to have ``shape``."""
+    if tuple(source.u.shape) != tuple(shape):
+        raise ValueError(f"numbers drawn ahead have shape {tuple(source.u.shape)}, this draw needs {tuple(shape)}")
+    return source.u
+
+
+def signed_uniform(source: jax.Array | Uniforms, shape: tuple[int, ...]) -> jax.Array:
+    """U[-1, 1) numbers of ``shape``: drawn from ``source`` if a key (``jax.random.uniform``), else read from it."""
+    if isinstance(source, Uniforms):
+        return drawn(source, shape)
+    return jax.random.uniform(source, shape, minval=-1.0, maxval=1.0)
+
+
+def standard_normal(source: jax.Array | Uniforms, shape: tuple[int, ...]) -> jax.Array:
+    """N(0, 1) numbers of ``shape``: ``jax.random.normal`` from a key, or, from numbers drawn ahead,
+    the same inverse-CDF map that ``jax.random.normal`` applies to its own uniforms
+    (sqrt(2) erfinv(u), u kept above -1)."""
+    if isinstance(source, Uniforms):
+        lowest = np.nextafter(np.float32(-1.0), np.float32(0.0))
+        return np.float32(np.sqrt(2.0)) * jax.lax.erf_inv(jnp.maximum(drawn(source, shape), lowest))
+    return jax.random.normal(source, shape)
 
 
 def uniform() -> NoiseModel:
     """The paper's model (eqs. 9, 14, 16): delta_i = Q_i * D_i with D_i ~ U(-beta_i, beta_i)."""
 
     def sample(key, beta, Q):
-        return Q * beta * jax.random.uniform(key, jnp.shape(beta), minval=-1.0, maxval=1.0)
+        return Q * beta * signed_uniform(key, jnp.shape(beta))
 
-    return NoiseModel("uniform", sample, lambda beta, Q: (Q * beta) ** 2 / 3.0)
+    return NoiseModel("uniform", sample, lambda beta, Q: (Q * beta) ** 2 / 3.0, takes_uniforms=True)
 
 
 GAUSSIAN_PARAMETRIZATIONS = ("std", "variance")
@@ -49,9 +82,11 @@ def gaussian(parametrization: str = "std") -> NoiseModel:
     scale: Callable[[jax.Array], jax.Array] = (lambda b: b) if parametrization == "std" else jnp.sqrt
 
     def sample(key, beta, Q):
-        return Q * scale(beta) * jax.random.normal(key, jnp.shape(beta))
+        return Q * scale(beta) * standard_normal(key, jnp.shape(beta))
 
-    return NoiseModel(f"gaussian-{parametrization}", sample, lambda beta, Q: (Q * scale(beta)) ** 2)
+    return NoiseModel(
+        f"gaussian-{parametrization}", sample, lambda beta, Q: (Q * scale(beta)) ** 2, takes_uniforms=True
+    )
 
 
 NOISE_MODELS: dict[str, Callable[[], NoiseModel]] = {

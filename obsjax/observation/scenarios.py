@@ -61,8 +61,9 @@ import jax.numpy as jnp
 import numpy as np
 from gymnax.environments import spaces as gspaces
 
+from obsjax.envs.batched import Uniforms
 from obsjax.observation.costs import CostModel, get_cost_model
-from obsjax.observation.noise import NoiseModel, get_noise_model
+from obsjax.observation.noise import NoiseModel, drawn, get_noise_model
 from obsjax.observation.sensors import Sensors
 from obsjax.observation.spaces import MultiBinary
 
@@ -102,6 +103,10 @@ class Scenario:
     param_defaults: dict[str, np.ndarray] = field(default_factory=dict)
     # whether ``acquire`` draws random numbers; if not, the wrapper spends no key split on it
     uses_key: bool = True
+    # n sensors -> how many numbers uniform on [-1, 1) ``acquire`` reads when handed them drawn ahead
+    # (``obsjax.envs.batched.Uniforms``) in place of its key; None: it needs a key. The batched
+    # stepping draws a whole batch's in one call (docs/benchmarks.md)
+    draws: Callable[[int], int] | None = None
     # whether ``acquire`` reads ``t``: the wrapped env's state must then count steps (``time``)
     needs_step_count: bool = False
     # (raw decision, params) -> whether it is a decision this scenario defines (e.g. a bit in {0, 1});
@@ -197,6 +202,11 @@ def _fresh(key, obs, beta, params, sensors: Sensors, noise: NoiseModel) -> jax.A
     return sensors.perturb(obs, noise.sample(key, beta, params.Q))
 
 
+def _one_per_sensor(noise: NoiseModel) -> Callable[[int], int] | None:
+    """The ``draws`` of a scenario whose only random numbers are one noise draw per sensor."""
+    return (lambda n: n) if noise.takes_uniforms else None
+
+
 def _no_decision(n: int) -> gspaces.Space:
     return gspaces.Box(0.0, 1.0, (0,), jnp.float32)
 
@@ -269,6 +279,7 @@ def continuous(
         frontier_axis="mean_beta",
         baselines=("fixed-beta",),
         valid=_finite,
+        draws=_one_per_sensor(noise),
     )
 
 
@@ -297,6 +308,7 @@ def skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> Scenario:
         baselines=("random-skip", "periodic"),
         uses_key=beta_f > 0,
         valid=_bits,
+        draws=_one_per_sensor(noise),
     )
 
 
@@ -349,6 +361,7 @@ def levels(
         param_defaults={"level_beta": betas_np, "level_weight": weights_np},
         valid=_level_index,
         fallback=_most_expensive_level,
+        draws=_one_per_sensor(noise),
     )
 
 
@@ -382,6 +395,7 @@ def component_skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> 
         per_sensor=True,
         uses_key=beta_f > 0,
         valid=_bits,
+        draws=_one_per_sensor(noise),
     )
 
 
@@ -474,9 +488,13 @@ def random_skip(p_skip: float = 0.5) -> Scenario:
     default = _schedule_value("p_skip", p_skip, 0.0, 1.0)
 
     def acquire(key, decision, obs, held, params, sensors, t):
-        return _take_or_hold(jax.random.uniform(key) >= params.schedule, obs, held, 0.0, params, sensors)
+        # U[0, 1): drawn from the key, or (u + 1) / 2 of one number drawn ahead
+        unit = (drawn(key, (1,))[0] + 1.0) * 0.5 if isinstance(key, Uniforms) else jax.random.uniform(key)
+        return _take_or_hold(unit >= params.schedule, obs, held, 0.0, params, sensors)
 
-    return _fixed_schedule("random-skip", acquire, default, _match_skip_probability, cost_weight="kappa_B")
+    return _fixed_schedule(
+        "random-skip", acquire, default, _match_skip_probability, cost_weight="kappa_B", draws=lambda n: 1
+    )
 
 
 def periodic(every: float = 2) -> Scenario:
@@ -509,7 +527,7 @@ def fixed_beta(
 
     return _fixed_schedule(
         "fixed-beta", acquire, default, _match_beta, cost_weight="kappa_A", shows="beta", per_sensor=True,
-        frontier_axis="mean_beta", noise=noise,
+        frontier_axis="mean_beta", noise=noise, draws=_one_per_sensor(noise),
     )  # fmt: skip
 
 

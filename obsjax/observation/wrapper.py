@@ -38,7 +38,7 @@ from flax import struct
 from gymnax.environments import environment, spaces
 from jax.experimental import checkify
 
-from obsjax.envs.batched import step_uses_key
+from obsjax.envs.batched import Uniforms, step_uses_key
 from obsjax.observation.scenarios import Scenario, get_scenario
 from obsjax.observation.sensors import Sensors, identity
 
@@ -274,7 +274,13 @@ class CostlyObservation(environment.Environment):
     def step_env(self, key, state: ObsState, action, params: ObsParams):
         control, raw = self._decision(action)
         decision, flags = self._checked_decision(control, raw, params, getattr(state.env_state, "time", -1))
-        key_env, key_obs = jax.random.split(key) if self.scenario.uses_key else (key, None)
+        key_obs: Any
+        if isinstance(key, Uniforms):  # numbers drawn ahead, for the scenario alone (the inner env draws nothing)
+            if self.draws_per_step is None:
+                raise ValueError(f"scenario {self.scenario.name!r} takes a key, not numbers drawn ahead")
+            key_env, key_obs = jax.random.PRNGKey(0), key
+        else:
+            key_env, key_obs = jax.random.split(key) if self.scenario.uses_key else (key, None)
         obs, env_state, reward, terminated, info = self._env.step_env(
             key_env, state.env_state, control, params.env_params
         )
@@ -381,6 +387,14 @@ class CostlyObservation(environment.Environment):
     def step_uses_key(self) -> bool:
         """Whether ``step_env`` draws from its key: a noisy reading, a random schedule, or an inner env that draws."""
         return self.scenario.uses_key or step_uses_key(self._env)
+
+    @property
+    def draws_per_step(self) -> int | None:
+        """How many U[-1, 1) numbers ``step_env`` takes as ``Uniforms`` in place of its key: the
+        scenario's ``draws``, if it draws and the inner env does not (None otherwise: it takes a key)."""
+        if not self.scenario.uses_key or self.scenario.draws is None or step_uses_key(self._env):
+            return None
+        return int(self.scenario.draws(self.n))
 
     @property
     def reads_every_decision(self) -> bool:
