@@ -3,7 +3,7 @@
     python benchmarks/memory.py speed [--out benchmarks/results/memory]
     python benchmarks/memory.py frontier --env CartPole-v1 [--seeds 5] [--total-timesteps N] [--features ...]
         [any flag of python -m obsjax.sweep: --kappas ..., --baselines periodic, --set entcoeff=0, ...]
-    python benchmarks/memory.py goals SWEEP_FOLDER --env CartPole-v1
+    python benchmarks/memory.py goals SWEEP_FOLDER [--env ENV]   (default: the sweep's own env)
 
 ``speed``: env-steps/s of TRPO and PPO at the paper's batch (1024 steps from one env, 1 seed and
 16 seeds vmapped) on CartPole B for the paper's MLP, the MLP with every memory feature, and the
@@ -15,7 +15,9 @@ with memory (``--features``, default every feature on the MLP; any other flag is
 the baselines given the same memory, over the kappas x ``--seeds`` seeds with 1000 evaluation
 episodes each; then the goals of issue 11 checked on the points (``goals.md``): the return goals at
 their observation fractions, and whether each learned family beats the periodic schedule at every
-fraction (each periodic point dominated by a learned one). ``goals`` checks a finished sweep.
+fraction (each periodic point dominated by a learned one). ``goals`` checks a finished sweep, of
+Scenario B or, for Pendulum-v0, of Scenario A with a filter: the paper's return or better at a
+higher mean beta than the paper's agent reaches anywhere in the same sweep.
 """
 
 from __future__ import annotations
@@ -47,6 +49,42 @@ GOALS = {
     "Pendulum-v0": [(-160.0, 0.30)],
     "MountainCarContinuous-v0": [(94.0, 0.10)],
 }
+# issue 11's goal on Scenario A with a filter: the paper's task return or better, at a higher mean
+# beta (cheaper observations) than the paper's memoryless agent ("learned")
+GOALS_A = {"Pendulum-v0": -158.0}
+
+
+def _mean_beta(points: list[dict]) -> float:
+    return sum(p["mean_beta_all"] for p in points) / len(points)
+
+
+def goals_a(points: list[dict], env: str) -> list[str]:
+    """Scenario A: each family that believes a model (``learned+<fill>``) at its best setting at or
+    above the target, against the highest mean beta of the paper's agent's settings in the sweep."""
+    if env not in GOALS_A:
+        return []
+    target = GOALS_A[env]
+    by_setting: dict[tuple, list[dict]] = {}
+    for p in points:
+        by_setting.setdefault((p["family"], p["kappa"]), []).append(p)
+    means = [(fam, kappa, sum(q["task_return_mean"] for q in ps) / len(ps), _mean_beta(ps))
+             for (fam, kappa), ps in by_setting.items()]  # fmt: skip
+    paper = [m for m in means if m[0] == "learned"]
+    if not paper:
+        return ["- no points of the paper's agent (learned) to compare mean beta with"]
+    top = max(paper, key=lambda m: m[3])
+    lines = []
+    for family in dict.fromkeys(m[0] for m in means if m[0].startswith("learned+")):
+        reaching = [m for m in means if m[0] == family and m[2] >= target]
+        goal = f">= {target:g} at a mean beta above the paper's agent's highest ({top[3]:.3f}, kappa {top[1]:g})"
+        if not reaching:
+            best = max((m for m in means if m[0] == family), key=lambda m: m[2])
+            lines.append(f"- {goal}: {family} best {best[2]:.1f} at mean beta {best[3]:.3f}: missed")
+            continue
+        best = max(reaching, key=lambda m: m[3])
+        verdict = "met" if best[3] > top[3] else "missed"
+        lines.append(f"- {goal}: {family} {best[2]:.1f} at mean beta {best[3]:.3f} (kappa {best[1]:g}): {verdict}")
+    return lines
 
 
 def speed(out: pathlib.Path, updates: int = 10) -> dict:
@@ -161,12 +199,13 @@ def frontier(args, sweep_flags: list[str]) -> None:
     check(out, args.env)
 
 
-def check(out: pathlib.Path, env: str) -> None:
+def check(out: pathlib.Path, env: str | None = None) -> None:
     """The goals, checked on a finished sweep's ``sweep.json``, written to ``goals.md`` beside it."""
     result = json.loads((out / "sweep.json").read_text())
+    env = env or result["meta"]["env"]
     scenario = result["points"][0]["scenario"] if result["points"] else ""
     lines = [f"{env} {scenario}, the sweep in {out}:", ""]
-    lines += goals(result["points"], env)
+    lines += goals_a(result["points"], env) if scenario == "A" else goals(result["points"], env)
     (out / "goals.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
@@ -189,7 +228,7 @@ def main(argv=None) -> int:
     fp.add_argument("--out", default="benchmarks/results/memory")
     gp = sub.add_parser("goals", help="the goals checked on a finished sweep's folder (its sweep.json)")
     gp.add_argument("folder")
-    gp.add_argument("--env", default="CartPole-v1", choices=sorted(GOALS))
+    gp.add_argument("--env", choices=sorted(GOALS), help="whose goals (default: the sweep's own env)")
     args, rest = parser.parse_known_args(argv)
     if rest and args.part != "frontier":
         parser.error(f"unrecognized arguments: {' '.join(rest)}")

@@ -84,6 +84,23 @@ def test_the_memory_goals_say_which_periodic_points_a_learned_family_does_not_be
     assert any(x.endswith("at every fraction: 2 of 2: met") for x in goals(clock + learned, "CartPole-v1"))
 
 
+def test_the_scenario_a_goal_needs_the_return_at_a_higher_mean_beta_than_the_papers_agent():
+    from benchmarks.memory import goals_a
+
+    def point(family, ret, betas, kappa):
+        return {"family": family, "kappa": kappa, "task_return_mean": ret, "mean_beta_all": sum(betas) / len(betas)}
+
+    paper = [point("learned", -164.0, [0.2, 0.3], 0.25), point("learned", -184.0, [0.4, 0.46], 1.0)]
+    filtered = [point("learned+kalman", -150.0, [0.7, 0.8], 0.5), point("learned+kalman", -162.0, [0.9, 0.95], 1.0)]
+    (line,) = goals_a(paper + filtered, "Pendulum-v0")
+    assert line.endswith("learned+kalman -150.0 at mean beta 0.750 (kappa 0.5): met"), line
+    assert "the paper's agent's highest (0.430, kappa 1)" in line
+    (line,) = goals_a(paper + [point("learned+kalman", -150.0, [0.4, 0.42], 0.5)], "Pendulum-v0")
+    assert line.endswith(": missed"), line  # cheaper than the paper's agent's 0.43? no: 0.41
+    (line,) = goals_a(paper + filtered[1:], "Pendulum-v0")
+    assert line.endswith("learned+kalman best -162.0 at mean beta 0.925: missed"), line
+
+
 def test_the_random_rollout_keeps_the_observations_and_rewards_it_makes():
     """The stepping workload returns what the agent saw and its shaped reward on the last step, so
     the compiler cannot drop the work that makes them (it did: Scenario A's noise was dead code)."""
