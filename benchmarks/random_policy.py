@@ -74,7 +74,7 @@ def batch_sample(space, key: jax.Array, n: int) -> Any:
         return uniform_ints(key, (n,), int(space.n), space.dtype)
     if isinstance(space, MultiBinary):
         return uniform_ints(key, (n, *space.shape), 2, space.dtype)
-    if isinstance(space, spaces.Box):  # drawn with the batch as the minor axis (threefry runs ~2x faster so here)
+    if isinstance(space, spaces.Box):  # drawn (d, n), moved to (n, d): faster at 8192 envs here, slower at 65536
         drawn = jax.random.uniform(key, (*space.shape, n))
         unit = jnp.moveaxis(drawn, -1, 0)
         return (space.low + unit * (jnp.asarray(space.high) - space.low)).astype(space.dtype)

@@ -11,9 +11,10 @@ with the randomness drawn once for the batch:
   False: ours, and a ``CostlyObservation`` whose scenario draws no noise) gets no key of its own;
   one that can take its random numbers drawn ahead (``draws_per_step(env)`` = k: Scenario A's
   noise, a random skip) gets k numbers uniform on [-1, 1), ``Uniforms``, all N k of them drawn
-  in one call laid out (k, N) (threefry with the batch as its minor axis runs ~2x faster here than
-  (N, k), and ~4x faster than a key split per env and again inside it); any other env that draws
-  gets a key from a single ``split`` of the batch's key;
+  in one call laid out (k, N) (for four numbers an env, ~22 ns an env against ~86 ns for a key
+  split per env, split again inside the wrapper, then drawn; in a whole step the layout, (k, N)
+  or (N, k), changed the rate by under 5%); any other env that draws gets a key from a single
+  ``split`` of the batch's key;
 - reset states drawn only as often as needed: a pool of ``reset_pool`` states (default N // 16)
   per step, in one vmapped draw, handed to the envs whose episode ended, in order of their index.
   When more episodes end in one step than the pool holds, that step draws a state for every env
