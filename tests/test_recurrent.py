@@ -18,13 +18,16 @@ from obsjax.observation import CostlyObservation
 from tests.probe_envs import CueProbe
 
 
-def _gru(env_id="CartPole-v1", scenario="B"):
+def _gru(env_id="CartPole-v1", scenario="B", hidden=(16,)):
     env, params = obsjax.make(env_id, scenario)
-    return env, params, make_policy(env, params, (16,), head="paper", network="gru", gru_size=8)
+    return env, params, make_policy(env, params, hidden, head="paper", network="gru", gru_size=8)
 
 
-def test_a_replayed_sequence_equals_acting_step_by_step():
-    env, params, policy = _gru("Pendulum-v0", "B")
+@pytest.mark.parametrize("hidden", [(16,), (16, 12, 10)], ids=["no-layer-after", "two-layers-after"])
+def test_a_replayed_sequence_equals_acting_step_by_step(hidden):
+    """The replay (``networks.recurrent_mlp_sequence``: the layers that do not read the state applied
+    to the whole sequence at once) gives what the actor gives one step at a time."""
+    env, params, policy = _gru("Pendulum-v0", "B", hidden)
     net = policy.init(jax.random.PRNGKey(0))["actor"]
     T, B = 12, 3
     obs = jax.random.normal(jax.random.PRNGKey(1), (T, B, 3))

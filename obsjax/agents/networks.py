@@ -75,3 +75,40 @@ class RecurrentMLP(nn.Module):
             y = jnp.tanh(nn.Dense(size, kernel_init=orthogonal(np.sqrt(2.0)), bias_init=nn.initializers.zeros)(y))
         out = nn.Dense(self.out_dim, kernel_init=orthogonal(self.out_scale), bias_init=nn.initializers.zeros)(y)
         return h, out
+
+
+def recurrent_mlp_sequence(net: RecurrentMLP, variables, h0: jax.Array, xs: jax.Array, starts: jax.Array):
+    """``net`` over a whole time-major sequence ``xs`` (T, ...) from ``h0``, its state zeroed before
+    each step where ``starts``: the outputs (T, ..., out_dim) a ``lax.scan`` of ``net.apply`` gives,
+    computed otherwise. Only the recurrence runs step by step, as one matmul of the state with the
+    three recurrent kernels side by side; every layer that does not read the state (the embedding,
+    the GRU's input projections, the layers after it) is applied to all T steps at once. Under
+    ``vmap`` over seeds, the scan of ``net.apply`` spent its time in one tiny matmul per seed, per
+    layer, per step (docs/training.md). The parameters are ``net``'s own: flax's ``GRUCell``
+    (r, z from sigmoids, n from tanh with the reset gate applied to ``hn``'s output, its bias included)."""
+    p = variables["params"]
+    gru = p["GRUCell_0"]
+
+    def dense(layer, x):
+        return x @ layer["kernel"] + layer["bias"]
+
+    e = jnp.tanh(dense(p["Dense_0"], xs))
+    inputs = (dense(gru["ir"], e), dense(gru["iz"], e), dense(gru["in"], e), starts)
+    w_h = jnp.concatenate([gru["hr"]["kernel"], gru["hz"]["kernel"], gru["hn"]["kernel"]], axis=-1)
+    b_n = gru["hn"]["bias"]
+    size = net.gru
+
+    def step(h, x):
+        i_r, i_z, i_n, start = x
+        h = jnp.where(start[..., None], 0.0, h)
+        g = h @ w_h
+        r = jax.nn.sigmoid(i_r + g[..., :size])
+        z = jax.nn.sigmoid(i_z + g[..., size : 2 * size])
+        n = jnp.tanh(i_n + r * (g[..., 2 * size :] + b_n))
+        h = (1.0 - z) * n + z * h
+        return h, h
+
+    _, y = jax.lax.scan(step, h0, inputs)
+    for i in range(1, len(net.hidden)):
+        y = jnp.tanh(dense(p[f"Dense_{i}"], y))
+    return dense(p[f"Dense_{len(net.hidden)}"], y)

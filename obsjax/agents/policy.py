@@ -41,7 +41,7 @@ import jax
 import jax.numpy as jnp
 
 from obsjax.agents.distributions import ActionDist, categorical, categoricals, diag_gaussian, empty, part_for_space
-from obsjax.agents.networks import MLP, RecurrentMLP
+from obsjax.agents.networks import MLP, RecurrentMLP, recurrent_mlp_sequence
 
 HEADS = ("paper", "factored")
 NETWORKS = ("mlp", "gru")
@@ -244,12 +244,9 @@ def _gru_policy(
     def reset_carry(carry, done):
         return jnp.where(jnp.asarray(done)[..., None], 0.0, carry)
 
-    def sequence_actor(params, carry0, obs, starts):
-        def body(carry, x):
-            o, start = x
-            return actor(params, reset_carry(carry, start), o)
-
-        return jax.lax.scan(body, carry0, (obs, starts))[1]
+    def sequence_actor(params, carry0, obs, starts):  # what a scan of ``actor`` gives, computed faster
+        out = recurrent_mlp_sequence(actor_net, params["net"], carry0, scale(obs), starts)
+        return dist.from_outputs(out[..., : dist.num_outputs], params["logstd"])
 
     return Policy(
         dist=dist,
