@@ -377,7 +377,9 @@ def component_skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> 
 
     def acquire(key, decision, obs, held, params, sensors, t):
         take = decision == 0
-        take_obs = take[jnp.asarray(sensors.obs_index)]
+        # each observation component's bit: its sensor's (no gather where they are one to one: 15% of a step)
+        one_to_one = tuple(sensors.obs_index) == tuple(range(len(sensors.obs_index)))
+        take_obs = take if one_to_one else take[jnp.asarray(sensors.obs_index)]
         seen = jnp.where(take_obs, reading(key, obs, params, sensors), held)
         beta = jnp.where(take, beta_f, 1.0)
         cost = params.kappa * jnp.mean(take.astype(jnp.float32))
