@@ -54,36 +54,28 @@ GOALS = {
 GOALS_A = {"Pendulum-v0": -158.0}
 
 
-def _mean_beta(points: list[dict]) -> float:
-    return sum(p["mean_beta_all"] for p in points) / len(points)
-
-
 def goals_a(points: list[dict], env: str) -> list[str]:
     """Scenario A: each family that believes a model (``learned+<fill>``) at its best setting at or
     above the target, against the highest mean beta of the paper's agent's settings in the sweep."""
     if env not in GOALS_A:
         return []
     target = GOALS_A[env]
-    by_setting: dict[tuple, list[dict]] = {}
-    for p in points:
-        by_setting.setdefault((p["family"], p["kappa"]), []).append(p)
-    means = [(fam, kappa, sum(q["task_return_mean"] for q in ps) / len(ps), _mean_beta(ps))
-             for (fam, kappa), ps in by_setting.items()]  # fmt: skip
+    means = _setting_means(points, "task_return_mean", "mean_beta_all")  # (family, kappa, schedule, return, beta)
     paper = [m for m in means if m[0] == "learned"]
     if not paper:
         return ["- no points of the paper's agent (learned) to compare mean beta with"]
-    top = max(paper, key=lambda m: m[3])
+    top = max(paper, key=lambda m: m[4])
     lines = []
     for family in dict.fromkeys(m[0] for m in means if m[0].startswith("learned+")):
-        reaching = [m for m in means if m[0] == family and m[2] >= target]
-        goal = f">= {target:g} at a mean beta above the paper's agent's highest ({top[3]:.3f}, kappa {top[1]:g})"
+        reaching = [m for m in means if m[0] == family and m[3] >= target]
+        goal = f">= {target:g} at a mean beta above the paper's agent's highest ({top[4]:.3f}, kappa {top[1]:g})"
         if not reaching:
-            best = max((m for m in means if m[0] == family), key=lambda m: m[2])
-            lines.append(f"- {goal}: {family} best {best[2]:.1f} at mean beta {best[3]:.3f}: missed")
+            best = max((m for m in means if m[0] == family), key=lambda m: m[3])
+            lines.append(f"- {goal}: {family} best {best[3]:.1f} at mean beta {best[4]:.3f}: missed")
             continue
-        best = max(reaching, key=lambda m: m[3])
-        verdict = "met" if best[3] > top[3] else "missed"
-        lines.append(f"- {goal}: {family} {best[2]:.1f} at mean beta {best[3]:.3f} (kappa {best[1]:g}): {verdict}")
+        best = max(reaching, key=lambda m: m[4])
+        verdict = "met" if best[4] > top[4] else "missed"
+        lines.append(f"- {goal}: {family} {best[3]:.1f} at mean beta {best[4]:.3f} (kappa {best[1]:g}): {verdict}")
     return lines
 
 
@@ -138,19 +130,13 @@ def speed(out: pathlib.Path, updates: int = 10) -> dict:
     return result
 
 
-def _setting_means(points: list[dict]) -> list[tuple]:
-    """(family, kappa, schedule, mean task return, mean observation fraction) per setting, over its seeds."""
+def _setting_means(points: list[dict], *fields: str) -> list[tuple]:
+    """(family, kappa, schedule, the mean of each of ``fields`` over the setting's seeds) per setting."""
     by_setting: dict[tuple, list[dict]] = {}
     for p in points:
         by_setting.setdefault((p["family"], p["kappa"], p.get("schedule")), []).append(p)
     return [
-        (
-            fam,
-            kappa,
-            sched,
-            sum(q["task_return_mean"] for q in ps) / len(ps),
-            sum(q["observation_fraction"] for q in ps) / len(ps),
-        )
+        (fam, kappa, sched, *(sum(q[f] for q in ps) / len(ps) for f in fields))
         for (fam, kappa, sched), ps in by_setting.items()
     ]
 
@@ -161,7 +147,7 @@ def goals(points: list[dict], env: str) -> list[str]:
     schedule at every fraction: every periodic point (given the same memory) dominated by one of the
     family's points, with no more observations and at least its return."""
     lines = []
-    means = _setting_means(points)
+    means = _setting_means(points, "task_return_mean", "observation_fraction")  # (..., return, fraction)
     for target, fraction in GOALS.get(env, []):
         for family in dict.fromkeys(m[0] for m in means):
             eligible = [m for m in means if m[0] == family and m[4] <= fraction]
