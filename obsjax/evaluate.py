@@ -39,7 +39,8 @@ def main(argv=None) -> int:
         "--mode",
         choices=POLICY_MODES,
         default="stochastic",
-        help="stochastic (stable-baselines' predict default, the paper's) or deterministic",
+        help="stochastic (stable-baselines' predict default, the paper's), deterministic (each part's mode), "
+        "deterministic-control (the control's mode, the decision sampled) or deterministic-decision",
     )
     parser.add_argument("--bins", type=int, default=20, help="bins per observation variable")
     add_compilation_cache_flag(parser)

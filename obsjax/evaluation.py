@@ -13,7 +13,9 @@ the observation components.
 
 Policy mode: ``stochastic`` samples actions, as stable-baselines' ``model.predict`` does by default
 (``deterministic=False``), which is how the paper's agents acted; ``deterministic`` takes each
-part's mode (Gaussian mean, most likely category or bit). The default is ``stochastic``.
+part's mode (Gaussian mean, most likely category or bit); ``deterministic-control`` takes the
+control's mode and samples the observation decision, ``deterministic-decision`` the other way
+round (``agents.acting.POLICY_MODES``). The default is ``stochastic``.
 """
 
 from __future__ import annotations

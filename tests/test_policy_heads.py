@@ -12,7 +12,7 @@ from scipy import stats
 
 import obsjax
 from obsjax import train as train_cli
-from obsjax.agents.acting import policy_actor
+from obsjax.agents.acting import POLICY_MODES, policy_actor
 from obsjax.agents.policy import make_policy
 
 
@@ -92,3 +92,33 @@ def test_an_unknown_head_is_refused(capsys):
     with pytest.raises(SystemExit):
         train_cli.main(["--policy-head", "box"])
     assert "invalid choice" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("env_id", ["Pendulum-v0", "CartPole-v1"])
+@pytest.mark.parametrize("head", ["paper", "factored"])
+def test_a_mode_for_one_part_takes_its_mode_and_samples_the_other_as_stochastic_does(env_id, head):
+    env, params, policy = _policy(env_id, "B", head)
+    actor = jax.jit(policy.init)(jax.random.PRNGKey(0))["actor"]
+    actor = jax.tree.map(lambda x: x + 0.3, actor)  # a mean off zero, so that modes and samples differ
+    obs = jax.random.normal(jax.random.PRNGKey(1), (512, env.observation_space(params).shape[0]))
+    key = jax.random.PRNGKey(3)
+    acts = {m: jax.jit(policy_actor(policy, actor, m))((), obs, key) for m in POLICY_MODES}
+    _, dist = policy.actor(actor, (), obs)
+    raw = {m: a[2][0] for m, a in acts.items()}
+    modes = policy.dist.mode(dist)
+    same = lambda a, b: np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)  # noqa: E731
+    same(raw["deterministic-control"][0], modes[0])
+    same(raw["deterministic-control"][1], raw["stochastic"][1])  # the decision drawn from the same key
+    same(raw["deterministic-decision"][0], raw["stochastic"][0])
+    same(raw["deterministic-decision"][1], modes[1])
+    assert not np.array_equal(np.asarray(raw["stochastic"][1]), np.asarray(modes[1]))  # the sample is no mode
+    assert not np.array_equal(np.asarray(raw["stochastic"][0]), np.asarray(modes[0]))
+    for m, (_, env_action, (a, log_prob)) in acts.items():  # the record is the action the env got
+        same(log_prob, policy.dist.log_prob(dist, a))
+        jax.tree.map(same, env_action, policy.to_env(a))
+
+
+def test_an_unknown_policy_mode_is_refused_naming_the_valid_ones():
+    _, _, policy = _policy("Pendulum-v0", "B", "paper")
+    with pytest.raises(ValueError, match="deterministic-control"):
+        policy_actor(policy, None, "greedy")

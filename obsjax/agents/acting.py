@@ -23,7 +23,13 @@ from flax import struct
 
 from obsjax.envs.batched import batch_step, check_stepping, step_envs
 
-POLICY_MODES = ("stochastic", "deterministic")
+# How a policy acts (``policy_actor``): every part sampled (stochastic: stable-baselines' ``predict``
+# default, how the paper's agents acted), every part's mode (deterministic), or one part's mode and
+# the other sampled: ``deterministic-control`` acts on the control's mode (a Gaussian's mean, the
+# likeliest push) and samples the observation decision, so a skip probability below one half still
+# skips at its rate; ``deterministic-decision`` the other way round (beyond the paper, for measuring
+# what each part's sampling costs).
+POLICY_MODES = ("stochastic", "deterministic", "deterministic-control", "deterministic-decision")
 
 # act(carry, obs (N, ...), key) -> (carry, the action sent to the envs, what the caller records)
 Act = Callable[[Any, jax.Array, jax.Array], tuple[Any, Any, Any]]
@@ -41,7 +47,9 @@ class EnvStep(NamedTuple):
 
 
 def policy_actor(policy, actor_params, mode: str = "stochastic") -> Act:
-    """``act`` for a ``Policy``: a sample of its distribution (or each part's mode, ``deterministic``).
+    """``act`` for a ``Policy``: a sample of its distribution, or a part's mode where ``mode``
+    (``POLICY_MODES``) says so. A part that is sampled draws what it draws in ``stochastic`` mode
+    from the same key.
 
     The env gets the action clipped to its Box bounds (``policy.to_env``); the record is the
     unclipped action and its log-prob, which training learns from.
@@ -51,10 +59,20 @@ def policy_actor(policy, actor_params, mode: str = "stochastic") -> Act:
 
     def act(carry, obs, key):
         carry, dist_params = policy.actor(actor_params, carry, obs)
-        action = policy.dist.mode(dist_params) if mode == "deterministic" else policy.dist.sample(key, dist_params)
+        action = _act(policy.dist, mode, key, dist_params)
         return carry, policy.to_env(action), (action, policy.dist.log_prob(dist_params, action))
 
     return act
+
+
+def _act(dist, mode: str, key, dist_params):
+    if mode == "stochastic":
+        return dist.sample(key, dist_params)
+    if mode == "deterministic":
+        return dist.mode(dist_params)
+    control, decision = dist.sample(key, dist_params)  # the same draws as stochastic mode
+    modes = dist.mode(dist_params)
+    return (modes[0], decision) if mode == "deterministic-control" else (control, modes[1])
 
 
 def steps_itself(env) -> bool:
