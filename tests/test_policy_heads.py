@@ -113,7 +113,7 @@ def test_a_mode_for_one_part_takes_its_mode_and_samples_the_other_as_stochastic_
     same(raw["deterministic-decision"][1], modes[1])
     assert not np.array_equal(np.asarray(raw["stochastic"][1]), np.asarray(modes[1]))  # the sample is no mode
     assert not np.array_equal(np.asarray(raw["stochastic"][0]), np.asarray(modes[0]))
-    for m, (_, env_action, (a, log_prob)) in acts.items():  # the record is the action the env got
+    for _, env_action, (a, log_prob) in acts.values():  # the record is the action the env got
         same(log_prob, policy.dist.log_prob(dist, a))
         jax.tree.map(same, env_action, policy.to_env(a))
 
