@@ -119,6 +119,11 @@ class Family:
         """Refuse a folder whose grid.json records other settings than this family's."""
         grid = folder / "grid.json"
         saved = json.loads(grid.read_text()) if grid.exists() else None
+        if saved is not None and isinstance(saved.get("config"), dict):
+            # a setting added to obsjax after the folder was written is absent from its record: the
+            # family was trained with that setting's default (as runs.check_trained_with reads a checkpoint)
+            defaults = TrainConfig.create(algo=saved["config"].get("algo", self.config.algo)).to_dict()
+            saved["config"] = {**json.loads(json.dumps(defaults)), **saved["config"]}
         if saved != json.loads(json.dumps(self.describe())):  # (through JSON: tuples become lists)
             raise ValueError(f"{folder} holds a sweep with other settings; use another --out or delete it")
 

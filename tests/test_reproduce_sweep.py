@@ -214,6 +214,26 @@ def test_a_family_evaluated_otherwise_is_evaluated_again_not_relabelled(tmp_path
     assert {p["policy_mode"] for p in first} == {"stochastic"}
 
 
+def test_a_family_folder_written_before_a_setting_existed_reads_it_as_its_default(tmp_path):
+    """A setting added to obsjax later is absent from an older folder's grid.json; that family was
+    trained with the setting's default, so the folder is still its own (as a run's checkpoint)."""
+    import json
+
+    from obsjax.agents import TrainConfig
+
+    config = TrainConfig.create(env="CartPole-v1", scenario="B", seeds=1, total_timesteps=1024).validate()
+    family = frontier.Family("learned", config, [{"kappa": 0.04, "schedule": None}])
+    folder = tmp_path / "learned"
+    folder.mkdir()
+    grid = json.loads(json.dumps(family.describe()))
+    del grid["config"]["kappa_warmup"], grid["config"]["mask_unread"]  # as a folder from before they existed
+    (folder / "grid.json").write_text(json.dumps(grid))
+    family.check_folder(folder)
+    later = frontier.Family("learned", config.replace(kappa_warmup=512).validate(), family.settings)
+    with pytest.raises(ValueError, match="other settings"):  # a non-default value is still another setting
+        later.check_folder(folder)
+
+
 def test_sweep_rejects_bad_input_before_writing(tmp_path):
     bad_inputs = (["--baselines", "fixed-beta"], ["--kappas", "-1"], ["--scenario", "levels"], ["--features", "clock"])
     for bad in (*bad_inputs, ["--policy", "lstm"], ["--fill", "kalmann"]):
