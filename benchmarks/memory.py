@@ -4,6 +4,7 @@
     python benchmarks/memory.py frontier --env CartPole-v1 [--seeds 5] [--total-timesteps N] [--features ...]
         [any flag of python -m obsjax.sweep: --kappas ..., --baselines periodic, --set entcoeff=0, ...]
     python benchmarks/memory.py goals SWEEP_FOLDER [--env ENV]   (default: the sweep's own env)
+    python benchmarks/memory.py modes SWEEP_FOLDER [--modes stochastic deterministic-control ...] --out FILE.md
 
 ``speed``: env-steps/s of TRPO and PPO at the paper's batch (1024 steps from one env, 1 seed and
 16 seeds vmapped) on CartPole B for the paper's MLP, the MLP with every memory feature, and the
@@ -17,7 +18,9 @@ episodes each; then the goals of issue 11 checked on the points (``goals.md``): 
 their observation fractions, and whether each learned family beats the periodic schedule at every
 fraction (each periodic point dominated by a learned one). ``goals`` checks a finished sweep, of
 Scenario B or, for Pendulum-v0, of Scenario A with a filter: the paper's return or better at a
-higher mean beta than the paper's agent reaches anywhere in the same sweep.
+higher mean beta than the paper's agent reaches anywhere in the same sweep. ``modes`` evaluates
+every family of a finished sweep again from its checkpoints in each policy mode (the clock on the
+schedules it was trained on), and writes one table, ``FILE.md``, and its points, ``FILE.json``.
 """
 
 from __future__ import annotations
@@ -30,11 +33,13 @@ import time
 from typing import Any
 
 import jax
+import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 from benchmarks.machine import describe  # noqa: E402
 from obsjax.agents import TrainConfig  # noqa: E402
+from obsjax.agents.acting import POLICY_MODES  # noqa: E402
 from obsjax.experiment import build_trainer  # noqa: E402
 from obsjax.observation.memory import FEATURES  # noqa: E402
 
@@ -196,6 +201,39 @@ def check(out: pathlib.Path, env: str | None = None) -> None:
     print("\n".join(lines))
 
 
+def modes(folder: pathlib.Path, policy_modes: list[str], episodes: int, out: pathlib.Path) -> list[str]:
+    """Every family of the finished sweep in ``folder`` evaluated in each of ``policy_modes``; the
+    table (a row per mode and setting, mean +- std over seeds) goes to ``out`` (.md) and the points
+    beside it (.json)."""
+    from obsjax.frontier import evaluate_folder
+
+    points = {m: evaluate_folder(folder, episodes, m) for m in policy_modes}
+    lines = [
+        f"`python benchmarks/memory.py modes {folder} --modes {' '.join(policy_modes)} --episodes {episodes}` "
+        f"({time.strftime('%Y-%m-%d')}; {describe()}): every family of the sweep evaluated again from its "
+        "checkpoints, the clock on the schedules it was trained on.",
+        "",
+        "| mode | family | kappa | schedule | task return | observation fraction | mean beta | seeds |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for m, families in points.items():
+        by_setting: dict[tuple, list[dict]] = {}
+        for p in (p for ps in families.values() for p in ps):
+            by_setting.setdefault((p["family"], p["kappa"], p.get("schedule")), []).append(p)
+        for (fam, kappa, sched), ps in by_setting.items():
+            rets = np.array([p["task_return_mean"] for p in ps])
+            frac = np.mean([p["observation_fraction"] for p in ps])
+            beta = np.mean([p["mean_beta_all"] for p in ps])
+            schedule = "-" if sched is None else f"{sched:g}"
+            row = f"{rets.mean():.1f} +- {rets.std():.1f} | {frac:.3f} | {beta:.3f} | {len(ps)}"
+            lines.append(f"| {m} | {fam} | {kappa:g} | {schedule} | {row} |")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines) + "\n")
+    out.with_suffix(".json").write_text(json.dumps(points, indent=1))
+    print("\n".join(lines))
+    return lines
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="part", required=True)
@@ -215,6 +253,12 @@ def main(argv=None) -> int:
     gp = sub.add_parser("goals", help="the goals checked on a finished sweep's folder (its sweep.json)")
     gp.add_argument("folder")
     gp.add_argument("--env", choices=sorted(GOALS), help="whose goals (default: the sweep's own env)")
+    mp = sub.add_parser("modes", help="a finished sweep's families evaluated again in each policy mode")
+    mp.add_argument("folder")
+    mp.add_argument("--modes", nargs="+", default=["stochastic", "deterministic-control", "deterministic"],
+                    choices=POLICY_MODES)  # fmt: skip
+    mp.add_argument("--episodes", type=int, default=1000)
+    mp.add_argument("--out", required=True, help="the table's path (.md); the points go beside it (.json)")
     args, rest = parser.parse_known_args(argv)
     if rest and args.part != "frontier":
         parser.error(f"unrecognized arguments: {' '.join(rest)}")
@@ -222,6 +266,10 @@ def main(argv=None) -> int:
         speed(pathlib.Path(args.out))
     elif args.part == "goals":
         check(pathlib.Path(args.folder), args.env)
+    elif args.part == "modes":
+        if args.episodes < 1:
+            parser.error("--episodes must be >= 1")
+        modes(pathlib.Path(args.folder), args.modes, args.episodes, pathlib.Path(args.out))
     else:
         frontier(args, rest)
     return 0

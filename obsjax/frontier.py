@@ -233,6 +233,32 @@ def evaluate_family(family: Family, state, episodes: int, mode: str) -> list[dic
     return points
 
 
+def evaluate_folder(out: pathlib.Path, episodes: int, mode: str, log=print) -> dict[str, list[dict]]:
+    """Every finished family of the sweep folder ``out``, evaluated again from its checkpoint in
+    ``mode`` (``POLICY_MODES``): ``{family name: points}``. Nothing in ``out`` is written; the
+    clock's schedules stay those it was trained on (a sweep rerun with another ``--mode`` is refused,
+    since it would match new schedules to the new learned points). Each family is rebuilt from
+    its ``grid.json``; a family not trained to its last update is refused, naming it."""
+    out = pathlib.Path(out)
+    folders = sorted(p.parent for p in out.glob("*/grid.json"))
+    if not folders:
+        raise RunFolderError(f"{out}: no family folders (*/grid.json) there; not a sweep folder")
+    result = {}
+    for folder in folders:
+        grid = read_json(folder / "grid.json")
+        family = Family(grid["family"], TrainConfig.from_dict(grid["config"]), grid["settings"])
+        ckpt = folder / CHECKPOINT
+        with FolderLock(folder):  # not while a sweep trains it
+            if not ckpt.exists() or checkpoint_update(ckpt) != family.config.num_updates:
+                raise RunFolderError(f"{folder}: the family is not trained to its last update; finish the sweep first")
+            family.check_folder(folder)
+            state = processes.to_host(load_checkpoint(ckpt, family.initial_state()))
+        t0 = time.perf_counter()
+        result[family.name] = evaluate_family(family, state, episodes, mode)
+        log(f"[{family.name}] evaluated ({episodes} episodes, {mode}) in {time.perf_counter() - t0:.1f} s")
+    return result
+
+
 def run_family(
     family: Family, out: pathlib.Path, episodes: int, mode: str, log=print, tensorboard: bool = False
 ) -> list[dict]:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from obsjax import frontier, reproduce, sweep
-from obsjax.runs import read_metrics
+from obsjax.runs import RunFolderError, read_metrics
 from tests.test_train_cli import _events
 
 
@@ -212,6 +212,26 @@ def test_a_family_evaluated_otherwise_is_evaluated_again_not_relabelled(tmp_path
     assert any("evaluating again" in line for line in lines)
     assert {p["policy_mode"] for p in again} == {"deterministic"} and {p["episodes"] for p in again} == {5}
     assert {p["policy_mode"] for p in first} == {"stochastic"}
+
+
+def test_a_finished_sweep_folder_is_evaluated_again_in_another_mode_without_writing(tmp_path):
+    from obsjax.agents import TrainConfig
+
+    config = TrainConfig.create(env="CartPole-v1", scenario="B", seeds=2, total_timesteps=1024, chunk_updates=1)
+    family = frontier.Family("learned", config.validate(), [{"kappa": 0.04, "schedule": None}])
+    points = frontier.run_family(family, tmp_path, 4, "stochastic", log=lambda s: None)
+    files = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file() and p.suffix != ".lock"}
+    again = frontier.evaluate_folder(tmp_path, 4, "stochastic", log=lambda s: None)
+    assert again == {"learned": points}  # the same agents, keys and episodes: the same points
+    other = frontier.evaluate_folder(tmp_path, 4, "deterministic-control", log=lambda s: None)["learned"]
+    assert {p["policy_mode"] for p in other} == {"deterministic-control"} and len(other) == len(points)
+    assert {p: p.read_bytes() for p in files} == files  # nothing in the folder was written
+    with pytest.raises(RunFolderError, match="not a sweep folder"):
+        frontier.evaluate_folder(tmp_path / "learned", 4, "stochastic")
+    longer = frontier.Family("learned", config.replace(total_timesteps=2048).validate(), family.settings)
+    (tmp_path / "learned" / "grid.json").write_text(json.dumps(longer.describe()))
+    with pytest.raises(RunFolderError, match="not trained to its last update"):
+        frontier.evaluate_folder(tmp_path, 4, "stochastic")
 
 
 def test_a_family_folder_written_before_a_setting_existed_reads_it_as_its_default(tmp_path):
