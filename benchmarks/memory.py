@@ -206,11 +206,12 @@ def modes(folder: pathlib.Path, policy_modes: list[str], episodes: int, out: pat
     table (a row per mode and setting, mean +- std over seeds) goes to ``out`` (.md) and the points
     beside it (.json)."""
     from obsjax.frontier import evaluate_folder
+    from obsjax.machine import summary
 
     points = {m: evaluate_folder(folder, episodes, m) for m in policy_modes}
     lines = [
         f"`python benchmarks/memory.py modes {folder} --modes {' '.join(policy_modes)} --episodes {episodes}` "
-        f"({time.strftime('%Y-%m-%d')}; {describe()}): every family of the sweep evaluated again from its "
+        f"({time.strftime('%Y-%m-%d')}; {summary()}): every family of the sweep evaluated again from its "
         "checkpoints, the clock on the schedules it was trained on.",
         "",
         "| mode | family | kappa | schedule | task return | observation fraction | mean beta | seeds |",
