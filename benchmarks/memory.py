@@ -47,6 +47,7 @@ AGENTS: dict[str, dict[str, Any]] = {
     "mlp (the paper's)": {},
     "mlp + age, flag, last-action": {"features": FEATURES},
     "gru (64 units)": {"policy": "gru"},
+    "gru (64 units), --fisher gauss-newton": {"policy": "gru", "fisher": "gauss-newton"},  # TRPO's setting
 }
 # issue 11's goals on Scenario B: (task return at least, at an observation fraction at most)
 GOALS = {
@@ -88,6 +89,8 @@ def speed(out: pathlib.Path, updates: int = 10) -> dict:
     rows: list[dict[str, Any]] = []
     for algo in ("trpo", "ppo"):
         for name, changes in AGENTS.items():
+            if "fisher" in changes and algo != "trpo":
+                continue
             for seeds in (1, 16):
                 config = TrainConfig.create(env="CartPole-v1", scenario="B", algo=algo, **changes)
                 trainer = build_trainer(config)

@@ -201,3 +201,77 @@ def test_distribution_parts_against_monte_carlo(part, params, other):
     lq = jax.vmap(lambda x: part.log_prob(other, x))(xs)
     assert float(part.entropy(params)) == pytest.approx(float(-lp.mean()), abs=0.02)
     assert float(part.kl(params, other)) == pytest.approx(float((lp - lq).mean()), abs=0.02)
+
+
+@pytest.mark.parametrize(
+    "env_id, scenario, network, mask",
+    [("Pendulum-v0", "B", "mlp", False), ("CartPole-v1", "B", "gru", False), ("CartPole-v1", "timer", "mlp", True)],
+    ids=["pendulum-mlp", "cartpole-gru", "timer-masked"],
+)
+def test_gauss_newton_fisher_products_equal_the_hessian_ones_and_so_does_the_update(env_id, scenario, network, mask):
+    """At the old policy J' H J v is the KL's Hessian times v (its gradient in the distribution is
+    zero there): the products agree to rounding, through a GRU's replay and with unread decisions
+    masked, and one policy step with either takes the same try to the same parameters."""
+    from obsjax.agents import TrainConfig
+    from obsjax.agents.acting import collect
+    from obsjax.agents.algorithm import batch_dist_params
+    from obsjax.agents.trpo import gauss_newton_fvp, policy_step
+    from obsjax.experiment import build_trainer
+
+    config = TrainConfig.create(env=env_id, scenario=scenario, policy=network, gru_size=8, hidden=(16,),
+                                timesteps_per_batch=200, mask_unread=mask, total_timesteps=200)  # fmt: skip
+    trainer = build_trainer(config)
+    state = trainer.init(jax.random.PRNGKey(0))
+    policy, actor = trainer.policy, state.params["actor"]
+    actor = jax.tree.map(lambda x: x + 0.05 * jax.random.normal(jax.random.PRNGKey(4), x.shape), actor)
+    params = {**state.params, "actor": actor}
+    _, traj = collect(policy, trainer.env, actor, state.runner, jax.random.PRNGKey(1), trainer.hyper.env_params, 200)
+    batch = trainer.make_batch(params, traj, trainer.hyper)
+    theta, unravel = ravel_pytree(actor)
+    read = None if batch.decision_read is None else batch.decision_read[::5]
+    dist = policy.dist
+
+    def dist_sub(th):
+        return jax.tree.map(lambda x: x[::5], batch_dist_params(policy, unravel(th), batch))
+
+    old = jax.lax.stop_gradient(dist_sub(theta))
+
+    def kl_of_dist(p):
+        return jnp.mean(dist.kl(old, p, read))
+
+    v = jax.random.normal(jax.random.PRNGKey(2), theta.shape)
+    hessian = jax.jit(lambda v: fisher_vector_product(lambda th: kl_of_dist(dist_sub(th)), theta, v, 0.0))(v)
+    gn = jax.jit(lambda v: gauss_newton_fvp(dist_sub, kl_of_dist, theta, 0.0)(v))(v)
+    scale = float(jnp.max(jnp.abs(hessian)))
+    assert scale > 0
+    np.testing.assert_allclose(np.asarray(gn), np.asarray(hessian), rtol=1e-3, atol=1e-4 * scale)
+    hp = trainer.hyper.algo
+    steps = {
+        f: jax.jit(lambda a, f=f: policy_step(policy, a, batch, hp, cg_iters=10, fvp_subsample=5, tries=10, fisher=f))(
+            actor
+        )
+        for f in ("hessian", "gauss-newton")
+    }
+    (new_h, ls_h, _), (new_g, ls_g, _) = steps["hessian"], steps["gauss-newton"]
+    assert int(ls_h.tries) == int(ls_g.tries) and bool(ls_h.accepted)
+    step_h, step_g = ravel_pytree(new_h)[0] - theta, ravel_pytree(new_g)[0] - theta
+    np.testing.assert_allclose(
+        np.asarray(step_g), np.asarray(step_h), rtol=1e-2, atol=1e-3 * float(jnp.max(jnp.abs(step_h)))
+    )
+
+
+@pytest.mark.parametrize("fisher, calls", [("hessian", 0), ("gauss-newton", 1)])
+def test_the_fisher_setting_reaches_the_update(fisher, calls, monkeypatch):
+    from obsjax.agents import TrainConfig, trpo
+    from obsjax.experiment import build_trainer
+
+    seen = []
+    real = trpo.gauss_newton_fvp
+    monkeypatch.setattr(trpo, "gauss_newton_fvp", lambda *a: seen.append(1) or real(*a))
+    config = TrainConfig.create(hidden=(8,), timesteps_per_batch=64, vf_minibatch=64, total_timesteps=64, fisher=fisher)
+    trainer = build_trainer(config.validate())
+    state = trainer.init(jax.random.PRNGKey(0))
+    jax.eval_shape(lambda s: trainer.run(s, None, 1), state)  # traces one update
+    assert len(seen) == calls
+    with pytest.raises(ValueError, match="unknown fisher 'exact'; valid: hessian, gauss-newton"):
+        TrainConfig.create(fisher="exact").validate()

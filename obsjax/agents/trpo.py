@@ -17,8 +17,10 @@ start (``agents.algorithm.batch_dist_params``); the value fit reads the stored s
 
 The line search stops at the first acceptable try (a ``while_loop``; vmapped over seeds it runs
 until every seed has accepted), or with ``linesearch_early_exit=False`` evaluates all tries and
-chooses the first acceptable one afterwards: the same choice. The value function is then
-fitted by Adam over shuffled minibatches of ``vf_minibatch`` (partial minibatch dropped) for
+chooses the first acceptable one afterwards: the same choice. ``fisher="gauss-newton"`` takes each F v as
+J' H J v through one linearisation of the distribution (``gauss_newton_fvp``): the same products at
+the old policy, to rounding, and twice as fast for a GRU; the default is the Hessian form above.
+The value function is then fitted by Adam over shuffled minibatches of ``vf_minibatch`` (partial minibatch dropped) for
 ``vf_iters`` epochs, to targets computed from the values before the update.
 
 ``Config`` holds the hyperparameters (defaults: the paper's Table 3 and stable-baselines' fixed
@@ -56,6 +58,12 @@ class Config:
     linesearch_early_exit: bool = setting(
         True, "TRPO: stop the line search at the first acceptable try (false: evaluate all; the same choice)"
     )
+    fisher: str = setting(
+        "hessian",
+        "TRPO: how Fisher-vector products are taken: hessian (stable-baselines': the KL's Hessian by "
+        "differentiating its gradient) or gauss-newton (J' H J v, the policy's distribution linearised "
+        "once per update; the same products at the old policy, to rounding; beyond the paper)",
+    )
 
 
 def conjugate_gradient(f_Ax, b: jax.Array, iters: int = 10, residual_tol: float = 1e-10) -> jax.Array:
@@ -83,6 +91,31 @@ def conjugate_gradient(f_Ax, b: jax.Array, iters: int = 10, residual_tol: float 
 def fisher_vector_product(mean_kl, theta: jax.Array, v: jax.Array, damping) -> jax.Array:
     """F v + damping v, with F the Hessian at ``theta`` of ``mean_kl(theta) = mean KL(pi_old || pi_theta)``."""
     return jax.jvp(jax.grad(mean_kl), (theta,), (v,))[1] + damping * v
+
+
+FISHER = ("hessian", "gauss-newton")
+
+
+def gauss_newton_fvp(dist_fn, kl_of_dist, theta: jax.Array, damping):
+    """``v -> F v + damping v`` with F = J' H J: J the Jacobian at ``theta`` of the distribution
+    parameters ``dist_fn(theta)``, H the Hessian of ``kl_of_dist`` (the mean KL from the old policy)
+    with respect to them. At the old policy the KL's gradient in the distribution is zero, so this
+    is the Hessian of ``mean_kl(theta) = kl_of_dist(dist_fn(theta))`` there, to rounding. The
+    distribution is linearised once (``jax.linearize``: its forward pass, a GRU's replay included,
+    runs once per update); each product is then one forward-mode pass of J and one transposed
+    pass of J', where the Hessian form differentiates a gradient (forward and backward passes
+    again, each with tangents)."""
+    p0, jvp = jax.linearize(dist_fn, theta)
+    vjp = jax.linear_transpose(jvp, theta)
+
+    def hvp_dist(u):
+        return jax.jvp(jax.grad(kl_of_dist), (p0,), (u,))[1]
+
+    def fvp(v):
+        (jtu,) = vjp(hvp_dist(jvp(v)))
+        return jtu + damping * v
+
+    return fvp
 
 
 class LineSearchResult(NamedTuple):
@@ -172,7 +205,16 @@ def standardize(x: jax.Array) -> jax.Array:
 
 
 def policy_step(
-    policy, actor_params, batch, hp: Config, *, cg_iters: int, fvp_subsample: int, tries: int, early_exit: bool = True
+    policy,
+    actor_params,
+    batch,
+    hp: Config,
+    *,
+    cg_iters: int,
+    fvp_subsample: int,
+    tries: int,
+    early_exit: bool = True,
+    fisher: str = "hessian",
 ):
     """The TRPO policy update (``hp``: the traced ``Config``). Returns ``(new actor params, LineSearchResult, "
     "entropy)``."""
@@ -216,8 +258,14 @@ def policy_step(
 
     (f0, p0), g = jax.value_and_grad(objective, has_aux=True)(theta0)
 
-    def fvp(v):
-        return fisher_vector_product(mean_kl_sub, theta0, v, hp.cg_damping)
+    if fisher == "gauss-newton":
+        fvp = gauss_newton_fvp(
+            dist_sub, lambda p: jnp.mean(dist.kl(sub_old, p, sub_read)), theta0, hp.cg_damping
+        )  # fmt: skip
+    else:
+
+        def fvp(v):
+            return fisher_vector_product(mean_kl_sub, theta0, v, hp.cg_damping)
 
     stepdir = conjugate_gradient(fvp, g, cg_iters)
     shs = 0.5 * jnp.dot(stepdir, fvp(stepdir))
@@ -277,6 +325,7 @@ def update(policy, params, opt_state, batch, key, config: Config):
         fvp_subsample=config.fvp_subsample,
         tries=config.linesearch_tries,
         early_exit=config.linesearch_early_exit,
+        fisher=config.fisher,
     )
     critic, opt_state, v_loss = value_step(
         policy,
@@ -292,6 +341,8 @@ def update(policy, params, opt_state, batch, key, config: Config):
 
 
 def check(config: Config, batch_size: int) -> None:
+    if config.fisher not in FISHER:
+        raise ValueError(f"unknown fisher {config.fisher!r}; valid: {', '.join(FISHER)}")
     if config.vf_minibatch > batch_size:
         raise ValueError(
             f"the value-function minibatch vf_minibatch ({config.vf_minibatch}) is larger than the batch ({batch_size})"
