@@ -27,7 +27,7 @@ def test_traced_settings_are_leaves_and_static_ones_shape_the_program(name):
     assert all(leaf.dtype == jnp.float32 for leaf in leaves)
     for f in fields:
         if not is_traced(f):
-            assert isinstance(getattr(traced(config), f.name), (int, float)), f.name  # stays a Python value
+            assert isinstance(getattr(traced(config), f.name), (int, float, str)), f.name  # stays a Python value
 
 
 @pytest.mark.parametrize("name", sorted(ALGORITHMS))
