@@ -138,14 +138,19 @@ def speed(out: pathlib.Path, updates: int = 10) -> dict:
     return result
 
 
-def _setting_means(points: list[dict], *fields: str) -> list[tuple]:
-    """(family, kappa, schedule, the mean of each of ``fields`` over the setting's seeds) per setting."""
+def _by_setting(points: list[dict]) -> dict[tuple, list[dict]]:
+    """A sweep's points grouped by setting, (family, kappa, schedule) -> its seeds' points, in order."""
     by_setting: dict[tuple, list[dict]] = {}
     for p in points:
         by_setting.setdefault((p["family"], p["kappa"], p.get("schedule")), []).append(p)
+    return by_setting
+
+
+def _setting_means(points: list[dict], *fields: str) -> list[tuple]:
+    """(family, kappa, schedule, the mean of each of ``fields`` over the setting's seeds) per setting."""
     return [
         (fam, kappa, sched, *(sum(q[f] for q in ps) / len(ps) for f in fields))
-        for (fam, kappa, sched), ps in by_setting.items()
+        for (fam, kappa, sched), ps in _by_setting(points).items()
     ]
 
 
@@ -221,10 +226,7 @@ def modes(folder: pathlib.Path, policy_modes: list[str], episodes: int, out: pat
         "|---|---|---|---|---|---|---|---|",
     ]
     for m, families in points.items():
-        by_setting: dict[tuple, list[dict]] = {}
-        for p in (p for ps in families.values() for p in ps):
-            by_setting.setdefault((p["family"], p["kappa"], p.get("schedule")), []).append(p)
-        for (fam, kappa, sched), ps in by_setting.items():
+        for (fam, kappa, sched), ps in _by_setting([p for family in families.values() for p in family]).items():
             rets = np.array([p["task_return_mean"] for p in ps])
             frac = np.mean([p["observation_fraction"] for p in ps])
             beta = np.mean([p["mean_beta_all"] for p in ps])

@@ -251,7 +251,6 @@ def evaluate_folder(out: pathlib.Path, episodes: int, mode: str, log=print) -> d
         with FolderLock(folder):  # not while a sweep trains it
             if not ckpt.exists() or checkpoint_update(ckpt) != family.config.num_updates:
                 raise RunFolderError(f"{folder}: the family is not trained to its last update; finish the sweep first")
-            family.check_folder(folder)
             state = processes.to_host(load_checkpoint(ckpt, family.initial_state()))
         t0 = time.perf_counter()
         result[family.name] = evaluate_family(family, state, episodes, mode)

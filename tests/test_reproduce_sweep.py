@@ -237,8 +237,6 @@ def test_a_finished_sweep_folder_is_evaluated_again_in_another_mode_without_writ
 def test_a_family_folder_written_before_a_setting_existed_reads_it_as_its_default(tmp_path):
     """A setting added to obsjax later is absent from an older folder's grid.json; that family was
     trained with the setting's default, so the folder is still its own (as a run's checkpoint)."""
-    import json
-
     from obsjax.agents import TrainConfig
 
     config = TrainConfig.create(env="CartPole-v1", scenario="B", seeds=1, total_timesteps=1024).validate()

@@ -17,11 +17,12 @@ start (``agents.algorithm.batch_dist_params``); the value fit reads the stored s
 
 The line search stops at the first acceptable try (a ``while_loop``; vmapped over seeds it runs
 until every seed has accepted), or with ``linesearch_early_exit=False`` evaluates all tries and
-chooses the first acceptable one afterwards: the same choice. ``fisher="gauss-newton"`` takes each F v as
-J' H J v through one linearisation of the distribution (``gauss_newton_fvp``): the same products at
-the old policy, to rounding, and twice as fast for a GRU; the default is the Hessian form above.
-The value function is then fitted by Adam over shuffled minibatches of ``vf_minibatch`` (partial minibatch dropped) for
-``vf_iters`` epochs, to targets computed from the values before the update.
+chooses the first acceptable one afterwards: the same choice. ``fisher="gauss-newton"`` takes
+each F v as J' H J v through one linearisation of the distribution (``gauss_newton_fvp``): the
+same products at the old policy, to rounding, and twice as fast for a GRU; the default is the
+Hessian form above. The value function is then fitted by Adam over shuffled minibatches of
+``vf_minibatch`` (partial minibatch dropped) for ``vf_iters`` epochs, to targets computed from
+the values before the update.
 
 ``Config`` holds the hyperparameters (defaults: the paper's Table 3 and stable-baselines' fixed
 choices); ``ALGORITHM`` is what ``agents/registry.py`` lists.
@@ -253,15 +254,16 @@ def policy_step(
 
     sub_old = jax.tree.map(lambda x: x[::fvp_subsample], old)
 
+    def kl_of_sub(p):  # the mean KL from the old policy over the subsample, in its distribution
+        return jnp.mean(dist.kl(sub_old, p, sub_read))
+
     def mean_kl_sub(theta):
-        return jnp.mean(dist.kl(sub_old, dist_sub(theta), sub_read))
+        return kl_of_sub(dist_sub(theta))
 
     (f0, p0), g = jax.value_and_grad(objective, has_aux=True)(theta0)
 
     if fisher == "gauss-newton":
-        fvp = gauss_newton_fvp(
-            dist_sub, lambda p: jnp.mean(dist.kl(sub_old, p, sub_read)), theta0, hp.cg_damping
-        )  # fmt: skip
+        fvp = gauss_newton_fvp(dist_sub, kl_of_sub, theta0, hp.cg_damping)
     else:
 
         def fvp(v):
