@@ -61,6 +61,7 @@ QUICK = {"seeds": 2, "total_timesteps": 30_000, "episodes": 100}
 # reported beside the paper's settings: Mountain Car's (README, "Mountain Car")
 BEYOND_PAPER: dict[str, tuple[str, ...]] = {
     "sparse-reward": ("MountainCarContinuous-v0", "MountainCarContinuousVertical-v0"),
+    "sparse-reward-warmup": ("MountainCarContinuous-v0", "MountainCarContinuousVertical-v0"),
 }
 PAPER_SETTINGS = "paper"  # the name of Table 3's settings, with no preset
 FULL = {"seeds": 8, "episodes": 1000}  # seeds vmap: eight cost little more than one on a busy CPU

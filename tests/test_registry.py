@@ -56,6 +56,7 @@ def test_old_config_files_still_load():
     old = {**TrainConfig().to_dict(), "ppo_lr": 3e-4, "ppo_epochs": 10, "clip_eps": 0.2}  # PPO fields at defaults
     assert TrainConfig.from_dict(old) == TrainConfig()
     assert TrainConfig.from_dict({"algo": "ppo", "ppo_lr": 1e-3}).algo_config.lr == 1e-3
+    assert TrainConfig.from_dict({"input_scaling": "none"}).input_scaling == "raw"  # the paper's choice, renamed
     with pytest.raises(ValueError, match="another algorithm"):
         TrainConfig.from_dict({"clip_eps": 0.3})  # a PPO setting changed, in a TRPO config
 

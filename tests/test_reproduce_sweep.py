@@ -101,6 +101,8 @@ def test_reproduction_trains_beyond_paper_presets_only_in_their_envs_cells():
     assert tuned.replace(input_scaling="raw", gamma=0.98, lam=0.9, entcoeff=0.01118) == cell_config(
         "MountainCarContinuous-v0", "A", 2, 2048, 5
     )  # nothing else changed
+    warmup = cell_config("MountainCarContinuous-v0", "A", 2, 2048, 5, preset="sparse-reward-warmup")
+    assert warmup == tuned.replace(entcoeff=0.06, kappa_warmup=100_000)  # sparse-reward, and only these two
     assert (
         cell_name("MountainCarContinuous-v0", "A", "paper", "sparse-reward")
         == "MountainCarContinuous-v0_A_sparse-reward"

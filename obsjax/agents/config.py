@@ -15,7 +15,9 @@ one compiled call.
 Defaults are the paper's Table 3 (TRPO, hill-a stable-baselines semantics) with its 1024-step batch
 from one environment. ``PRESETS["large-batch"]`` spreads a bigger batch over thousands of envs;
 ``PRESETS["sparse-reward"]`` is the paper's settings with the networks' inputs scaled to [-1, 1],
-a longer horizon and more entropy (for Mountain Car's distant goal).
+a longer horizon and more entropy (for Mountain Car's distant goal); ``PRESETS["sparse-reward-warmup"]``
+adds more entropy still and a kappa that ramps up from 0, which finds the goal on >= 90% of the seeds
+in every Mountain Car cell.
 """
 
 from __future__ import annotations
@@ -47,6 +49,8 @@ RENAMED = {
     "ppo_ent_coef": "ent_coef",
     "ppo_vf_coef": "vf_coef",
 }
+# values renamed since: still read from old config files (input scaling's paper choice was "none")
+RENAMED_VALUES = {"input_scaling": {"none": "raw"}}
 
 
 @dataclass(frozen=True)
@@ -242,8 +246,9 @@ class TrainConfig:
     def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
         """From the flat form. Settings of another algorithm are accepted only at their defaults (so
         config files written before each algorithm owned its config still load); old PPO names
-        (``ppo_lr``, ...) are read as the new ones."""
+        (``ppo_lr``, ...) and old values (``RENAMED_VALUES``) are read as the new ones."""
         d = {RENAMED.get(k, k): v for k, v in d.items()}
+        d = {k: RENAMED_VALUES.get(k, {}).get(v, v) if isinstance(v, str) else v for k, v in d.items()}
         algo = d.get("algo", cls.algo)
         if algo in ALGORITHMS:
             for k in [k for k in d if k in SETTING_OWNER and SETTING_OWNER[k] != algo]:
@@ -283,6 +288,19 @@ PRESETS: dict[str, dict[str, Any]] = {
     # before it. And more entropy, 0.03 (Table 3: 0.01118), so fewer seeds stop pushing before they
     # have found the goal.
     "sparse-reward": {"input_scaling": "bounds", "gamma": 0.999, "lam": 0.99, "entcoeff": 0.03},
+    # ``sparse-reward`` with two more changes, each measured on 32 seeds x 2 seed sets per Mountain Car
+    # cell (docs/reproduction.md, "Mountain Car"): twice its entropy, 0.06, since a seed that fails
+    # there has never reached the goal while its action's std shrank (the action cost pulls it down);
+    # and kappa ramped from 0 over the first 100k env-steps (``kappa_warmup``), since a B seed that
+    # fails learned to skip before it learned to pump, and then never sees the velocity it must
+    # pump with. In the original task (kappa 0) the warmup changes nothing.
+    "sparse-reward-warmup": {
+        "input_scaling": "bounds",
+        "gamma": 0.999,
+        "lam": 0.99,
+        "entcoeff": 0.06,
+        "kappa_warmup": 100_000,
+    },
 }
 
 
