@@ -160,7 +160,8 @@ def main(argv=None) -> int:
     parser.add_argument("--episodes", type=int, default=100, help="evaluation episodes per seed")
     parser.add_argument("--cells", nargs="+", default=list(CELLS), help="ENV:SCENARIO cells of the obsjax agents")
     parser.add_argument("--heads", nargs="+", default=["paper"], help="obsjax policy heads to measure")
-    parser.add_argument("--presets", nargs="*", default=["sparse-reward", "sparse-reward-warmup"], choices=sorted(PRESETS),
+    parser.add_argument("--presets", nargs="*", default=["sparse-reward", "sparse-reward-warmup"],
+                        choices=sorted(PRESETS),
                         help="named presets beyond the paper, measured beside the paper's settings")  # fmt: skip
     parser.add_argument("--variant", action="append", default=[], type=parse_changes, metavar="KEY=VALUE,...",
                         help="config changes measured beside the paper's settings (repeat for more)")  # fmt: skip

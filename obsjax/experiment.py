@@ -36,6 +36,14 @@ def build_env(config: TrainConfig):
     )
 
 
+def check_buildable(config: TrainConfig) -> TrainConfig:
+    """Raise ``ValueError`` on what only the env and the policy can check (Q's length, a schedule
+    the env cannot run, an exploration the action space cannot take); compiles nothing. Returns
+    ``config``."""
+    build_trainer(config)
+    return config
+
+
 def build_trainer(config: TrainConfig) -> Trainer:
     """``agents.make_trainer`` on the environment ``config`` names (validated first)."""
     config.validate()

@@ -19,6 +19,7 @@ from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
 from obsjax.agents.policy import NETWORKS
 from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
+from obsjax.experiment import check_buildable
 from obsjax.frontier import KAPPA_MULTIPLES, QUICK_KAPPA_MULTIPLES, default_kappas, sweep
 from obsjax.observation.memory import FEATURES
 from obsjax.observation.scenarios import SWEEPABLE, get_scenario
@@ -202,7 +203,7 @@ def main(argv=None) -> int:
             sensor_preset=args.sensor_preset,
         )
         config = config if args.preset is None else apply_preset(config, args.preset)
-        config = config.replace(**parse_settings(args.set, config)).validate()
+        config = check_buildable(config.replace(**parse_settings(args.set, config)).validate())
     except ValueError as error:
         parser.error(str(error))
     try:

@@ -24,11 +24,11 @@ from obsjax import processes
 from obsjax.agents.acting import POLICY_MODES
 from obsjax.agents.algorithm import parse_text, without_none
 from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
-from obsjax.agents.policy import HEADS, INPUT_SCALINGS, NETWORKS
+from obsjax.agents.policy import EXPLORATIONS, HEADS, INPUT_SCALINGS, NETWORKS
 from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
 from obsjax.envs.batched import STEPPINGS
-from obsjax.experiment import build_env
+from obsjax.experiment import check_buildable
 from obsjax.observation import FEATURES, SCENARIOS
 from obsjax.observation.wrapper import FILLS
 from obsjax.runs import (
@@ -57,6 +57,7 @@ def _choices() -> dict[str, tuple[str, ...]]:
         "fill": FILLS,
         "policy": NETWORKS,
         "input_scaling": INPUT_SCALINGS,
+        "exploration": EXPLORATIONS,
         "stepping": STEPPINGS,
     }
 
@@ -164,8 +165,7 @@ def resolve_config(args: argparse.Namespace) -> TrainConfig:
         if key in changes:
             changes[key] = tuple(changes[key])
     config = config.replace(**changes).validate()
-    build_env(config)  # what only the env can check (Q's length, a schedule the env cannot run)
-    return config
+    return check_buildable(config)  # what only the env and the policy can check
 
 
 def resume_config(args: argparse.Namespace) -> tuple[pathlib.Path, TrainConfig]:

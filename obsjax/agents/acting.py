@@ -58,19 +58,26 @@ def policy_actor(policy, actor_params, mode: str = "stochastic") -> Act:
         raise ValueError(f"unknown policy mode {mode!r}; valid: {', '.join(POLICY_MODES)}")
 
     def act(carry, obs, key):
-        carry, dist_params = policy.actor(actor_params, carry, obs)
-        action = _act(policy.dist, mode, key, dist_params)
+        if policy.explore is None:
+            carry, dist_params = policy.actor(actor_params, carry, obs)
+            sample = None
+        else:  # a policy that draws its own samples (gSDE: noise held in its carry)
+            carry, dist_params, sample = policy.explore(actor_params, carry, obs, key)
+        action = _act(policy.dist, mode, key, dist_params, sample)
         return carry, policy.to_env(action), (action, policy.dist.log_prob(dist_params, action))
 
     return act
 
 
-def _act(dist, mode: str, key, dist_params):
-    if mode == "stochastic":
-        return dist.sample(key, dist_params)
+def _act(dist, mode: str, key, dist_params, sample=None):
+    """The action of ``mode``: ``sample`` (else ``dist.sample`` with ``key``) where a part is sampled."""
     if mode == "deterministic":
         return dist.mode(dist_params)
-    control, decision = dist.sample(key, dist_params)  # the same draws as stochastic mode
+    if sample is None:
+        sample = dist.sample(key, dist_params)
+    if mode == "stochastic":
+        return sample
+    control, decision = sample  # the same draws as stochastic mode
     modes = dist.mode(dist_params)
     return (modes[0], decision) if mode == "deterministic-control" else (control, modes[1])
 

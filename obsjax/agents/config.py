@@ -31,7 +31,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from obsjax.agents.algorithm import check_settings, setting, traced
-from obsjax.agents.policy import HEADS, INPUT_SCALINGS, NETWORKS
+from obsjax.agents.policy import HEADS, INPUT_SCALINGS, NETWORKS, check_exploration
 from obsjax.agents.registry import ALGORITHMS, ALGOS, SETTING_OWNER, get_algorithm
 from obsjax.envs import ENV_IDS
 from obsjax.envs.batched import check_stepping
@@ -114,6 +114,21 @@ class TrainConfig:
         "what the networks read: raw (the observation as given, the paper) or bounds (each component with "
         "finite bounds mapped to [-1, 1]; beyond the paper)",
     )
+    exploration: str = setting(
+        "white",
+        "how the Gaussian action parts explore: white (a fresh draw every step, the paper) or gsde (generalized "
+        "state-dependent exploration, stable-baselines3's use_sde: noise that is a function of the state through "
+        "a random matrix drawn at each episode's start, so it is correlated in time; mlp policy only; beyond the "
+        "paper)",
+    )
+    sde_sample_freq: int = setting(
+        0, "exploration gsde only: draw the exploration matrix again every N steps (0: once an episode)", low=0
+    )
+    sde_log_std_init: float = setting(
+        0.0,
+        "exploration gsde only: the initial log std of the exploration matrix's entries (stable-baselines3's "
+        "log_std_init default)",
+    )
     stepping: str = setting(
         "per-env",
         "how the rollout's envs draw their random numbers: per-env (a key per env per step, gymnax's way) or "
@@ -178,6 +193,7 @@ class TrainConfig:
             raise ValueError(f"unknown fill {self.fill!r}; valid: {', '.join(FILLS)}")
         if self.policy not in NETWORKS:
             raise ValueError(f"unknown policy {self.policy!r}; valid: {', '.join(NETWORKS)}")
+        check_exploration(self.exploration, self.policy)
         if self.policy_head not in HEADS:
             raise ValueError(f"unknown policy_head {self.policy_head!r}; valid: {', '.join(HEADS)}")
         check_stepping(self.stepping)

@@ -43,16 +43,21 @@ def orthogonal(scale: float = 1.0):
 
 
 class MLP(nn.Module):
+    """tanh hidden layers and a linear output; with ``features`` the output and the last hidden
+    layer's activations (gSDE's latent features), from the same parameters."""
+
     hidden: Sequence[int]
     out_dim: int
     out_scale: float
+    features: bool = False
 
     @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
+    def __call__(self, x: jax.Array):
         for h in self.hidden:
             x = nn.Dense(h, kernel_init=orthogonal(np.sqrt(2.0)), bias_init=nn.initializers.zeros)(x)
             x = jnp.tanh(x)
-        return nn.Dense(self.out_dim, kernel_init=orthogonal(self.out_scale), bias_init=nn.initializers.zeros)(x)
+        out = nn.Dense(self.out_dim, kernel_init=orthogonal(self.out_scale), bias_init=nn.initializers.zeros)(x)
+        return (out, x) if self.features else out
 
 
 class RecurrentMLP(nn.Module):

@@ -30,6 +30,10 @@ Two networks (``NETWORKS``):
   uses the states stored at collection, as plain minibatches. ``sequence_actor`` replays a batch
   of sequences from their first carries (resetting where an episode starts); the algorithms
   evaluate surrogate, KL and Fisher-vector products through it.
+
+Two explorations (``EXPLORATIONS``), for the Gaussian parts: ``"white"`` (the paper's: a fresh
+draw each step, state-independent std) and ``"gsde"`` (beyond the paper, MLP only: noise that is a
+function of the state, drawn once an episode; ``_gsde_policy``).
 """
 
 from __future__ import annotations
@@ -45,6 +49,10 @@ from obsjax.agents.networks import MLP, RecurrentMLP, recurrent_mlp_sequence
 
 HEADS = ("paper", "factored")
 NETWORKS = ("mlp", "gru")
+# how the Gaussian parts explore (``exploration``): white noise, a fresh draw every step (the paper's
+# stable-baselines), or gSDE (beyond the paper; Raffin et al. 2022, stable-baselines3's ``use_sde``)
+EXPLORATIONS = ("white", "gsde")
+SDE_EPS = 1e-6  # added to gSDE's variance, as stable-baselines3's ``StateDependentNoiseDistribution``
 # what the networks read (``input_scaling``): the observation as the env gives it (the paper), or
 # each component with finite bounds mapped from [low, high] to [-1, 1] (beyond the paper)
 INPUT_SCALINGS = ("raw", "bounds")
@@ -63,6 +71,9 @@ class Policy(NamedTuple):
     # (actor params, carry0 (B, ...), obs (S, B, ...), starts (S, B)) -> dist params (S, B, ...): a replay of
     # B sequences of S steps, the carry zeroed before each step where ``starts`` (an episode begins)
     sequence_actor: Callable[..., Any] | None = None
+    # (actor params, carry, obs, key) -> (carry, dist params, sampled action): a policy whose samples
+    # are not ``dist.sample``'s (gSDE: noise held in the carry); None: ``dist.sample``
+    explore: Callable[..., Any] | None = None
 
 
 def _box_clip(space):
@@ -161,6 +172,9 @@ def make_policy(
     network: str = "mlp",
     gru_size: int = 64,
     input_scaling: str = "raw",
+    exploration: str = "white",
+    sde_sample_freq: int = 0,
+    sde_log_std_init: float = 0.0,
 ) -> Policy:
     """The policy for any env with a Tuple (control, decision) action space (``CostlyObservation``).
 
@@ -171,9 +185,11 @@ def make_policy(
     Box parts of a sampled action are clipped to their space's bounds before they reach the env,
     as stable-baselines clips Box actions; the unclipped sample is what log-probs are taken of.
     Both networks read the observation through ``input_scaler(space, input_scaling)``.
+    ``exploration="gsde"`` (MLP only) explores with state-dependent noise (``_gsde_policy``).
     """
     if network not in NETWORKS:
         raise ValueError(f"unknown network {network!r}; valid: {', '.join(NETWORKS)}")
+    check_exploration(exploration, network)
     control_space, decision_space = env.action_space(env_params).spaces
     family = decision_family if decision_family is not None else getattr(env, "decision_family", None)
     dist, to_env = _parts(control_space, decision_space, head, family)
@@ -182,6 +198,8 @@ def make_policy(
     scale = input_scaler(obs_space, input_scaling)
     if network == "gru":
         return _gru_policy(dist, to_env, obs_dim, tuple(hidden), int(gru_size), scale)
+    if exploration == "gsde":
+        return _gsde_policy(dist, to_env, obs_dim, tuple(hidden), scale, int(sde_sample_freq), float(sde_log_std_init))
     actor_net = MLP(tuple(hidden), max(dist.num_outputs, 1), 0.01)
     critic_net = MLP(tuple(hidden), 1, 1.0)
 
@@ -258,4 +276,101 @@ def _gru_policy(
         to_env=to_env,
         recurrent=True,
         sequence_actor=sequence_actor,
+    )
+
+
+def check_exploration(exploration: str, network: str = "mlp") -> str:
+    if exploration not in EXPLORATIONS:
+        raise ValueError(f"unknown exploration {exploration!r}; valid: {', '.join(EXPLORATIONS)}")
+    if exploration == "gsde" and network != "mlp":
+        raise ValueError(f"exploration gsde is for the mlp policy only, not {network!r}; valid with it: white")
+    return exploration
+
+
+class SdeNoise(NamedTuple):
+    """gSDE's carry: each Gaussian part's exploration matrix per env (N, latent, d), and the steps
+    since the episode started (``age``: a new matrix is drawn at 0, and every ``sample_freq``)."""
+
+    matrices: tuple
+    age: jax.Array
+
+
+def _gsde_policy(
+    dist: ActionDist, to_env, obs_dim: int, hidden: tuple[int, ...], scale, sample_freq: int, log_std_init: float
+) -> Policy:
+    """The MLP policy with generalized state-dependent exploration (gSDE; beyond the paper).
+
+    stable-baselines3's ``StateDependentNoiseDistribution`` with ``full_std`` and the features
+    detached (its defaults): each Gaussian part's noise is ``phi(o) @ W``, with ``phi`` the actor's
+    last hidden layer (its gradient stopped) and ``W`` a (latent, d) matrix of independent
+    N(0, sigma_ij^2) entries, sigma = exp(log_std) a learned (latent, d) parameter initialised to
+    ``log_std_init``. ``W`` is drawn per env at each episode's start and, with ``sample_freq`` k > 0,
+    again every k steps (stable-baselines3 draws it per rollout and every ``sde_sample_freq``
+    steps); between draws the noise is a smooth function of the state, so exploration is
+    correlated in time, as pumping Mountain Car needs. The distribution the algorithms see, for
+    log-probs, entropy and KL, is each action's marginal over ``W``: a diagonal Gaussian with
+    mean mu(o) and variance ``phi(o)^2 @ sigma^2 + SDE_EPS``, state-dependent. Parts that are not
+    Gaussian (a Bernoulli or categorical decision) are sampled as before."""
+    dims = dist.logstd_dims
+    if not any(dims):
+        raise ValueError(
+            "exploration gsde needs a Gaussian (Box) action part, and this policy's action has none; valid: white"
+        )
+    sample_freq = int(sample_freq)
+    if sample_freq < 0:
+        raise ValueError(f"sde_sample_freq must be >= 0 (0: once an episode), got {sample_freq}")
+    latent = hidden[-1]
+    actor_net = MLP(hidden, max(dist.num_outputs, 1), 0.01, features=True)
+    critic_net = MLP(hidden, 1, 1.0)
+
+    def init(key):
+        ka, kc = jax.random.split(key)
+        dummy = jnp.zeros((obs_dim,))
+        logstd = tuple(jnp.full((latent, d), log_std_init, jnp.float32) for d in dims)
+        return {"actor": {"net": actor_net.init(ka, dummy), "logstd": logstd}, "critic": critic_net.init(kc, dummy)}
+
+    def forward(params, obs):
+        out, phi = actor_net.apply(params["net"], scale(obs))
+        phi = jax.lax.stop_gradient(phi)
+        logstd = tuple(0.5 * jnp.log((phi**2) @ jnp.exp(2.0 * s) + SDE_EPS) for s in params["logstd"])
+        return dist.from_outputs(out[..., : dist.num_outputs], logstd), phi
+
+    def actor(params, carry, obs):
+        return carry, forward(params, obs)[0]
+
+    def critic(params, obs, memory=None):
+        return critic_net.apply(params, scale(obs))[..., 0]
+
+    def initial_carry(n):
+        return SdeNoise(tuple(jnp.zeros((n, latent, d), jnp.float32) for d in dims), jnp.zeros((n,), jnp.int32))
+
+    def reset_carry(carry, done):
+        return carry._replace(age=jnp.where(done, 0, carry.age))
+
+    def explore(params, carry, obs, key):
+        p, phi = forward(params, obs)
+        k_parts, k_matrices = jax.random.split(key)
+        white = dist.sample(k_parts, p)  # what the parts that are not Gaussian take
+        fresh = carry.age == 0 if sample_freq == 0 else carry.age % sample_freq == 0
+        matrices, sample = [], []
+        for i, (d, s, w) in enumerate(zip(dims, params["logstd"], carry.matrices)):
+            if d == 0:
+                matrices.append(w)
+                sample.append(white[i])
+                continue
+            drawn = jnp.exp(s) * jax.random.normal(jax.random.fold_in(k_matrices, i), w.shape)
+            w = jnp.where(fresh[..., None, None], drawn, w)
+            matrices.append(w)
+            sample.append(p[i][0] + jnp.einsum("...l,...ld->...d", phi, w))
+        return SdeNoise(tuple(matrices), carry.age + 1), p, tuple(sample)
+
+    return Policy(
+        dist=dist,
+        init=init,
+        actor=actor,
+        critic=critic,
+        initial_carry=initial_carry,
+        reset_carry=reset_carry,
+        to_env=to_env,
+        explore=explore,
     )

@@ -116,6 +116,9 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
         network=config.policy,
         gru_size=config.gru_size,
         input_scaling=config.input_scaling,
+        exploration=config.exploration,
+        sde_sample_freq=config.sde_sample_freq,
+        sde_log_std_init=config.sde_log_std_init,
     )
     default_hyper = hyper_from_config(config, env_params)
     num_envs, num_steps = config.num_envs, config.num_steps
