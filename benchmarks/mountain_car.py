@@ -1,7 +1,7 @@
 """Mountain Car success rate, obsjax against sb3-contrib's TRPO at the paper's settings, side by side,
 and obsjax with a named preset beyond the paper, in every Mountain Car cell.
 
-    python benchmarks/mountain_car.py [--seeds 32] [--sb3-seeds 16] [--steps 200000]
+    python benchmarks/mountain_car.py [--seeds 32] [--sb3-seeds 16] [--steps 200000] [--seed 0]
         [--cells MountainCarContinuous-v0:none ...] [--presets sparse-reward sparse-reward-warmup]
         [--variant input_scaling=bounds --variant input_scaling=bounds,gamma=0.999 ...]
 
@@ -55,6 +55,7 @@ def obsjax_returns(
     preset: str | None = None,
     entcoeff: float | None = None,
     changes: dict | None = None,
+    seed: int = 0,
 ) -> dict:
     """Train ``seeds`` seeds of a cell in one call and evaluate each; Table 3's settings (the
     entropy term included unless ``entcoeff`` says otherwise) and ``preset`` on top."""
@@ -64,7 +65,9 @@ def obsjax_returns(
     from obsjax.experiment import build_trainer
     from obsjax.runs import evaluation_key, seed_keys
 
-    config = TrainConfig.create(env=env, scenario=scenario, seeds=seeds, total_timesteps=steps, policy_head=head)
+    config = TrainConfig.create(
+        env=env, scenario=scenario, seeds=seeds, total_timesteps=steps, policy_head=head, seed=seed
+    )
     if entcoeff is not None:
         config = config.replace(entcoeff=entcoeff)
     if changes:
@@ -110,11 +113,12 @@ def _sb3_one(args) -> float:
     return float(np.mean(returns))
 
 
-def sb3_returns(seeds: int, steps: int, episodes: int, workers: int = 2) -> dict:
+def sb3_returns(seeds: int, steps: int, episodes: int, workers: int = 2, first: int = 0) -> dict:
+    """sb3-contrib's seeds ``first`` .. ``first + seeds - 1``, each trained and evaluated in its own process."""
     t0 = time.perf_counter()
     # spawned, not forked: this process has started JAX's threads, and a fork of them can deadlock
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        returns = list(pool.map(_sb3_one, [(s, steps, episodes) for s in range(seeds)]))
+        returns = list(pool.map(_sb3_one, [(s, steps, episodes) for s in range(first, first + seeds)]))
     return {"returns": returns, "train_s": time.perf_counter() - t0}
 
 
@@ -138,7 +142,7 @@ def rate(returns) -> float:
 
 def markdown(results: dict) -> str:
     lines = [f"Mountain Car success rate (100-episode mean >= {THRESHOLD:g}) at {results['steps']:,} env-steps, "
-             f"TRPO. Machine: {results['machine']}.", "",
+             f"TRPO, seed set {results.get('seed', 0)}. Machine: {results['machine']}.", "",
              "| agent | cell | settings | seeds | successes | rate | median return | train s |",
              "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for name, r in results["agents"].items():
@@ -158,6 +162,8 @@ def main(argv=None) -> int:
     parser.add_argument("--sb3-seeds", type=int, default=16, help="sb3-contrib seeds (0: skip)")
     parser.add_argument("--steps", type=int, default=200_000, help="env-steps per seed")
     parser.add_argument("--episodes", type=int, default=100, help="evaluation episodes per seed")
+    parser.add_argument("--seed", type=int, default=0, help="seed set: obsjax's base seed, and sb3-contrib's seeds "
+                        "SEED x sb3-seeds onwards (another set draws other seeds on both sides)")  # fmt: skip
     parser.add_argument("--cells", nargs="+", default=list(CELLS), help="ENV:SCENARIO cells of the obsjax agents")
     parser.add_argument("--heads", nargs="+", default=["paper"], help="obsjax policy heads to measure")
     parser.add_argument("--presets", nargs="*", default=["sparse-reward", "sparse-reward-warmup"],
@@ -183,7 +189,9 @@ def main(argv=None) -> int:
     sb3 = args.sb3_seeds and all(packages[n] for n in ("torch", "stable_baselines3", "sb3_contrib"))
     if args.sb3_seeds:  # obsjax as sb3-contrib has it, beside the reference
         name = f"obsjax ({args.heads[0]} head) {ENV} none sb3"
-        agents[name] = obsjax_returns(args.seeds, args.steps, "none", args.episodes, args.heads[0], entcoeff=0.0)
+        agents[name] = obsjax_returns(
+            args.seeds, args.steps, "none", args.episodes, args.heads[0], entcoeff=0.0, seed=args.seed
+        )
         agents[name]["agent"] = f"obsjax ({args.heads[0]} head)"
         print(f"{name}: {rate(agents[name]['returns']):.0%}", flush=True)
     for env, scenario in cells:
@@ -193,16 +201,18 @@ def main(argv=None) -> int:
                 label = preset or ("" if not changes else ",".join(f"{k}={v}" for k, v in changes.items()))
                 name = f"obsjax ({head} head) {env} {scenario} {label}".rstrip()
                 agents[name] = obsjax_returns(
-                    args.seeds, args.steps, scenario, args.episodes, head, env, preset, changes=changes
+                    args.seeds, args.steps, scenario, args.episodes, head, env, preset, changes=changes, seed=args.seed
                 )
                 agents[name]["agent"] = f"obsjax ({head} head)"
                 print(f"{name}: {rate(agents[name]['returns']):.0%}", flush=True)
     if sb3:
-        agents["sb3-contrib TRPO (original task)"] = sb3_returns(args.sb3_seeds, args.steps, args.episodes)
+        agents["sb3-contrib TRPO (original task)"] = sb3_returns(
+            args.sb3_seeds, args.steps, args.episodes, first=args.seed * args.sb3_seeds
+        )
         agents["sb3-contrib TRPO (original task)"]["settings"] = "sb3's settings (no entropy term)"
     elif args.sb3_seeds:
         print("sb3-contrib is not installed (pip install -e '.[bench]'): its side is skipped", flush=True)
-    results = {"machine": summary(), "steps": args.steps, "cells": args.cells, "agents": agents}
+    results = {"machine": summary(), "steps": args.steps, "seed": args.seed, "cells": args.cells, "agents": agents}
     out = pathlib.Path(args.out)
     write(out, "mountain_car", results, markdown)
     print(markdown(results))
