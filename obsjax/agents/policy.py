@@ -198,10 +198,16 @@ def make_policy(
     scale = input_scaler(obs_space, input_scaling)
     if network == "gru":
         return _gru_policy(dist, to_env, obs_dim, tuple(hidden), int(gru_size), scale)
+    mlp = _mlp_policy(dist, to_env, obs_dim, tuple(hidden), scale)
     if exploration == "gsde":
-        return _gsde_policy(dist, to_env, obs_dim, tuple(hidden), scale, int(sde_sample_freq), float(sde_log_std_init))
-    actor_net = MLP(tuple(hidden), max(dist.num_outputs, 1), 0.01)
-    critic_net = MLP(tuple(hidden), 1, 1.0)
+        return _gsde_policy(mlp, tuple(hidden), scale, int(sde_sample_freq), float(sde_log_std_init))
+    return mlp
+
+
+def _mlp_policy(dist: ActionDist, to_env, obs_dim: int, hidden: tuple[int, ...], scale) -> Policy:
+    """The ``"mlp"`` network (the paper's): separate tanh MLPs, a state-independent log std."""
+    actor_net = MLP(hidden, max(dist.num_outputs, 1), 0.01)
+    critic_net = MLP(hidden, 1, 1.0)
 
     def init(key):
         ka, kc = jax.random.split(key)
@@ -295,10 +301,9 @@ class SdeNoise(NamedTuple):
     age: jax.Array
 
 
-def _gsde_policy(
-    dist: ActionDist, to_env, obs_dim: int, hidden: tuple[int, ...], scale, sample_freq: int, log_std_init: float
-) -> Policy:
-    """The MLP policy with generalized state-dependent exploration (gSDE; beyond the paper).
+def _gsde_policy(mlp: Policy, hidden: tuple[int, ...], scale, sample_freq: int, log_std_init: float) -> Policy:
+    """The MLP policy ``mlp`` with generalized state-dependent exploration (gSDE; beyond the paper):
+    its networks and critic, another log std and actor, and noise of its own.
 
     stable-baselines3's ``StateDependentNoiseDistribution`` with ``full_std`` and the features
     detached (its defaults): each Gaussian part's noise is ``phi(o) @ W``, with ``phi`` the actor's
@@ -311,6 +316,7 @@ def _gsde_policy(
     log-probs, entropy and KL, is each action's marginal over ``W``: a diagonal Gaussian with
     mean mu(o) and variance ``phi(o)^2 @ sigma^2 + SDE_EPS``, state-dependent. Parts that are not
     Gaussian (a Bernoulli or categorical decision) are sampled as before."""
+    dist = mlp.dist
     dims = dist.logstd_dims
     if not any(dims):
         raise ValueError(
@@ -320,14 +326,12 @@ def _gsde_policy(
     if sample_freq < 0:
         raise ValueError(f"sde_sample_freq must be >= 0 (0: once an episode), got {sample_freq}")
     latent = hidden[-1]
-    actor_net = MLP(hidden, max(dist.num_outputs, 1), 0.01, features=True)
-    critic_net = MLP(hidden, 1, 1.0)
+    actor_net = MLP(hidden, max(dist.num_outputs, 1), 0.01, features=True)  # mlp's actor, with its features
 
     def init(key):
-        ka, kc = jax.random.split(key)
-        dummy = jnp.zeros((obs_dim,))
-        logstd = tuple(jnp.full((latent, d), log_std_init, jnp.float32) for d in dims)
-        return {"actor": {"net": actor_net.init(ka, dummy), "logstd": logstd}, "critic": critic_net.init(kc, dummy)}
+        params = mlp.init(key)
+        params["actor"]["logstd"] = tuple(jnp.full((latent, d), log_std_init, jnp.float32) for d in dims)
+        return params
 
     def forward(params, obs):
         out, phi = actor_net.apply(params["net"], scale(obs))
@@ -338,9 +342,6 @@ def _gsde_policy(
     def actor(params, carry, obs):
         return carry, forward(params, obs)[0]
 
-    def critic(params, obs, memory=None):
-        return critic_net.apply(params, scale(obs))[..., 0]
-
     def initial_carry(n):
         return SdeNoise(tuple(jnp.zeros((n, latent, d), jnp.float32) for d in dims), jnp.zeros((n,), jnp.int32))
 
@@ -350,13 +351,14 @@ def _gsde_policy(
     def explore(params, carry, obs, key):
         p, phi = forward(params, obs)
         k_parts, k_matrices = jax.random.split(key)
-        white = dist.sample(k_parts, p)  # what the parts that are not Gaussian take
+        part_keys = jax.random.split(k_parts)  # as ``dist.sample`` splits, for the parts that are not Gaussian
         fresh = carry.age == 0 if sample_freq == 0 else carry.age % sample_freq == 0
         matrices, sample = [], []
+        parts = (dist.control, dist.decision)
         for i, (d, s, w) in enumerate(zip(dims, params["logstd"], carry.matrices)):
             if d == 0:
                 matrices.append(w)
-                sample.append(white[i])
+                sample.append(parts[i].sample(part_keys[i], p[i]))
                 continue
             drawn = jnp.exp(s) * jax.random.normal(jax.random.fold_in(k_matrices, i), w.shape)
             w = jnp.where(fresh[..., None, None], drawn, w)
@@ -364,13 +366,4 @@ def _gsde_policy(
             sample.append(p[i][0] + jnp.einsum("...l,...ld->...d", phi, w))
         return SdeNoise(tuple(matrices), carry.age + 1), p, tuple(sample)
 
-    return Policy(
-        dist=dist,
-        init=init,
-        actor=actor,
-        critic=critic,
-        initial_carry=initial_carry,
-        reset_carry=reset_carry,
-        to_env=to_env,
-        explore=explore,
-    )
+    return mlp._replace(init=init, actor=actor, initial_carry=initial_carry, reset_carry=reset_carry, explore=explore)
