@@ -2,7 +2,7 @@
 and obsjax with a named preset beyond the paper, in every Mountain Car cell.
 
     python benchmarks/mountain_car.py [--seeds 32] [--sb3-seeds 16] [--steps 200000] [--seed 0]
-        [--cells MountainCarContinuous-v0:none ...] [--presets sparse-reward sparse-reward-warmup]
+        [--cells MountainCarContinuous-v0:none ...] [--presets sparse-reward sparse-reward-warmup ar1-exploration]
         [--variant input_scaling=bounds --variant input_scaling=bounds,gamma=0.999 ...]
 
 A seed *succeeds* when its 100-episode mean task return is >= 90 (``obsjax.paper.SUCCESS``).
@@ -166,7 +166,7 @@ def main(argv=None) -> int:
                         "SEED x sb3-seeds onwards (another set draws other seeds on both sides)")  # fmt: skip
     parser.add_argument("--cells", nargs="+", default=list(CELLS), help="ENV:SCENARIO cells of the obsjax agents")
     parser.add_argument("--heads", nargs="+", default=["paper"], help="obsjax policy heads to measure")
-    parser.add_argument("--presets", nargs="*", default=["sparse-reward", "sparse-reward-warmup"],
+    parser.add_argument("--presets", nargs="*", default=["sparse-reward", "sparse-reward-warmup", "ar1-exploration"],
                         choices=sorted(PRESETS),
                         help="named presets beyond the paper, measured beside the paper's settings")  # fmt: skip
     parser.add_argument("--variant", action="append", default=[], type=parse_changes, metavar="KEY=VALUE,...",

@@ -62,6 +62,7 @@ QUICK = {"seeds": 2, "total_timesteps": 30_000, "episodes": 100}
 BEYOND_PAPER: dict[str, tuple[str, ...]] = {
     "sparse-reward": ("MountainCarContinuous-v0", "MountainCarContinuousVertical-v0"),
     "sparse-reward-warmup": ("MountainCarContinuous-v0", "MountainCarContinuousVertical-v0"),
+    "ar1-exploration": ("MountainCarContinuous-v0", "MountainCarContinuousVertical-v0"),
 }
 PAPER_SETTINGS = "paper"  # the name of Table 3's settings, with no preset
 FULL = {"seeds": 8, "episodes": 1000}  # seeds vmap: eight cost little more than one on a busy CPU

@@ -24,7 +24,7 @@ from obsjax import processes
 from obsjax.agents.acting import POLICY_MODES
 from obsjax.agents.algorithm import parse_text, without_none
 from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
-from obsjax.agents.policy import EXPLORATIONS, HEADS, INPUT_SCALINGS, NETWORKS
+from obsjax.agents.policy import AR1_PARTS, EXPLORATIONS, HEADS, INPUT_SCALINGS, NETWORKS
 from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
 from obsjax.envs.batched import STEPPINGS
@@ -58,6 +58,7 @@ def _choices() -> dict[str, tuple[str, ...]]:
         "policy": NETWORKS,
         "input_scaling": INPUT_SCALINGS,
         "exploration": EXPLORATIONS,
+        "ar1_parts": AR1_PARTS,
         "stepping": STEPPINGS,
     }
 

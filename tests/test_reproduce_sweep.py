@@ -103,6 +103,10 @@ def test_reproduction_trains_beyond_paper_presets_only_in_their_envs_cells():
     )  # nothing else changed
     warmup = cell_config("MountainCarContinuous-v0", "A", 2, 2048, 5, preset="sparse-reward-warmup")
     assert warmup == tuned.replace(entcoeff=0.06, kappa_warmup=100_000)  # sparse-reward, and only these two
+    ar1 = cell_config("MountainCarContinuous-v0", "A", 2, 2048, 5, preset="ar1-exploration")
+    assert ar1 == cell_config("MountainCarContinuous-v0", "A", 2, 2048, 5).replace(
+        exploration="ar1", ar1_rho=0.95, ar1_parts="control"
+    )  # the paper's settings, and only the exploration changed
     assert (
         cell_name("MountainCarContinuous-v0", "A", "paper", "sparse-reward")
         == "MountainCarContinuous-v0_A_sparse-reward"

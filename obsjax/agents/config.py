@@ -16,8 +16,9 @@ Defaults are the paper's Table 3 (TRPO, hill-a stable-baselines semantics) with 
 from one environment. ``PRESETS["large-batch"]`` spreads a bigger batch over thousands of envs;
 ``PRESETS["sparse-reward"]`` is the paper's settings with the networks' inputs scaled to [-1, 1],
 a longer horizon and more entropy (for Mountain Car's distant goal); ``PRESETS["sparse-reward-warmup"]``
-adds more entropy still and a kappa that ramps up from 0, which finds the goal on >= 90% of the seeds
-in every Mountain Car cell.
+adds more entropy still and a kappa that ramps up from 0; ``PRESETS["ar1-exploration"]`` is the
+paper's settings with the control's exploration noise correlated in time (AR(1)), which finds
+Mountain Car's goal on every seed of every cell measured.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from obsjax.agents.algorithm import check_settings, setting, traced
-from obsjax.agents.policy import HEADS, INPUT_SCALINGS, NETWORKS, check_exploration
+from obsjax.agents.policy import AR1_PARTS, HEADS, INPUT_SCALINGS, NETWORKS, check_exploration
 from obsjax.agents.registry import ALGORITHMS, ALGOS, SETTING_OWNER, get_algorithm
 from obsjax.envs import ENV_IDS
 from obsjax.envs.batched import check_stepping
@@ -119,7 +120,8 @@ class TrainConfig:
         "how the Gaussian action parts explore: white (a fresh draw every step, the paper) or gsde (generalized "
         "state-dependent exploration, stable-baselines3's use_sde: noise that is a function of the state through "
         "a random matrix drawn at each episode's start, so it is correlated in time; mlp policy only; beyond the "
-        "paper)",
+        "paper) or ar1 (white noise's distribution at every step, consecutive draws correlated by --ar1-rho: an "
+        "Ornstein-Uhlenbeck process; mlp policy only; beyond the paper)",
     )
     sde_sample_freq: int = setting(
         0, "exploration gsde only: draw the exploration matrix again every N steps (0: once an episode)", low=0
@@ -128,6 +130,18 @@ class TrainConfig:
         0.0,
         "exploration gsde only: the initial log std of the exploration matrix's entries (stable-baselines3's "
         "log_std_init default)",
+    )
+    ar1_rho: float = setting(
+        0.95,
+        "exploration ar1 only: the correlation of consecutive steps' noise, in [0, 1) (0: white noise's draws; "
+        "the noise forgets in about 1 / (1 - rho) steps)",
+        low=0,
+        high=1,
+    )
+    ar1_parts: str = setting(
+        "control",
+        "exploration ar1 only: which Gaussian action parts are correlated in time: control (the decision's draws "
+        "stay white) or all (a Box decision's too)",
     )
     stepping: str = setting(
         "per-env",
@@ -194,6 +208,8 @@ class TrainConfig:
         if self.policy not in NETWORKS:
             raise ValueError(f"unknown policy {self.policy!r}; valid: {', '.join(NETWORKS)}")
         check_exploration(self.exploration, self.policy)
+        if self.ar1_parts not in AR1_PARTS:
+            raise ValueError(f"unknown ar1_parts {self.ar1_parts!r}; valid: {', '.join(AR1_PARTS)}")
         if self.policy_head not in HEADS:
             raise ValueError(f"unknown policy_head {self.policy_head!r}; valid: {', '.join(HEADS)}")
         check_stepping(self.stepping)
@@ -317,6 +333,13 @@ PRESETS: dict[str, dict[str, Any]] = {
         "entcoeff": 0.06,
         "kappa_warmup": 100_000,
     },
+    # The paper's settings (Table 3) with one change, measured on 32 seeds x 3 seed sets per Mountain
+    # Car cell (docs/reproduction.md, "Mountain Car"): the control's Gaussian noise is AR(1) in time,
+    # each step's draw 0.95 times the last plus fresh noise (``exploration="ar1"``; every step's
+    # marginal, and so every log-prob, is white noise's). A seed that fails with white noise never
+    # reaches the goal while its pushes, drawn afresh each step, cancel out; noise that keeps pushing
+    # one way for ~20 steps pumps the car by chance. The decision's draws stay white.
+    "ar1-exploration": {"exploration": "ar1", "ar1_rho": 0.95, "ar1_parts": "control"},
 }
 
 

@@ -31,9 +31,11 @@ Two networks (``NETWORKS``):
   of sequences from their first carries (resetting where an episode starts); the algorithms
   evaluate surrogate, KL and Fisher-vector products through it.
 
-Two explorations (``EXPLORATIONS``), for the Gaussian parts: ``"white"`` (the paper's: a fresh
-draw each step, state-independent std) and ``"gsde"`` (beyond the paper, MLP only: noise that is a
-function of the state, drawn once an episode; ``_gsde_policy``).
+Three explorations (``EXPLORATIONS``), for the Gaussian parts: ``"white"`` (the paper's: a fresh
+draw each step, state-independent std), ``"gsde"`` (beyond the paper, MLP only: noise that is a
+function of the state, drawn once an episode; ``_gsde_policy``) and ``"ar1"`` (beyond the paper,
+MLP only: white noise's distribution at every step, its draws correlated from step to step;
+``_ar1_policy``).
 """
 
 from __future__ import annotations
@@ -50,8 +52,12 @@ from obsjax.agents.networks import MLP, RecurrentMLP, recurrent_mlp_sequence
 HEADS = ("paper", "factored")
 NETWORKS = ("mlp", "gru")
 # how the Gaussian parts explore (``exploration``): white noise, a fresh draw every step (the paper's
-# stable-baselines), or gSDE (beyond the paper; Raffin et al. 2022, stable-baselines3's ``use_sde``)
-EXPLORATIONS = ("white", "gsde")
+# stable-baselines), gSDE (beyond the paper; Raffin et al. 2022, stable-baselines3's ``use_sde``), or
+# AR(1) noise (beyond the paper: an Ornstein-Uhlenbeck process sampled every step, with unit variance)
+EXPLORATIONS = ("white", "gsde", "ar1")
+# which Gaussian parts AR(1) exploration correlates in time (``ar1_parts``): the control only (the
+# decision's draws stay white), or every Gaussian part, the decision's too
+AR1_PARTS = ("control", "all")
 SDE_EPS = 1e-6  # added to gSDE's variance, as stable-baselines3's ``StateDependentNoiseDistribution``
 # what the networks read (``input_scaling``): the observation as the env gives it (the paper), or
 # each component with finite bounds mapped from [low, high] to [-1, 1] (beyond the paper)
@@ -175,6 +181,8 @@ def make_policy(
     exploration: str = "white",
     sde_sample_freq: int = 0,
     sde_log_std_init: float = 0.0,
+    ar1_rho: float = 0.0,
+    ar1_parts: str = "control",
 ) -> Policy:
     """The policy for any env with a Tuple (control, decision) action space (``CostlyObservation``).
 
@@ -185,7 +193,8 @@ def make_policy(
     Box parts of a sampled action are clipped to their space's bounds before they reach the env,
     as stable-baselines clips Box actions; the unclipped sample is what log-probs are taken of.
     Both networks read the observation through ``input_scaler(space, input_scaling)``.
-    ``exploration="gsde"`` (MLP only) explores with state-dependent noise (``_gsde_policy``).
+    ``exploration="gsde"`` (MLP only) explores with state-dependent noise (``_gsde_policy``),
+    ``"ar1"`` (MLP only) with noise correlated in time (``_ar1_policy``, correlation ``ar1_rho``).
     """
     if network not in NETWORKS:
         raise ValueError(f"unknown network {network!r}; valid: {', '.join(NETWORKS)}")
@@ -201,6 +210,8 @@ def make_policy(
     mlp = _mlp_policy(dist, to_env, obs_dim, tuple(hidden), scale)
     if exploration == "gsde":
         return _gsde_policy(mlp, tuple(hidden), scale, int(sde_sample_freq), float(sde_log_std_init))
+    if exploration == "ar1":
+        return _ar1_policy(mlp, float(ar1_rho), ar1_parts)
     return mlp
 
 
@@ -288,8 +299,8 @@ def _gru_policy(
 def check_exploration(exploration: str, network: str = "mlp") -> str:
     if exploration not in EXPLORATIONS:
         raise ValueError(f"unknown exploration {exploration!r}; valid: {', '.join(EXPLORATIONS)}")
-    if exploration == "gsde" and network != "mlp":
-        raise ValueError(f"exploration gsde is for the mlp policy only, not {network!r}; valid with it: white")
+    if exploration in ("gsde", "ar1") and network != "mlp":
+        raise ValueError(f"exploration {exploration} is for the mlp policy only, not {network!r}; valid with it: white")
     return exploration
 
 
@@ -367,3 +378,65 @@ def _gsde_policy(mlp: Policy, hidden: tuple[int, ...], scale, sample_freq: int, 
         return SdeNoise(tuple(matrices), carry.age + 1), p, tuple(sample)
 
     return mlp._replace(init=init, actor=actor, initial_carry=initial_carry, reset_carry=reset_carry, explore=explore)
+
+
+class Ar1Noise(NamedTuple):
+    """AR(1) exploration's carry: each Gaussian part's last standard-normal noise per env (N, d),
+    and whether the next step starts an episode (``fresh``: its noise is then drawn anew)."""
+
+    eps: tuple
+    fresh: jax.Array
+
+
+def _ar1_policy(mlp: Policy, rho: float, parts: str = "control") -> Policy:
+    """The MLP policy ``mlp`` exploring with AR(1) noise (beyond the paper): the same networks,
+    distribution and log-probs, each Gaussian part's sample ``mean + std * eps_t`` with
+
+        eps_t = rho * eps_{t-1} + sqrt(1 - rho^2) * z_t,   z_t ~ N(0, I),   eps_0 = z_0,
+
+    drawn anew at each episode's start: an Ornstein-Uhlenbeck process sampled every step, its
+    variance 1 at every step. So each action's marginal is exactly the distribution the algorithms
+    are told of (white noise's, mean mu(o_t) and std exp(log_std)), while consecutive draws are
+    correlated (``rho``; the noise forgets in about 1 / (1 - rho) steps), so exploration can push
+    the same way for many steps, as pumping Mountain Car needs. The algorithms still treat each
+    step's draw as independent: the policy gradient's estimate is then biased by the correlation
+    (what is measured is whether it learns). ``z_t`` is drawn with the keys ``dist.sample`` would
+    use, so ``rho = 0`` samples exactly what white noise samples. ``parts`` (``AR1_PARTS``) says
+    which Gaussian parts are correlated: the control only, or the decision too (a Box decision of
+    the paper's head); the others, and parts that are not Gaussian (a Bernoulli or categorical
+    decision), are sampled as before."""
+    if parts not in AR1_PARTS:
+        raise ValueError(f"unknown ar1_parts {parts!r}; valid: {', '.join(AR1_PARTS)}")
+    rho = float(rho)
+    if not 0.0 <= rho < 1.0:
+        raise ValueError(f"ar1_rho must be in [0, 1) (0: white noise), got {rho}")
+    dist = mlp.dist
+    dims = dist.logstd_dims if parts == "all" else (dist.logstd_dims[0], 0)
+    if not any(dims):
+        what = "a Gaussian (Box) action part" if parts == "all" else "a Gaussian (Box) control"
+        raise ValueError(f"exploration ar1 needs {what}, and this policy's action has none; valid: white")
+    innovation = float(jnp.sqrt(1.0 - rho**2))
+
+    def initial_carry(n):
+        return Ar1Noise(tuple(jnp.zeros((n, d), jnp.float32) for d in dims), jnp.ones((n,), bool))
+
+    def reset_carry(carry, done):
+        return carry._replace(fresh=carry.fresh | done)
+
+    def explore(params, carry, obs, key):
+        _, p = mlp.actor(params, (), obs)
+        part_keys = jax.random.split(key)  # as ``dist.sample`` splits
+        eps, sample = [], []
+        for i, (part, d, last) in enumerate(zip((dist.control, dist.decision), dims, carry.eps)):
+            if d == 0:
+                eps.append(last)
+                sample.append(part.sample(part_keys[i], p[i]))
+                continue
+            mean, logstd = p[i]
+            z = jax.random.normal(part_keys[i], mean.shape)
+            e = jnp.where(carry.fresh[..., None], z, rho * last + innovation * z)
+            eps.append(e)
+            sample.append(mean + jnp.exp(logstd) * e)
+        return Ar1Noise(tuple(eps), jnp.zeros_like(carry.fresh)), p, tuple(sample)
+
+    return mlp._replace(initial_carry=initial_carry, reset_carry=reset_carry, explore=explore)

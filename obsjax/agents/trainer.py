@@ -119,6 +119,8 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
         exploration=config.exploration,
         sde_sample_freq=config.sde_sample_freq,
         sde_log_std_init=config.sde_log_std_init,
+        ar1_rho=config.ar1_rho,
+        ar1_parts=config.ar1_parts,
     )
     default_hyper = hyper_from_config(config, env_params)
     num_envs, num_steps = config.num_envs, config.num_steps
