@@ -117,7 +117,7 @@ class TrainConfig:
     )
     exploration: str = setting(
         "white",
-        "how the Gaussian action parts explore: white (a fresh draw every step, the paper) or gsde (generalized "
+        "how the Gaussian action parts explore: white (a fresh draw every step, the paper), gsde (generalized "
         "state-dependent exploration, stable-baselines3's use_sde: noise that is a function of the state through "
         "a random matrix drawn at each episode's start, so it is correlated in time; mlp policy only; beyond the "
         "paper) or ar1 (white noise's distribution at every step, consecutive draws correlated by --ar1-rho: an "
