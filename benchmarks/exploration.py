@@ -26,6 +26,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 from benchmarks.machine import summary  # noqa: E402
 from benchmarks.part import write  # noqa: E402
 from obsjax.agents import TrainConfig  # noqa: E402
+from obsjax.experiment import check_buildable  # noqa: E402
 
 ENV = "MountainCarContinuous-v0"
 
@@ -72,12 +73,13 @@ def main(argv=None) -> int:
     parser.add_argument("--episodes", type=int, default=1000, help="episodes per fresh policy")
     parser.add_argument("--out", default="benchmarks/results/mountain_car", help="folder for the JSON and markdown")
     args = parser.parse_args(argv)
-    for scenario in args.scenarios:  # bad input fails before anything runs
-        TrainConfig.create(env=ENV, scenario=scenario).validate()
-    for rho in args.rhos:
-        TrainConfig.create(exploration="ar1", ar1_rho=rho).validate()
-        if rho >= 1:
-            parser.error(f"--rhos {rho}: a correlation must be in [0, 1)")
+    for scenario in args.scenarios:  # bad input fails before anything runs (the policy's own checks)
+        for rho in [None, *args.rhos]:
+            changes = {} if rho is None else {"exploration": "ar1", "ar1_rho": rho}
+            try:
+                check_buildable(TrainConfig.create(env=ENV, scenario=scenario, policy_head="paper", **changes))
+            except ValueError as error:
+                parser.error(f"--scenarios {scenario}{'' if rho is None else f' --rhos {rho}'}: {error}")
     rows = []
     t0 = time.perf_counter()
     for scenario in args.scenarios:

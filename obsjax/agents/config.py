@@ -32,7 +32,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from obsjax.agents.algorithm import check_settings, setting, traced
-from obsjax.agents.policy import AR1_PARTS, HEADS, INPUT_SCALINGS, NETWORKS, check_exploration
+from obsjax.agents.policy import HEADS, INPUT_SCALINGS, NETWORKS, check_ar1_parts, check_exploration
 from obsjax.agents.registry import ALGORITHMS, ALGOS, SETTING_OWNER, get_algorithm
 from obsjax.envs import ENV_IDS
 from obsjax.envs.batched import check_stepping
@@ -208,8 +208,7 @@ class TrainConfig:
         if self.policy not in NETWORKS:
             raise ValueError(f"unknown policy {self.policy!r}; valid: {', '.join(NETWORKS)}")
         check_exploration(self.exploration, self.policy)
-        if self.ar1_parts not in AR1_PARTS:
-            raise ValueError(f"unknown ar1_parts {self.ar1_parts!r}; valid: {', '.join(AR1_PARTS)}")
+        check_ar1_parts(self.ar1_parts)
         if self.policy_head not in HEADS:
             raise ValueError(f"unknown policy_head {self.policy_head!r}; valid: {', '.join(HEADS)}")
         check_stepping(self.stepping)

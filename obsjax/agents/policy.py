@@ -304,6 +304,12 @@ def check_exploration(exploration: str, network: str = "mlp") -> str:
     return exploration
 
 
+def check_ar1_parts(parts: str) -> str:
+    if parts not in AR1_PARTS:
+        raise ValueError(f"unknown ar1_parts {parts!r}; valid: {', '.join(AR1_PARTS)}")
+    return parts
+
+
 class SdeNoise(NamedTuple):
     """gSDE's carry: each Gaussian part's exploration matrix per env (N, latent, d), and the steps
     since the episode started (``age``: a new matrix is drawn at 0, and every ``sample_freq``)."""
@@ -405,8 +411,7 @@ def _ar1_policy(mlp: Policy, rho: float, parts: str = "control") -> Policy:
     which Gaussian parts are correlated: the control only, or the decision too (a Box decision of
     the paper's head); the others, and parts that are not Gaussian (a Bernoulli or categorical
     decision), are sampled as before."""
-    if parts not in AR1_PARTS:
-        raise ValueError(f"unknown ar1_parts {parts!r}; valid: {', '.join(AR1_PARTS)}")
+    check_ar1_parts(parts)
     rho = float(rho)
     if not 0.0 <= rho < 1.0:
         raise ValueError(f"ar1_rho must be in [0, 1) (0: white noise), got {rho}")
@@ -415,7 +420,7 @@ def _ar1_policy(mlp: Policy, rho: float, parts: str = "control") -> Policy:
     if not any(dims):
         what = "a Gaussian (Box) action part" if parts == "all" else "a Gaussian (Box) control"
         raise ValueError(f"exploration ar1 needs {what}, and this policy's action has none; valid: white")
-    innovation = float(jnp.sqrt(1.0 - rho**2))
+    innovation = float(jnp.sqrt(1.0 - rho**2))  # float32's root, as every run so far used
 
     def initial_carry(n):
         return Ar1Noise(tuple(jnp.zeros((n, d), jnp.float32) for d in dims), jnp.ones((n,), bool))
