@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from obsjax.agents.acting import act_and_step
+from obsjax.envs import random_bits
 from obsjax.envs.batched import check_stepping
 
 
@@ -44,14 +45,14 @@ def uniform_ints(key: jax.Array, shape: tuple[int, ...], n: int, dtype=jnp.int32
     if n < 1 or n > 2**16:
         return jax.random.randint(key, shape, 0, n, dtype=dtype)
     if n & (n - 1):
-        u = jax.random.bits(key, shape, jnp.uint32)
+        u = random_bits.bits(key, shape)
         m = jnp.uint32(n)
         # floor(u n / 2^32) in 32-bit arithmetic: u = a 2^16 + b, so it is floor((a n + floor(b n / 2^16)) / 2^16)
         high = (u >> 16) * m + (((u & jnp.uint32(0xFFFF)) * m) >> 16)
         return (high >> 16).astype(dtype)
     width = max(1, n.bit_length() - 1)
     per_word = 32 // width
-    words = jax.random.bits(key, (-(-count // per_word),), jnp.uint32)
+    words = random_bits.bits(key, (-(-count // per_word),))
     shifts = jnp.arange(per_word, dtype=jnp.uint32) * width
     ints = (words[:, None] >> shifts) & jnp.uint32(n - 1)
     return ints.reshape(-1)[:count].reshape(shape).astype(dtype)
@@ -75,7 +76,7 @@ def batch_sample(space, key: jax.Array, n: int) -> Any:
     if isinstance(space, MultiBinary):
         return uniform_ints(key, (n, *space.shape), 2, space.dtype)
     if isinstance(space, spaces.Box):  # drawn (d, n), moved to (n, d): faster at 8192 envs here, slower at 65536
-        drawn = jax.random.uniform(key, (*space.shape, n))
+        drawn = random_bits.uniform(key, (*space.shape, n))
         unit = jnp.moveaxis(drawn, -1, 0)
         return (space.low + unit * (jnp.asarray(space.high) - space.low)).astype(space.dtype)
     return jax.vmap(space.sample)(jax.random.split(key, n))

@@ -13,8 +13,9 @@ with the randomness drawn once for the batch:
   noise, a random skip) gets k numbers uniform on [-1, 1), ``Uniforms``, all N k of them drawn
   in one call laid out (k, N) (for four numbers an env, ~22 ns an env against ~86 ns for a key
   split per env, split again inside the wrapper, then drawn; in a whole step the layout, (k, N)
-  or (N, k), changed the rate by under 5%); any other env that draws gets a key from a single
-  ``split`` of the batch's key;
+  or (N, k), changed the rate by under 5%), by ``random_bits.uniform`` (jax's threefry words,
+  unrolled and with both words of each block used: 3-4x ``jax.random.uniform``'s rate here); any
+  other env that draws gets a key from a single ``split`` of the batch's key;
 - reset states drawn only as often as needed: a pool of ``reset_pool`` states (default N // 16)
   per step, in one vmapped draw, handed to the envs whose episode ended, in order of their index.
   When more episodes end in one step than the pool holds, that step draws a state for every env
@@ -38,6 +39,8 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+
+from obsjax.envs import random_bits
 
 STEPPINGS = ("per-env", "batched")
 RESET_POOL_DIVISOR = 16  # the default pool: one reset state per 16 envs per step
@@ -79,7 +82,7 @@ def _step_keys(env, key: jax.Array, n: int, ahead: bool):
         return key, None
     k = draws_per_step(env) if ahead else None
     if k:
-        return Uniforms(jax.random.uniform(key, (k, n), minval=-1.0, maxval=1.0)), 1
+        return Uniforms(random_bits.uniform(key, (k, n), -1.0, 1.0)), 1
     return jax.random.split(key, n), 0
 
 

@@ -1,0 +1,111 @@
+"""Random words for a whole batch at once: jax's threefry-2x32, faster on the CPU.
+
+``jax.random`` on the CPU lowers threefry-2x32 as a rolled loop (five passes of four rounds, each
+pass reading and writing the whole array), and under ``jax_threefry_partitionable`` (jax's default
+since 0.5) ``jax.random.bits`` hashes one counter block per 32-bit word and keeps the xor of the
+block's two output words, so each word costs a whole block. Here the 20 rounds are unrolled array
+ops, which XLA compiles into one vectorised loop, and each block gives two words: 3.6-5x the
+numbers per second of ``jax.random.uniform`` at 8192-65536 x 4 numbers (docs/benchmarks.md,
+"Random words").
+
+The words are exactly jax's: ``threefry2x32`` is jax's ``threefry_2x32`` hash, and ``bits(key,
+shape)`` equals ``jax.random.bits(key, shape)`` under ``jax.threefry_partitionable(False)`` (jax's
+original layout), ``uniform`` equals ``jax.random.uniform`` there (tested). A different key gives
+an independent stream, as with ``jax.random``, and the words are a pure function of the key, so
+vmapped over keys each lane gets what it would get alone.
+
+The words are computed inside a loop that runs once (``_written_once``). Left to itself XLA fuses
+the unrolled hash into every reader of the words, and recomputes it in each: Scenario A's step,
+whose noise is read in several places, ran 16% slower than with ``jax.random``, and two draws
+summed 7x slower a word. XLA does not fuse across a loop, and its CPU pipeline drops
+``lax.optimization_barrier`` before fusion can see it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+# threefry-2x32's rotation constants (Salmon et al. 2011, as jax's threefry2x32 has them)
+_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
+_PARITY = np.uint32(0x1BD11BDA)
+
+
+def _rotate_left(x: jax.Array, d: int) -> jax.Array:
+    return lax.shift_left(x, np.uint32(d)) | lax.shift_right_logical(x, np.uint32(32 - d))
+
+
+def threefry2x32(k0: jax.Array, k1: jax.Array, x0: jax.Array, x1: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The threefry-2x32 hash (20 rounds) of counter blocks (x0, x1) under the key (k0, k1), unrolled."""
+    ks = (k0, k1, k0 ^ k1 ^ _PARITY)
+    x0, x1 = x0 + ks[0], x1 + ks[1]
+    for i in range(5):
+        for r in _ROTATIONS[i % 2]:
+            x0 = x0 + x1
+            x1 = x0 ^ _rotate_left(x1, r)
+        x0 = x0 + ks[(i + 1) % 3]
+        x1 = x1 + ks[(i + 2) % 3] + np.uint32(i + 1)
+    return x0, x1
+
+
+def key_words(key: jax.Array) -> jax.Array:
+    """A key's two uint32 words: a typed threefry key's data, or a raw ``PRNGKey`` as it is."""
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        impl = str(jax.random.key_impl(key))
+        if "threefry" not in impl:
+            raise ValueError(f"random_bits draws with threefry keys; this key's implementation is {impl}")
+        key = jax.random.key_data(key)
+    if key.shape != (2,) or key.dtype != jnp.uint32:
+        raise ValueError(f"expected a threefry key (two uint32 words), got shape {key.shape} and dtype {key.dtype}")
+    return key
+
+
+def bits(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
+    """Random uint32 words of ``shape``: with m = ceil(size / 2) blocks, word j < m is block j's first
+    output and word m + j its second; block j's counter is (j, m + j), and (m - 1, 0) for the last
+    block of an odd size (jax's original layout)."""
+    shape = tuple(int(d) for d in shape)
+    size = math.prod(shape)
+    if size >= 2**32:
+        raise ValueError(f"at most 2^32 - 1 words a draw, asked for {size}")
+    half = -(-size // 2)
+
+    def hashed(k: jax.Array) -> jax.Array:
+        count = lax.iota(np.uint32, half)
+        high = lax.iota(np.uint32, size - half) + np.uint32(half)
+        if size % 2:
+            high = jnp.concatenate([high, jnp.zeros((1,), jnp.uint32)])
+        first, second = threefry2x32(k[0], k[1], count, high)
+        return jnp.concatenate([first, second])[:size].reshape(shape)
+
+    return _written_once(hashed, key_words(key), shape)
+
+
+def _written_once(make, k: jax.Array, shape: tuple[int, ...]) -> jax.Array:
+    """``make(k)``, computed in a while loop that runs once: its condition reads the key, so XLA
+    cannot count the trips and remove the loop, and XLA does not fuse across a loop, so the words
+    are written to memory once and their readers load them. (Under vmap the loop still runs once.)"""
+    once = (k[0] | np.uint32(1)) != np.uint32(0)  # true for every key
+
+    def more(state):
+        return jnp.logical_and(jnp.logical_not(state[0]), once)
+
+    def body(state):
+        return jnp.bool_(True), make(k)
+
+    _, words = lax.while_loop(more, body, (jnp.bool_(False), jnp.zeros(shape, jnp.uint32)))
+    return words
+
+
+def uniform(key: jax.Array, shape: tuple[int, ...], minval: float = 0.0, maxval: float = 1.0) -> jax.Array:
+    """float32 numbers uniform on [minval, maxval) of ``shape``, mapped from ``bits`` as
+    ``jax.random.uniform`` maps its words (the top 23 bits as the mantissa of a number in [1, 2))."""
+    words = bits(key, shape)
+    one = np.array(1.0, np.float32).view(np.uint32)
+    unit = lax.bitcast_convert_type(lax.shift_right_logical(words, np.uint32(9)) | one, jnp.float32) - np.float32(1.0)
+    lo, hi = np.float32(minval), np.float32(maxval)
+    return lax.max(lo, unit * (hi - lo) + lo)
