@@ -14,7 +14,15 @@ import obsjax
 from obsjax.agents.acting import act_and_step
 from obsjax.agents.config import TrainConfig
 from obsjax.envs import cartpole
-from obsjax.envs.batched import Uniforms, batch_step, default_reset_pool, draws_per_step, reset_states, step_uses_key
+from obsjax.envs.batched import (
+    Uniforms,
+    batch_step,
+    default_reset_pool,
+    draws_per_step,
+    reset_draws,
+    reset_states,
+    step_uses_key,
+)
 from obsjax.experiment import build_trainer
 from obsjax.observation import CostlyObservation
 from obsjax.observation.noise import NoiseModel
@@ -54,6 +62,36 @@ def test_every_new_episode_starts_from_its_own_draw_of_the_reset_distribution(en
     for column in starts.T:  # each component uniform on [-0.05, 0.05]
         assert stats.kstest(column, stats.uniform(-0.05, 0.1).cdf).pvalue > 1e-3
     np.testing.assert_allclose(starts.mean(0), 0.0, atol=4 * 0.1 / np.sqrt(12 * len(starts)))
+
+
+@pytest.mark.parametrize(
+    "make", [("CartPole-v1", None), ("Pendulum-v0", "B"), ("MountainCarContinuous-v0", "A"),
+             ("MountainCarContinuousVertical-v0", None), ("CartPole-v1", "A", ("age", "flag"))],
+    ids=["cartpole", "pendulum-B", "mountaincar-A", "vertical", "cartpole-A-memory"],
+)  # fmt: skip
+def test_reset_states_from_numbers_drawn_ahead_have_the_keys_distribution(make):
+    """Every env of ours, wrapped or not, resets from numbers drawn ahead: 8192 starts drawn so and
+    8192 from a key each (gymnax's ``reset``) agree in distribution, component by component (two-sample
+    KS), with as many distinct values; a wrong count is refused."""
+    env, params = obsjax.make(*make[:2], **({"features": make[2]} if len(make) > 2 else {}))
+    k = reset_draws(env)
+    assert k == {"CartPole-v1": 4, "Pendulum-v0": 2}.get(make[0], 1)
+    n = 8192
+    ahead = reset_states(env, jax.random.PRNGKey(1), params, jnp.ones(n, bool))  # more than the pool: one each
+    by_key = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.PRNGKey(2), n), params)
+    for a, b in zip(jax.tree.leaves(ahead), jax.tree.leaves(by_key), strict=True):
+        a, b = np.asarray(a).reshape(n, -1), np.asarray(b).reshape(n, -1)
+        for i in range(a.shape[1]):
+            if np.ptp(b[:, i]) == 0:  # a constant of the reset (velocity 0, time 0, features)
+                np.testing.assert_array_equal(a[:, i], b[:, i])
+            else:
+                assert len(np.unique(a[:, i])) > 0.97 * len(np.unique(b[:, i]))  # (a height's float32s collide)
+                assert a[:, i].min() >= b[:, i].min() - 1e-3 and a[:, i].max() <= b[:, i].max() + 1e-3
+                assert stats.ks_2samp(a[:, i], b[:, i]).pvalue > 1e-3
+    with pytest.raises(ValueError, match=rf"reset_env takes {k} numbers drawn ahead, got shape \({k + 1},\)"):
+        env.reset_env(Uniforms(jnp.zeros(k + 1)), params)
+    assert reset_draws(gymnax.make("CartPole-v1")[0]) is None
+    assert reset_draws(CostlyObservation(gymnax.make("CartPole-v1")[0], "B")) is None  # a key, as gymnax's takes
 
 
 def close(x, y):

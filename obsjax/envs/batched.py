@@ -18,6 +18,9 @@ with the randomness drawn once for the batch:
   other env that draws gets a key from a single ``split`` of the batch's key;
 - reset states drawn only as often as needed: a pool of ``reset_pool`` states (default N // 16)
   per step, in one vmapped draw, handed to the envs whose episode ended, in order of their index.
+  An env whose ``reset_env`` takes its numbers drawn ahead (``reset_draws(env)`` = k: ours, and a
+  wrapper over them) gets them as ``Uniforms`` drawn by ``random_bits.uniform`` in one call, (k,
+  pool), in place of a key split per pool state (which, at 8192 envs, was half of CartPole's step).
   When more episodes end in one step than the pool holds, that step draws a state for every env
   instead (``lax.cond``): no env ever shares a reset state, so each new episode starts from its
   own independent draw of the env's reset distribution, exactly as with gymnax's step.
@@ -65,6 +68,20 @@ def draws_per_step(env: Any) -> int | None:
     return None if k is None else int(k)
 
 
+def reset_draws(env: Any) -> int | None:
+    """How many U[-1, 1) numbers ``env.reset_env`` takes as ``Uniforms`` in place of its key, if it can
+    (an env that does not say: None, it draws from a key)."""
+    k = getattr(env, "reset_draws", None)
+    return None if k is None else int(k)
+
+
+def reset_numbers(source: Uniforms, k: int) -> jax.Array:
+    """The ``k`` numbers drawn ahead for one env's reset, checked to be ``k``."""
+    if tuple(source.u.shape) != (k,):
+        raise ValueError(f"reset_env takes {k} numbers drawn ahead, got shape {tuple(source.u.shape)}")
+    return source.u
+
+
 def check_stepping(stepping: str) -> str:
     if stepping not in STEPPINGS:
         raise ValueError(f"unknown stepping {stepping!r}; valid: {', '.join(STEPPINGS)}")
@@ -101,17 +118,24 @@ def reset_states(env, key: jax.Array, params: Any, done: jax.Array, reset_pool: 
     pool = default_reset_pool(n) if reset_pool is None else int(reset_pool)
     if pool < 1:
         raise ValueError(f"reset_pool must be >= 1, got {reset_pool}")
-    reset = jax.vmap(env.reset_env, in_axes=(0, None))
+    k = reset_draws(env)
+
+    def reset(key, m):  # m reset states: from numbers drawn ahead in one call if the env takes them
+        if k:
+            return jax.vmap(env.reset_env, in_axes=(1, None))(Uniforms(random_bits.uniform(key, (k, m), -1.0, 1.0)),
+                                                              params)  # fmt: skip
+        return jax.vmap(env.reset_env, in_axes=(0, None))(jax.random.split(key, m), params)
+
     if pool >= n:
-        return reset(jax.random.split(key, n), params)
+        return reset(key, n)
 
     def pooled(key):
-        drawn = reset(jax.random.split(key, pool), params)
+        drawn = reset(key, pool)
         rank = jnp.clip(jnp.cumsum(done) - 1, 0, pool - 1)
         return jax.tree.map(lambda x: x[rank], drawn)
 
     def every(key):
-        return reset(jax.random.split(key, n), params)
+        return reset(key, n)
 
     return jax.lax.cond(jnp.sum(done) > pool, every, pooled, key)
 

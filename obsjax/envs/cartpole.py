@@ -9,8 +9,11 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 from gymnax.environments import environment, spaces
+
+from obsjax.envs.batched import Uniforms, reset_numbers
 
 
 @struct.dataclass
@@ -40,6 +43,7 @@ class CartPole(environment.Environment[EnvState, EnvParams]):
 
     obs_names = ("x", "x_dot", "theta", "theta_dot")
     step_uses_key = False  # step_env draws nothing (envs.batched gives it no key of its own)
+    reset_draws = 4  # reset_env also takes 4 U[-1, 1) numbers drawn ahead (envs.batched.Uniforms) for its key
 
     @property
     def default_params(self) -> EnvParams:
@@ -74,7 +78,10 @@ class CartPole(environment.Environment[EnvState, EnvParams]):
         return self.get_obs(new_state), new_state, reward, terminated, {"invalid_action": (action != 0) & (action != 1)}
 
     def reset_env(self, key, params: EnvParams):
-        init = jax.random.uniform(key, minval=-0.05, maxval=0.05, shape=(4,))
+        if isinstance(key, Uniforms):  # numbers drawn ahead by the batched stepping: the same distribution
+            init = np.float32(0.05) * reset_numbers(key, 4)
+        else:
+            init = jax.random.uniform(key, minval=-0.05, maxval=0.05, shape=(4,))
         state = EnvState(x=init[0], x_dot=init[1], theta=init[2], theta_dot=init[3], time=0)
         return self.get_obs(state), state
 

@@ -16,8 +16,11 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 from gymnax.environments import environment, spaces
+
+from obsjax.envs.batched import Uniforms, reset_numbers
 
 
 @struct.dataclass
@@ -51,6 +54,7 @@ class MountainCarContinuous(environment.Environment[EnvState, EnvParams]):
 
     obs_names = ("position", "velocity")
     step_uses_key = False  # step_env draws nothing (envs.batched gives it no key of its own)
+    reset_draws = 1  # reset_env also takes 1 U[-1, 1) number drawn ahead (envs.batched.Uniforms) for its key
 
     @property
     def default_params(self) -> EnvParams:
@@ -75,7 +79,10 @@ class MountainCarContinuous(environment.Environment[EnvState, EnvParams]):
         return self.get_obs(new_state), new_state, reward.astype(jnp.float32), terminated, info
 
     def reset_env(self, key, params: EnvParams):
-        position = jax.random.uniform(key, minval=-0.6, maxval=-0.4)
+        if isinstance(key, Uniforms):  # numbers drawn ahead by the batched stepping: the same distribution
+            position = np.float32(-0.5) + np.float32(0.1) * reset_numbers(key, 1)[0]
+        else:
+            position = jax.random.uniform(key, minval=-0.6, maxval=-0.4)
         state = EnvState(position=position, velocity=jnp.zeros((), jnp.float32), time=0)
         return self.get_obs(state), state
 

@@ -19,6 +19,8 @@ import jax.numpy as jnp
 from flax import struct
 from gymnax.environments import environment, spaces
 
+from obsjax.envs.batched import Uniforms, reset_numbers
+
 
 @struct.dataclass
 class EnvState(environment.EnvState):
@@ -49,6 +51,7 @@ class Pendulum(environment.Environment[EnvState, EnvParams]):
 
     obs_names = ("cos_theta", "sin_theta", "theta_dot")
     step_uses_key = False  # step_env draws nothing (envs.batched gives it no key of its own)
+    reset_draws = 2  # reset_env also takes 2 U[-1, 1) numbers drawn ahead (envs.batched.Uniforms) for its key
 
     def __init__(self, version: str = "v1"):
         super().__init__()
@@ -84,7 +87,10 @@ class Pendulum(environment.Environment[EnvState, EnvParams]):
 
     def reset_env(self, key, params: EnvParams):
         high = jnp.array([jnp.pi, 1.0])
-        init = jax.random.uniform(key, shape=(2,), minval=-high, maxval=high)
+        if isinstance(key, Uniforms):  # numbers drawn ahead by the batched stepping: the same distribution
+            init = high * reset_numbers(key, 2)
+        else:
+            init = jax.random.uniform(key, shape=(2,), minval=-high, maxval=high)
         state = EnvState(theta=init[0], theta_dot=init[1], last_u=jnp.zeros((), jnp.float32), time=0)
         return self.get_obs(state), state
 

@@ -38,7 +38,7 @@ from flax import struct
 from gymnax.environments import environment, spaces
 from jax.experimental import checkify
 
-from obsjax.envs.batched import Uniforms, step_uses_key
+from obsjax.envs.batched import Uniforms, reset_draws, step_uses_key
 from obsjax.observation.scenarios import Scenario, get_scenario
 from obsjax.observation.sensors import Sensors, identity
 
@@ -387,6 +387,12 @@ class CostlyObservation(environment.Environment):
     def step_uses_key(self) -> bool:
         """Whether ``step_env`` draws from its key: a noisy reading, a random schedule, or an inner env that draws."""
         return self.scenario.uses_key or step_uses_key(self._env)
+
+    @property
+    def reset_draws(self) -> int | None:
+        """How many U[-1, 1) numbers ``reset_env`` takes as ``Uniforms`` in place of its key: the inner
+        env's (the wrapper's own reset draws nothing)."""
+        return reset_draws(self._env)
 
     @property
     def draws_per_step(self) -> int | None:
