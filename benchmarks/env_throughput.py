@@ -46,6 +46,7 @@ from obsjax.observation import LEARNED  # noqa: E402
 GYM_IDS = {"Pendulum-v0": "Pendulum-v1", "MountainCarContinuousVertical-v0": "MountainCarContinuous-v0"}
 SIZES = (1, 64, 1024, 8192, 65536)
 SYNC_MAX = 8192
+REPEATS = 3  # each rate, obsjax's and gymnasium's vector env's, is the best of this many timed runs
 PER_ENV = "per-env"  # the gymnax API's stepping (a key per env per step), measured beside the batched path
 
 
@@ -96,11 +97,18 @@ def gymnasium_vector(env_id: str, n: int, total_steps: int, memory: bool) -> dic
         return None
     env.action_space.seed(0)
     env.reset(seed=0)
-    steps = max(5, min(2000, total_steps // n))
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        env.step(env.action_space.sample())  # sampled inside the timing, as obsjax samples inside its scan
-    rate = n * steps / (time.perf_counter() - t0)
+    # timed: warmed up, then the best of REPEATS runs of >= 20 steps, as obsjax's rate is its best run;
+    # the memory pass (tracemalloc slows every allocation) steps once, briefly
+    steps = max(5 if memory else 20, min(2000, total_steps // n))
+    for _ in range(0 if memory else 2):  # numpy's first steps allocate
+        env.step(env.action_space.sample())
+    best = float("inf")
+    for _ in range(1 if memory else REPEATS):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            env.step(env.action_space.sample())  # sampled inside the timing, as obsjax samples inside its scan
+        best = min(best, time.perf_counter() - t0)
+    rate = n * steps / best
     peak = None
     if memory:
         peak = tracemalloc.get_traced_memory()[1]
@@ -120,7 +128,7 @@ def obsjax_rate(env, params, n: int, total_steps: int, stepping: str = "batched"
     peak = None
     if mem is not None:
         peak = int(mem.argument_size_in_bytes + mem.output_size_in_bytes + mem.temp_size_in_bytes)
-    stats, _, run_s = timed(compiled, key, repeats=2)  # the better of two runs: the first one warms up
+    stats, _, run_s = timed(compiled, key, repeats=REPEATS)  # the best of REPEATS runs, as gymnasium's
     return {"rate": int(stats.steps) / run_s, "compile_s": compile_s, "peak_bytes": peak}
 
 
@@ -146,7 +154,7 @@ def run(quick: bool = False, envs=None, sizes=None, modes=None, log=print) -> di
                 r = obsjax_rate(env, params, n, total, stepping)
                 row["rates"][n], row["compile_s"][n], row["peak_bytes"][n] = r["rate"], r["compile_s"], r["peak_bytes"]
                 if have_gym and mode is None and stepping != PER_ENV:
-                    v = gymnasium_vector(env_id, n, total // 20, memory=False)
+                    v = gymnasium_vector(env_id, n, total // 4, memory=False)
                     measured = gymnasium_vector(env_id, n, 10 * n, memory=True) if v is not None else None
                     if v is not None and measured is not None:
                         v["peak_bytes"] = measured["peak_bytes"]
