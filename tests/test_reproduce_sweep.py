@@ -4,6 +4,7 @@ and the pieces they rest on (the Pareto frontier, the baselines' matched setting
 from __future__ import annotations
 
 import json
+import shutil
 import struct
 
 import numpy as np
@@ -207,12 +208,27 @@ def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
     assert "checkpoint.msgpack: corrupt or incomplete" in err and "Traceback" not in err
 
 
-def test_a_family_evaluated_otherwise_is_evaluated_again_not_relabelled(tmp_path):
+@pytest.fixture(scope="module")
+def _trained_family(tmp_path_factory):
+    """One family trained and evaluated (4 episodes, stochastic) into a sweep folder, for the tests
+    that evaluate it again; each test works on its own copy."""
     from obsjax.agents import TrainConfig
 
     config = TrainConfig.create(env="CartPole-v1", scenario="B", seeds=2, total_timesteps=1024, chunk_updates=1)
     family = frontier.Family("learned", config.validate(), [{"kappa": 0.04, "schedule": None}])
-    first = frontier.run_family(family, tmp_path, 4, "stochastic", log=lambda s: None)
+    folder = tmp_path_factory.mktemp("family")
+    points = frontier.run_family(family, folder, 4, "stochastic", log=lambda s: None)
+    return config, family, folder, points
+
+
+def _copy_of(trained, tmp_path):
+    config, family, folder, points = trained
+    shutil.copytree(folder, tmp_path, dirs_exist_ok=True)
+    return config, family, points
+
+
+def test_a_family_evaluated_otherwise_is_evaluated_again_not_relabelled(tmp_path, _trained_family):
+    _, family, first = _copy_of(_trained_family, tmp_path)
     lines: list[str] = []
     again = frontier.run_family(family, tmp_path, 5, "deterministic", log=lines.append)
     assert any("evaluating again" in line for line in lines)
@@ -220,12 +236,10 @@ def test_a_family_evaluated_otherwise_is_evaluated_again_not_relabelled(tmp_path
     assert {p["policy_mode"] for p in first} == {"stochastic"}
 
 
-def test_a_finished_sweep_folder_is_evaluated_again_in_another_mode_without_writing(tmp_path):
-    from obsjax.agents import TrainConfig
-
-    config = TrainConfig.create(env="CartPole-v1", scenario="B", seeds=2, total_timesteps=1024, chunk_updates=1)
-    family = frontier.Family("learned", config.validate(), [{"kappa": 0.04, "schedule": None}])
-    points = frontier.run_family(family, tmp_path, 4, "stochastic", log=lambda s: None)
+def test_a_finished_sweep_folder_is_evaluated_again_in_another_mode_without_writing(tmp_path, _trained_family):
+    config, family, points = _copy_of(_trained_family, tmp_path)
+    again_run = frontier.run_family(family, tmp_path, 4, "stochastic", log=lambda s: None)
+    assert again_run == points  # a finished family is read back, not trained or evaluated again
     files = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file() and p.suffix != ".lock"}
     again = frontier.evaluate_folder(tmp_path, 4, "stochastic", log=lambda s: None)
     assert again == {"learned": points}  # the same agents, keys and episodes: the same points

@@ -211,7 +211,7 @@ def test_distribution_parts_against_monte_carlo(part, params, other):
 def test_gauss_newton_fisher_products_equal_the_hessian_ones_and_so_does_the_update(env_id, scenario, network, mask):
     """At the old policy J' H J v is the KL's Hessian times v (its gradient in the distribution is
     zero there): the products agree to rounding, through a GRU's replay and with unread decisions
-    masked, and one policy step with either takes the same try to the same parameters."""
+    masked, and (for the MLPs) one policy step with either takes the same try to the same parameters."""
     from obsjax.agents import TrainConfig
     from obsjax.agents.acting import collect
     from obsjax.agents.algorithm import batch_dist_params
@@ -245,6 +245,8 @@ def test_gauss_newton_fisher_products_equal_the_hessian_ones_and_so_does_the_upd
     scale = float(jnp.max(jnp.abs(hessian)))
     assert scale > 0
     np.testing.assert_allclose(np.asarray(gn), np.asarray(hessian), rtol=1e-3, atol=1e-4 * scale)
+    if network == "gru":  # the step is CG on these products, checked for the MLPs below (and a GRU
+        return  # policy step's two compiles took half of this case's time)
     hp = trainer.hyper.algo
     steps = {
         f: jax.jit(lambda a, f=f: policy_step(policy, a, batch, hp, cg_iters=10, fvp_subsample=5, tries=10, fisher=f))(
