@@ -4,7 +4,7 @@
 pass reading and writing the whole array), and under ``jax_threefry_partitionable`` (jax's default
 since 0.5) ``jax.random.bits`` hashes one counter block per 32-bit word and keeps the xor of the
 block's two output words, so each word costs a whole block. Here the 20 rounds are unrolled array
-ops, which XLA compiles into one vectorised loop, and each block gives two words: 3.6-5x the
+ops, which XLA compiles into one vectorised loop, and each block gives two words: 3-4x the
 numbers per second of ``jax.random.uniform`` at 8192-65536 x 4 numbers (docs/benchmarks.md,
 "Random words").
 
