@@ -88,7 +88,7 @@ def test_reset_states_from_numbers_drawn_ahead_have_the_keys_distribution(make):
                 assert len(np.unique(a[:, i])) > 0.97 * len(np.unique(b[:, i]))  # (a height's float32s collide)
                 assert a[:, i].min() >= b[:, i].min() - 1e-3 and a[:, i].max() <= b[:, i].max() + 1e-3
                 assert stats.ks_2samp(a[:, i], b[:, i]).pvalue > 1e-3
-    with pytest.raises(ValueError, match=rf"reset_env takes {k} numbers drawn ahead, got shape \({k + 1},\)"):
+    with pytest.raises(ValueError, match=rf"numbers drawn ahead have shape \({k + 1},\), this draw needs \({k},\)"):
         env.reset_env(Uniforms(jnp.zeros(k + 1)), params)
     assert reset_draws(gymnax.make("CartPole-v1")[0]) is None
     assert reset_draws(CostlyObservation(gymnax.make("CartPole-v1")[0], "B")) is None  # a key, as gymnax's takes

@@ -75,10 +75,10 @@ def reset_draws(env: Any) -> int | None:
     return None if k is None else int(k)
 
 
-def reset_numbers(source: Uniforms, k: int) -> jax.Array:
-    """The ``k`` numbers drawn ahead for one env's reset, checked to be ``k``."""
-    if tuple(source.u.shape) != (k,):
-        raise ValueError(f"reset_env takes {k} numbers drawn ahead, got shape {tuple(source.u.shape)}")
+def drawn(source: Uniforms, shape: tuple[int, ...]) -> jax.Array:
+    """The numbers drawn ahead in ``source``, checked to have ``shape`` (for a step's noise or a reset)."""
+    if tuple(source.u.shape) != tuple(shape):
+        raise ValueError(f"numbers drawn ahead have shape {tuple(source.u.shape)}, this draw needs {tuple(shape)}")
     return source.u
 
 

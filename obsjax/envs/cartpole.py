@@ -13,7 +13,7 @@ import numpy as np
 from flax import struct
 from gymnax.environments import environment, spaces
 
-from obsjax.envs.batched import Uniforms, reset_numbers
+from obsjax.envs.batched import Uniforms, drawn
 
 
 @struct.dataclass
@@ -79,7 +79,7 @@ class CartPole(environment.Environment[EnvState, EnvParams]):
 
     def reset_env(self, key, params: EnvParams):
         if isinstance(key, Uniforms):  # numbers drawn ahead by the batched stepping: the same distribution
-            init = np.float32(0.05) * reset_numbers(key, 4)
+            init = np.float32(0.05) * drawn(key, (4,))
         else:
             init = jax.random.uniform(key, minval=-0.05, maxval=0.05, shape=(4,))
         state = EnvState(x=init[0], x_dot=init[1], theta=init[2], theta_dot=init[3], time=0)

@@ -20,7 +20,7 @@ import numpy as np
 from flax import struct
 from gymnax.environments import environment, spaces
 
-from obsjax.envs.batched import Uniforms, reset_numbers
+from obsjax.envs.batched import Uniforms, drawn
 
 
 @struct.dataclass
@@ -80,7 +80,7 @@ class MountainCarContinuous(environment.Environment[EnvState, EnvParams]):
 
     def reset_env(self, key, params: EnvParams):
         if isinstance(key, Uniforms):  # numbers drawn ahead by the batched stepping: the same distribution
-            position = np.float32(-0.5) + np.float32(0.1) * reset_numbers(key, 1)[0]
+            position = np.float32(-0.5) + np.float32(0.1) * drawn(key, (1,))[0]
         else:
             position = jax.random.uniform(key, minval=-0.6, maxval=-0.4)
         state = EnvState(position=position, velocity=jnp.zeros((), jnp.float32), time=0)

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 from flax import struct
 from gymnax.environments import environment, spaces
 
-from obsjax.envs.batched import Uniforms, reset_numbers
+from obsjax.envs.batched import Uniforms, drawn
 
 
 @struct.dataclass
@@ -88,7 +88,7 @@ class Pendulum(environment.Environment[EnvState, EnvParams]):
     def reset_env(self, key, params: EnvParams):
         high = jnp.array([jnp.pi, 1.0])
         if isinstance(key, Uniforms):  # numbers drawn ahead by the batched stepping: the same distribution
-            init = high * reset_numbers(key, 2)
+            init = high * drawn(key, (2,))
         else:
             init = jax.random.uniform(key, shape=(2,), minval=-high, maxval=high)
         state = EnvState(theta=init[0], theta_dot=init[1], last_u=jnp.zeros((), jnp.float32), time=0)

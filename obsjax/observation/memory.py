@@ -32,7 +32,6 @@ import numpy as np
 from flax import struct
 from gymnax.environments import environment, spaces
 
-from obsjax.envs.batched import reset_draws
 from obsjax.observation.sensors import Sensors
 from obsjax.observation.spaces import MultiBinary
 from obsjax.observation.wrapper import CostlyObservation
@@ -201,11 +200,6 @@ class MemoryFeatures(environment.Environment):
     @property
     def num_actions(self) -> int:
         return self._env.num_actions
-
-    @property
-    def reset_draws(self) -> int | None:
-        """The wrapped env's numbers drawn ahead for ``reset_env`` (the features start at zero)."""
-        return reset_draws(self._env)
 
     @property
     def unwrapped(self) -> environment.Environment:

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from obsjax.envs.batched import Uniforms
+from obsjax.envs.batched import Uniforms, drawn
 
 
 class NoiseModel(NamedTuple):
@@ -29,13 +29,6 @@ class NoiseModel(NamedTuple):
     variance: Callable[[jax.Array, jax.Array], jax.Array] | None = None
     # whether ``sample`` also takes ``Uniforms`` (numbers drawn ahead) in place of its key
     takes_uniforms: bool = False
-
-
-def drawn(source: Uniforms, shape: tuple[int, ...]) -> jax.Array:
-    """The numbers drawn ahead in ``source``, checked to have ``shape``."""
-    if tuple(source.u.shape) != tuple(shape):
-        raise ValueError(f"numbers drawn ahead have shape {tuple(source.u.shape)}, this draw needs {tuple(shape)}")
-    return source.u
 
 
 def signed_uniform(source: jax.Array | Uniforms, shape: tuple[int, ...]) -> jax.Array:

@@ -61,9 +61,9 @@ import jax.numpy as jnp
 import numpy as np
 from gymnax.environments import spaces as gspaces
 
-from obsjax.envs.batched import Uniforms
+from obsjax.envs.batched import Uniforms, drawn
 from obsjax.observation.costs import CostModel, get_cost_model
-from obsjax.observation.noise import NoiseModel, drawn, get_noise_model
+from obsjax.observation.noise import NoiseModel, get_noise_model
 from obsjax.observation.sensors import Sensors
 from obsjax.observation.spaces import MultiBinary
 
