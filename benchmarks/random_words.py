@@ -35,12 +35,16 @@ JAX_RANDOM = types.SimpleNamespace(
 )
 
 
+def _module(variant: str):
+    return random_bits if variant == "random_bits" else JAX_RANDOM
+
+
 @contextlib.contextmanager
 def generator(variant: str):
     """The batched stepping and the random policy drawing from ``variant`` while inside."""
-    chosen = random_bits if variant == "random_bits" else JAX_RANDOM
+    chosen = _module(variant)
     saved = batched.random_bits, random_policy.random_bits
-    batched.random_bits = random_policy.random_bits = chosen  # type: ignore[assignment]
+    batched.random_bits = random_policy.random_bits = chosen
     try:
         yield
     finally:
@@ -56,7 +60,7 @@ def step_rate(env_id: str, mode: str, n: int, variant: str, steps: int) -> float
 
 
 def draw_rate(n: int, variant: str, reps: int = 200) -> float:
-    chosen = random_bits if variant == "random_bits" else JAX_RANDOM
+    chosen = _module(variant)
 
     def body(c, key):
         return c + chosen.uniform(key, (4, n), -1.0, 1.0).sum(), None
