@@ -8,9 +8,13 @@ from __future__ import annotations
 
 from typing import Any
 
-from obsjax import processes
+from obsjax import lazy_gymnax
 
-processes.start_from_command_line()  # python -m obsjax.train/sweep --coordinator ...: before gymnax starts JAX
+lazy_gymnax.install()  # gymnax's Environment and spaces without its environment collection (1.3-1.6 s)
+
+from obsjax import processes  # noqa: E402
+
+processes.start_from_command_line()  # python -m obsjax.train/sweep --coordinator ...: before anything starts JAX
 
 from obsjax import envs, observation  # noqa: E402
 from obsjax.envs import ENV_IDS  # noqa: E402

@@ -36,7 +36,8 @@ def start_from_command_line() -> None:
     """Start ``jax.distributed`` for ``python -m obsjax.train|sweep`` given the process flags.
 
     ``obsjax/__init__`` calls this first, since ``jax.distributed.initialize`` must run before
-    anything starts JAX's backend, and importing gymnax does. It reads the flags from
+    anything starts JAX's backend (importing all of gymnax does; ``obsjax.lazy_gymnax`` keeps obsjax's own
+    import from it, but a user's ``import gymnax`` first would not). It reads the flags from
     ``sys.orig_argv`` only for those two commands; otherwise, or with flags the command's own
     parser will refuse, it does nothing (the command's ``initialize`` then reports the error)."""
     global _early_error
