@@ -20,6 +20,7 @@ import jax.numpy as jnp
 from obsjax.agents.acting import act_and_step
 from obsjax.envs import random_bits
 from obsjax.envs.batched import check_stepping
+from obsjax.observation.sensors import mean_over_sensors
 
 
 class RolloutStats(NamedTuple):
@@ -105,19 +106,23 @@ def make_random_rollout(env, params, num_envs: int, num_steps: int, stepping: st
             _, _, step = act_and_step(env, params, act, (), obs, state, k_act, env_keys, stepping=stepping)
             obs, state, reward, term, trunc, info = step
             r = info.get("task_reward", reward)
-            fresh = info["sampled"].mean(axis=-1) if "sampled" in info else jnp.ones(num_envs)
+            fresh = mean_over_sensors(info["sampled"].astype(jnp.float32)) if "sampled" in info else 1.0
             ep_ret = ep_ret + r
             done = jnp.logical_or(term, trunc)
-            ret_sum = ret_sum + jnp.sum(jnp.where(done, ep_ret, 0.0))
-            carry = (state, obs, jnp.where(done, 0.0, ep_ret), done_eps + done.sum(), ret_sum, sampled + fresh.sum(),
+            # the statistics are kept per env and summed once at the end: a sum over the envs on
+            # every step would be the benchmark's own work, which gymnasium's vector env does not do
+            ret_sum = ret_sum + jnp.where(done, ep_ret, 0.0)
+            carry = (state, obs, jnp.where(done, 0.0, ep_ret), done_eps + done, ret_sum, sampled + fresh,
                      jnp.asarray(reward, jnp.float32))  # fmt: skip
             return carry, None
 
         zeros = jnp.zeros(num_envs)
-        init = (state, obs, zeros, jnp.zeros((), jnp.int32), jnp.zeros(()), jnp.zeros(()), zeros)
+        init = (state, obs, zeros, jnp.zeros(num_envs, jnp.int32), zeros, zeros, zeros)
         (_, obs, _, episodes, ret_sum, sampled, reward), _ = jax.lax.scan(body, init, jax.random.split(key, num_steps))
         total = num_envs * num_steps
-        return RolloutStats(jnp.asarray(total), episodes, ret_sum, sampled / total, jnp.mean(obs), jnp.mean(reward))
+        return RolloutStats(
+            jnp.asarray(total), episodes.sum(), ret_sum.sum(), sampled.sum() / total, jnp.mean(obs), jnp.mean(reward)
+        )
 
     return jax.jit(rollout)
 

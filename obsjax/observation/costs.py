@@ -14,6 +14,8 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from obsjax.observation.sensors import mean_over_sensors, sum_over_sensors
+
 
 class CostModel(NamedTuple):
     name: str
@@ -26,7 +28,7 @@ def inaccuracy_bonus() -> CostModel:
     As a cost this is ``-kappa * mean(beta)``: never positive, a bonus for observing less
     accurately. Reads ``params.kappa``.
     """
-    return CostModel("inaccuracy-bonus", lambda beta, params: -params.kappa * jnp.mean(beta))
+    return CostModel("inaccuracy-bonus", lambda beta, params: -params.kappa * mean_over_sensors(beta))
 
 
 def additive(c: Callable[[jax.Array], jax.Array], name: str = "additive") -> CostModel:
@@ -37,7 +39,7 @@ def additive(c: Callable[[jax.Array], jax.Array], name: str = "additive") -> Cos
     """
 
     def cost(beta, params):
-        return params.lambda_ * jnp.sum(c(beta))
+        return params.lambda_ * sum_over_sensors(c(beta))
 
     return CostModel(name, cost)
 

@@ -64,7 +64,7 @@ from gymnax.environments import spaces as gspaces
 from obsjax.envs.batched import Uniforms, drawn
 from obsjax.observation.costs import CostModel, get_cost_model
 from obsjax.observation.noise import NoiseModel, get_noise_model
-from obsjax.observation.sensors import Sensors
+from obsjax.observation.sensors import Sensors, mean_over_sensors
 from obsjax.observation.spaces import MultiBinary
 
 
@@ -382,7 +382,7 @@ def component_skip(beta_f: float = 0.0, noise: str | NoiseModel = "uniform") -> 
         take_obs = take if one_to_one else take[jnp.asarray(sensors.obs_index)]
         seen = jnp.where(take_obs, reading(key, obs, params, sensors), held)
         beta = jnp.where(take, beta_f, 1.0)
-        cost = params.kappa * jnp.mean(take.astype(jnp.float32))
+        cost = params.kappa * mean_over_sensors(take.astype(jnp.float32))
         return Acquisition(seen, beta, take, cost)
 
     return Scenario(

@@ -58,3 +58,21 @@ def pendulum_angle() -> Sensors:
         return jnp.stack([jnp.arctan2(obs[..., 1], obs[..., 0]), obs[..., 2]], axis=-1)
 
     return Sensors(("theta", "theta_dot"), (0, 0, 1), perturb, read)
+
+
+def sum_over_sensors(values: jax.Array) -> jax.Array:
+    """The sum over the last axis (the sensors, a handful) as a chain of adds, first to last.
+
+    ``jnp.sum`` would give the same number, up to the order of the adds, but XLA's CPU backend hands
+    a reduction to YNNPACK, and under vmap over thousands of envs that reduction of 4 numbers an
+    env cost more than the rest of Scenario A's step (profiled at 65536 envs); the adds fuse with
+    the arithmetic around them."""
+    total = values[..., 0]
+    for i in range(1, values.shape[-1]):
+        total = total + values[..., i]
+    return total
+
+
+def mean_over_sensors(values: jax.Array) -> jax.Array:
+    """The mean over the last axis, ``sum_over_sensors(values) / n``."""
+    return sum_over_sensors(values) / values.shape[-1]
