@@ -9,12 +9,15 @@ Pong and Catch). Measured on this project's 2-core machine: 1.3-1.6 s of the 3.7
 
 ``install()`` puts the two packages into ``sys.modules`` as they are, with their ``__init__`` not
 yet run, so the two modules import on their own. The classes are gymnax's own (``isinstance``
-against ``gymnax.environments.spaces.Box`` still holds for a gymnax environment's spaces). The first
-time anything asks either package for a name that is neither held yet nor one of its submodules
-(``gymnax.make``, ``gymnax.EnvState``), the package's ``__init__`` runs in place, so the rest of
-gymnax works as it would have; a submodule asked for by name (``from gymnax.environments import
-spaces``, as the import system asks before importing it) is imported on its own. If gymnax is already imported, or is
-not an ordinary package on disk, ``install()`` does nothing and the ordinary import happens.
+against ``gymnax.environments.spaces.Box`` still holds for a gymnax environment's spaces).
+
+- A submodule asked for by name (``from gymnax.environments import spaces``: the import system
+  asks the package for the name before it imports the submodule) is imported on its own.
+- The first time anything asks either package for another name it does not yet hold
+  (``gymnax.make``, ``gymnax.EnvState``), the package's ``__init__`` runs in place, so the rest of
+  gymnax works as it would have.
+- If gymnax is already imported, or is not an ordinary package on disk, ``install()`` does
+  nothing and the ordinary import happens.
 """
 
 from __future__ import annotations

@@ -67,6 +67,8 @@ def sum_over_sensors(values: jax.Array) -> jax.Array:
     a reduction to YNNPACK, and under vmap over thousands of envs that reduction of 4 numbers an
     env cost more than the rest of Scenario A's step (profiled at 65536 envs); the adds fuse with
     the arithmetic around them."""
+    if values.shape[-1] == 0:
+        return jnp.zeros(values.shape[:-1], values.dtype)
     total = values[..., 0]
     for i in range(1, values.shape[-1]):
         total = total + values[..., i]
