@@ -23,11 +23,11 @@ VOLATILE = {"env_steps_per_s", "wall_s"}
 TRAIN = [
     "--env", "Pendulum-v0", "--scenario", "A", "--num-envs", "4", "--timesteps-per-batch", "64",
     "--vf-minibatch", "32", "--eval-episodes", "8", "--chunk-updates", "1", "--total-timesteps", "128",
-    "--seeds", "2", "--cg-damping", "0.1", "--compilation-cache", "off",
+    "--seeds", "2", "--cg-damping", "0.1",
 ]  # fmt: skip
 SWEEP = [
     "--env", "CartPole-v1", "--scenario", "B", "--kappas", "0.04", "--seeds", "2", "--total-timesteps", "2048",
-    "--episodes", "20", "--baselines", "--chunk-updates", "1", "--compilation-cache", "off",
+    "--episodes", "20", "--baselines", "--chunk-updates", "1",
 ]  # fmt: skip
 
 
