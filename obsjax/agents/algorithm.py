@@ -230,8 +230,48 @@ class Algorithm(NamedTuple):
     check: Callable[[Any, int], None] = lambda config, batch_size: None
 
 
+PERMUTATION_TIE_BOUND = 2.0**-20  # at most this chance that some pair is tied in every round (below)
+PACKED_PERMUTATION_MAX = 2**16  # larger permutations are jax.random.permutation's
+
+
+def permutation_rounds(n: int) -> int:
+    """Rounds of ``permutation`` for ``n`` items: the fewest for which the chance that some pair of
+    items draws the same random bits in every round, n(n-1)/2 * 2^-(32-b) per round with b the index
+    bits, is at most ``PERMUTATION_TIE_BOUND`` (n = 2048: 2 rounds)."""
+    bits = max(1, (n - 1).bit_length())
+    pairs = n * (n - 1) / 2
+    rounds = 1
+    while pairs * 2.0 ** (-(32 - bits) * rounds) > PERMUTATION_TIE_BOUND:
+        rounds += 1
+    return rounds
+
+
+def permutation(key: jax.Array, n: int) -> jax.Array:
+    """A uniformly random permutation of ``range(n)`` (int32), drawn by sorting single 32-bit words.
+
+    ``jax.random.permutation`` sorts random keys carrying the indices, a two-operand sort, which XLA's
+    CPU backend runs 4-5x slower than a sort of one array of words (measured: 5.0 against 1.1 ms for
+    16 vmapped sorts of 2048); at PPO's and TRPO's minibatch shuffles it was a quarter of a PPO
+    update with 16 seeds (profiled). Here each round packs random bits above each position's index
+    into one uint32 word, ``(bits << b) | i`` with b = the bits an index needs, sorts the words and
+    reads the indices from their low bits. Items whose random parts tie keep their order from the
+    round before, so ``permutation_rounds(n)`` rounds make a pair tied in every round (the only way
+    the result can differ from uniform) rarer than ``PERMUTATION_TIE_BOUND``; jax's own tie rate for
+    one round of 32-bit keys at n = 1024 is about 1e-4. For n above ``PACKED_PERMUTATION_MAX`` this
+    is ``jax.random.permutation``."""
+    if n > PACKED_PERMUTATION_MAX:
+        return jax.random.permutation(key, n).astype(jnp.int32)
+    bits = max(1, (n - 1).bit_length())
+    index = jnp.arange(n, dtype=jnp.uint32)
+    perm = index
+    for k in jax.random.split(key, permutation_rounds(n)):
+        words = (jax.random.bits(k, (n,), jnp.uint32) << bits) | index
+        perm = perm[jnp.sort(words) & jnp.uint32((1 << bits) - 1)]
+    return perm.astype(jnp.int32)
+
+
 def shuffled_minibatches(key: jax.Array, size: int, minibatch: int) -> jax.Array:
-    """Indices of one epoch: a random permutation of ``size`` cut into (size // minibatch, minibatch);
-    the partial last minibatch is dropped."""
+    """Indices of one epoch: a random permutation of ``size`` (``permutation``) cut into
+    (size // minibatch, minibatch); the partial last minibatch is dropped."""
     num_mb = size // minibatch
-    return jax.random.permutation(key, size)[: num_mb * minibatch].reshape(num_mb, minibatch)
+    return permutation(key, size)[: num_mb * minibatch].reshape(num_mb, minibatch)
