@@ -102,13 +102,17 @@ def ppo_step(
 
         def mb_step(carry, i):
             params, opt_state = carry
-            mb = take(i)
+            mb = take(i) if policy.recurrent else i  # i: the minibatch itself, gathered below
             (_, stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, mb)
             updates, opt_state = tx.update(grads, opt_state)
             params = jax.tree.map(lambda p, u: p - hp.lr * u, params, updates)
             return (params, opt_state), stats
 
-        (params, opt_state), stats = jax.lax.scan(mb_step, (params, opt_state), idx)
+        # a memoryless policy's minibatches are gathered for the whole epoch at once, (num_mb, minibatch,
+        # ...), and scanned over: the same rows in the same order, without a gather of every array
+        # of the batch in each of the loop's sequential steps
+        xs = idx if policy.recurrent else take(idx)
+        (params, opt_state), stats = jax.lax.scan(mb_step, (params, opt_state), xs)
         return (params, opt_state), jax.tree.map(jnp.mean, stats)
 
     (params, opt_state), stats = jax.lax.scan(epoch, (params, opt_state), jax.random.split(key, epochs))

@@ -291,16 +291,20 @@ def value_step(policy, critic_params, opt_state, batch, key, lr, *, epochs: int,
     def epoch(carry, key):
         params, opt_state = carry
         idx = shuffled_minibatches(key, size, minibatch)
+        # the epoch's minibatches gathered at once, (num_mb, minibatch, ...), and scanned over: the
+        # same rows in the same order as gathering each minibatch inside the loop, without a gather
+        # in each of the loop's sequential steps
+        shuffled = (batch.obs[idx], batch.targets[idx], None if batch.memory is None else batch.memory[idx])
 
-        def mb(carry, i):
+        def mb(carry, xs):
             params, opt_state = carry
-            memory = None if batch.memory is None else batch.memory[i]  # (a recurrent policy's state)
-            loss, grads = jax.value_and_grad(loss_fn)(params, batch.obs[i], batch.targets[i], memory)
+            obs, targets, memory = xs  # memory: a recurrent policy's state, or None
+            loss, grads = jax.value_and_grad(loss_fn)(params, obs, targets, memory)
             updates, opt_state = tx.update(grads, opt_state)
             params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
             return (params, opt_state), loss
 
-        (params, opt_state), losses = jax.lax.scan(mb, (params, opt_state), idx)
+        (params, opt_state), losses = jax.lax.scan(mb, (params, opt_state), shuffled)
         return (params, opt_state), losses.mean()
 
     (critic_params, opt_state), losses = jax.lax.scan(epoch, (critic_params, opt_state), jax.random.split(key, epochs))
