@@ -100,9 +100,9 @@ def ppo_step(
         params, opt_state = carry
         idx = shuffled_minibatches(key, size, minibatch)
 
-        def mb_step(carry, i):
+        def mb_step(carry, xs):
             params, opt_state = carry
-            mb = take(i) if policy.recurrent else i  # i: the minibatch itself, gathered below
+            mb = take(xs) if policy.recurrent else xs  # xs: a recurrent policy's indices, else the minibatch itself
             (_, stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, mb)
             updates, opt_state = tx.update(grads, opt_state)
             params = jax.tree.map(lambda p, u: p - hp.lr * u, params, updates)
