@@ -234,11 +234,16 @@ PERMUTATION_TIE_BOUND = 2.0**-20  # at most this chance that some pair is tied i
 PACKED_PERMUTATION_MAX = 2**16  # larger permutations are jax.random.permutation's
 
 
+def _index_bits(n: int) -> int:
+    """The low bits of ``permutation``'s packed words that hold an index below ``n``."""
+    return max(1, (n - 1).bit_length())
+
+
 def permutation_rounds(n: int) -> int:
     """Rounds of ``permutation`` for ``n`` items: the fewest for which the chance that some pair of
     items draws the same random bits in every round, n(n-1)/2 * 2^-(32-b) per round with b the index
     bits, is at most ``PERMUTATION_TIE_BOUND`` (n = 2048: 2 rounds)."""
-    bits = max(1, (n - 1).bit_length())
+    bits = _index_bits(n)
     pairs = n * (n - 1) / 2
     rounds = 1
     while pairs * 2.0 ** (-(32 - bits) * rounds) > PERMUTATION_TIE_BOUND:
@@ -261,7 +266,7 @@ def permutation(key: jax.Array, n: int) -> jax.Array:
     is ``jax.random.permutation``."""
     if n > PACKED_PERMUTATION_MAX:
         return jax.random.permutation(key, n).astype(jnp.int32)
-    bits = max(1, (n - 1).bit_length())
+    bits = _index_bits(n)
     index = jnp.arange(n, dtype=jnp.uint32)
     perm = index
     for k in jax.random.split(key, permutation_rounds(n)):
