@@ -35,7 +35,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 from benchmarks.machine import describe, summary  # noqa: E402
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
-COMPILED = re.compile(r"compiled a chunk of .* in ([0-9.]+) s")
+COMPILED = re.compile(r"(?:compiled a chunk|loaded the compiled chunk) of .* in ([0-9.]+) s")
 
 
 def _env(repo: pathlib.Path) -> dict[str, str]:

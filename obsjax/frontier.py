@@ -189,7 +189,7 @@ def _train_family_locked(family: Family, folder: pathlib.Path, log, tensorboard:
     t_start = time.perf_counter()
     run = jax.vmap(family.trainer.run_masked, in_axes=(0, 0, None, None))
 
-    def on_compile(n, s):
+    def on_compile(n, s, loaded):
         log(f"[{family.name}] compiled {n} updates x {family.size} agents in {s:.1f} s")
 
     chunks = run_in_chunks(  # agents the devices do not divide: every process runs them all

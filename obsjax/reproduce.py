@@ -69,7 +69,7 @@ def main(argv=None) -> int:
                     cell_config(*c, seeds, BUDGET[c[0]] if steps is None else steps, episodes, args.seed, head, preset)
     except ValueError as error:
         parser.error(str(error))
-    enable_compilation_cache(args.compilation_cache)
+    enable_compilation_cache(args.compilation_cache, programs=True)  # a command: the code is what is on disk
     try:
         reproduce(
             pathlib.Path(args.out),

@@ -21,6 +21,7 @@ evaluates one. Seed i trains with ``seed_keys(config)[i]`` and is evaluated with
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import io
 import json
@@ -36,8 +37,10 @@ import jax.numpy as jnp
 import numpy as np
 from flax import serialization, traverse_util
 
-from obsjax import binning, processes
+from obsjax import binning, processes, program_cache
+from obsjax.agents.algorithm import is_traced
 from obsjax.agents.config import TrainConfig
+from obsjax.agents.registry import ALGORITHMS, ALGOS, BUILT_IN
 from obsjax.agents.trainer import Metrics, Trainer
 from obsjax.evaluation import aggregate, make_evaluate, summarize
 from obsjax.experiment import build_trainer
@@ -59,6 +62,11 @@ class RunFolderError(ValueError):
 # part of what was trained); every other field is what the checkpoint was trained with
 RESUMABLE = ("total_timesteps", "eval_episodes", "chunk_updates")
 CHECKPOINT_FORMAT = 1
+# config fields the compiled programs do not hold, besides ``RESUMABLE`` (the chunk length is a
+# setting of its own) and the algorithm's traced settings: the coefficients ``Hyper`` carries as
+# arguments, and the base seed (an argument of the initial states); a run that changes only these
+# finds its programs in the program cache (``program_settings``; tested by lowering both)
+NOT_IN_PROGRAMS = ("seed", "gamma", "lam", "kappa", "Q")
 
 
 # ---------------------------------------------------------------------------------------------- one writer
@@ -303,12 +311,16 @@ def default_compilation_cache() -> str:
     return os.path.join(base, "obsjax", "xla")
 
 
-def enable_compilation_cache(setting: str | None = None) -> str | None:
+def enable_compilation_cache(setting: str | None = None, programs: bool = False) -> str | None:
     """Turn on JAX's persistent compilation cache in ``setting`` (a folder; ``"off"`` leaves it off;
     None: ``default_compilation_cache()``), so that a command run again skips compiling what it
-    compiled before. The cache holds compiled programs only: results are bit for bit the same with
-    it or without. Returns the folder in use, or None."""
+    compiled before. ``programs`` also keeps whole compiled programs in ``FOLDER/programs``
+    (``program_cache``), so that a run of the same config skips tracing them too; only a command
+    should ask for it, since its key sees the code on disk, not code patched at run time. The
+    caches hold compiled programs only: results are bit for bit the same with them or without.
+    Returns the folder in use, or None."""
     folder = default_compilation_cache() if setting is None else setting
+    program_cache.disable()
     if folder.lower() in _CACHE_OFF:
         return None
     try:
@@ -321,7 +333,19 @@ def enable_compilation_cache(setting: str | None = None) -> str | None:
     threshold = jax.config.jax_persistent_cache_min_compile_time_secs  # type: ignore[attr-defined]
     if threshold > 0.5:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    if programs:
+        program_cache.enable(folder)
     return folder
+
+
+def program_settings(config: TrainConfig) -> dict[str, Any] | None:
+    """What determines the programs of a run of ``config`` together with the code, as
+    ``program_cache`` keys them; None (nothing kept) for an algorithm registered from outside
+    obsjax, whose code the cache does not fingerprint."""
+    if config.algo not in ALGOS or ALGORITHMS[config.algo] is not BUILT_IN[config.algo]:
+        return None
+    outside = {*RESUMABLE, *NOT_IN_PROGRAMS, *(f.name for f in dataclasses.fields(config.algo_config) if is_traced(f))}
+    return {"config": {k: v for k, v in config.to_dict().items() if k not in outside}}
 
 
 def add_compilation_cache_flag(parser) -> None:
@@ -337,8 +361,14 @@ def add_compilation_cache_flag(parser) -> None:
 # ---------------------------------------------------------------------------------------------- keys
 def seed_keys(config: TrainConfig) -> jax.Array:
     """Every seed's training key: seed i uses fold_in(PRNGKey(config.seed), i)."""
-    base = jax.random.PRNGKey(config.seed)
-    return jnp.stack([jax.random.fold_in(base, i) for i in range(config.seeds)])
+    return _seed_keys(np.uint32(config.seed % 2**32), config.seeds)
+
+
+def _seed_keys(seed, n: int) -> jax.Array:
+    # PRNGKey of a Python int keeps its low 32 bits ([0, seed mod 2^32]), as of the uint32 here,
+    # so the keys are the same traced or not
+    base = jax.random.PRNGKey(seed)
+    return jnp.stack([jax.random.fold_in(base, i) for i in range(n)])
 
 
 def evaluation_key(seed: int, i: int) -> jax.Array:
@@ -347,10 +377,26 @@ def evaluation_key(seed: int, i: int) -> jax.Array:
 
 
 # ---------------------------------------------------------------------------------------------- state
-def initial_states(trainer: Trainer):
-    """Every seed's freshly initialised training state (also the template a checkpoint loads into)."""
-    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
-    return init(seed_keys(trainer.config), trainer.hyper)
+def initial_states(trainer: Trainer, program: dict[str, Any] | None = None):
+    """Every seed's freshly initialised training state (also the template a checkpoint loads into),
+    in one compiled call that draws the seeds' keys too. ``program``: the run's
+    ``program_settings``, to find that call in the program cache when it is on."""
+    init, args = init_program(trainer)
+    if program is None:
+        return init(*args)
+    compiled, _ = program_cache.compiled(lambda: init.lower(*args), "init", program, args)
+    return compiled(*args)
+
+
+def init_program(trainer: Trainer):
+    """``initial_states``' jitted function and its arguments ``(seed, hyper)``: the seed's low 32
+    bits, traced, so that one program serves every base seed."""
+    seeds = trainer.config.seeds
+
+    def init(seed, hyper):
+        return jax.vmap(trainer.init, in_axes=(0, None))(_seed_keys(seed, seeds), hyper)
+
+    return jax.jit(init), (np.uint32(trainer.config.seed % 2**32), trainer.hyper)
 
 
 def is_run(run_dir: str | os.PathLike) -> bool:
@@ -581,14 +627,17 @@ def run_in_chunks(
     chunk: int,
     ckpt_path,
     members: str = "seeds",
-    on_compile: Callable[[int, float], None] | None = None,
+    on_compile: Callable[[int, float, bool], None] | None = None,
     shard_required: bool = True,
+    program: dict[str, Any] | None = None,
 ) -> Iterator[Chunk]:
     """Run a vmapped ``Trainer.run_masked`` from ``state``'s update count to ``total`` updates, ``chunk`` per call.
 
-    The program is compiled once, for one chunk length (``on_compile(n, seconds)`` is told); a
-    shorter last chunk runs the same program with the updates past its end masked out, so a run
-    never compiles twice. Yields a ``Chunk`` after each call, so the caller can save and report
+    The program is compiled once, for one chunk length (``on_compile(n, seconds, loaded)`` is told,
+    ``loaded`` True when it came from the program cache); a shorter last chunk runs the same program
+    with the updates past its end masked out, so a run never compiles twice. ``program``: what
+    determines ``run`` with the code (``program_settings``), to find the compiled chunk in the
+    program cache when it is on; None compiles it. Yields a ``Chunk`` after each call, so the caller can save and report
     between chunks. If any parameter became non-finite, raises ``TrainingDiverged`` (naming the
     ``members`` of the batch and the updates) instead, so the caller's last checkpoint at
     ``ckpt_path`` is never overwritten with it.
@@ -606,9 +655,18 @@ def run_in_chunks(
         n = min(length, total - done)
         if compiled is None:
             t0 = time.perf_counter()
-            compiled = jax.jit(run, static_argnums=2).lower(state, hyper, length, np.int32(n)).compile()
+            args = (state, hyper, np.int32(n))
+
+            def lower(args=args):
+                return jax.jit(run, static_argnums=2).lower(args[0], args[1], length, args[2])
+
+            if program is None:
+                compiled, loaded = lower().compile(), False
+            else:
+                settings = {**program, "length": length, "members": members}
+                compiled, loaded = program_cache.compiled(lower, "chunk", settings, args)
             if on_compile is not None:
-                on_compile(length, time.perf_counter() - t0)
+                on_compile(length, time.perf_counter() - t0, loaded)
         t0 = time.perf_counter()
         new_state, metrics = compiled(state, hyper, np.int32(n))
         jax.block_until_ready(new_state)
@@ -691,7 +749,8 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
     sensor_names = list(env.sensors.names)
     ckpt_path = out / CHECKPOINT
 
-    state = initial_states(trainer)
+    program = program_settings(config)
+    state = initial_states(trainer, program)
     if resume:
         check_trained_with(ckpt_path, read_checkpoint_meta(ckpt_path), config)
         state = load_checkpoint(ckpt_path, state)
@@ -716,11 +775,14 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
     batch = config.timesteps_per_batch * config.seeds
     t_start = time.perf_counter()
 
-    def on_compile(n, s):
-        log(f"compiled a chunk of {n} updates x {config.seeds} seed(s) in {s:.1f} s")
+    def on_compile(n, s, loaded):
+        how = "loaded the compiled chunk" if loaded else "compiled a chunk"
+        log(f"{how} of {n} updates x {config.seeds} seed(s) in {s:.1f} s" + (" (program cache)" if loaded else ""))
 
     first, run_seconds = done, 0.0
-    chunks = run_in_chunks(run, state, hyper, config.num_updates, config.chunk_updates, ckpt_path, "seeds", on_compile)
+    chunks = run_in_chunks(
+        run, state, hyper, config.num_updates, config.chunk_updates, ckpt_path, "seeds", on_compile, program=program
+    )
     for c in chunks:
         state, done, n, dt = c.state, c.done, c.n, c.seconds
         metrics = c.metrics  # on the host (run_in_chunks gathers it), for the rows and the line

@@ -224,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{config.seeds} seed(s) x {config.num_updates} updates of {config.timesteps_per_batch} env-steps "
         f"({config.num_envs} envs x {config.num_steps} steps)" + processes.note()
     )
-    enable_compilation_cache(args.compilation_cache)
+    enable_compilation_cache(args.compilation_cache, programs=True)  # a command: the code is what is on disk
     try:
         train_run(
             config,

@@ -23,6 +23,9 @@ import pytest
 
 _CACHE = tempfile.mkdtemp(prefix="obsjax-test-xla-cache-")
 os.environ["OBSJAX_COMPILATION_CACHE"] = _CACHE  # the commands' cache, in tests and their subprocesses
+# no program cache (obsjax.program_cache): its key sees the code on disk, and tests patch code at run
+# time; the tests of the program cache turn it on themselves
+os.environ["OBSJAX_PROGRAM_CACHE"] = "off"
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)

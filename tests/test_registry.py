@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from flax import struct
 
+from obsjax import runs
 from obsjax import train as cli
 from obsjax.agents import ALGORITHMS, Algorithm, TrainConfig, UpdateStats, make_trainer, register
 from obsjax.agents.algorithm import is_traced, setting, traced
@@ -113,6 +114,8 @@ def test_a_registered_algorithm_trains_and_gets_flags():
             algo="standstill", scenario="none", num_envs=2, timesteps_per_batch=32, total_timesteps=64, sweeps=2
         ).validate()
         assert config.to_dict()["sweeps"] == 2
+        # code from outside obsjax, which the program cache's key cannot see: never kept there
+        assert runs.program_settings(config) is None and runs.program_settings(TrainConfig()) is not None
         env, params = build_env(config)
         trainer = make_trainer(config, env, params)
         state, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(0))

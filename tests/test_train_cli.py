@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import pathlib
 import subprocess
 import sys
@@ -312,16 +313,24 @@ def test_kappa_warmup_ramps_the_rollouts_kappa_from_zero():
 
 @pytest.mark.slow
 def test_the_persistent_compilation_cache_changes_nothing_but_compile_time(tmp_path):
+    """The command's two caches: JAX's (compiled programs by their HLO) and obsjax's program cache
+    (whole executables by config, code and machine, so a repeated run skips tracing too)."""
     cache = tmp_path / "cache"
     args = [sys.executable, "-m", "obsjax.train", *TINY, "--scenario", "A", "--total-timesteps", "128"]
-    outs = {}
-    # the cold run compiles as a run without a cache does (and fills the cache); the warm one loads
+    env = {**os.environ, "OBSJAX_PROGRAM_CACHE": ""}  # on, as for a user (the suite turns it off)
+    outs, printed = {}, {}
+    # the cold run compiles as a run without a cache does (and fills both caches); the warm one loads
     for name, setting in (("cold", str(cache)), ("warm", str(cache))):
         outs[name] = tmp_path / name
-        proc = subprocess.run([*args, "--out", str(outs[name]), "--compilation-cache", setting], capture_output=True,
-                              text=True, cwd=pathlib.Path(__file__).resolve().parent.parent, timeout=300)  # fmt: skip
+        command = [*args, "--out", str(outs[name]), "--compilation-cache", setting]
+        root = pathlib.Path(__file__).resolve().parent.parent
+        proc = subprocess.run(command, capture_output=True, text=True, cwd=root, timeout=300, env=env)
         assert proc.returncode == 0, proc.stderr
-    assert any(cache.iterdir())  # the cold run filled it
+        printed[name] = proc.stdout
+    assert any(p.is_file() for p in cache.iterdir())  # the cold run filled JAX's cache
+    assert len(list((cache / "programs").glob("*.bin"))) == 2  # and the program cache: the init and the chunk
+    assert "compiled a chunk" in printed["cold"] and "loaded the compiled chunk" not in printed["cold"]
+    assert "loaded the compiled chunk of 2 updates x 1 seed(s)" in printed["warm"], printed["warm"]
     for name in ("warm",):
         assert _rows(outs[name]) == _rows(outs["cold"])
         state = (outs[name] / "checkpoint.msgpack").read_bytes()

@@ -18,6 +18,7 @@ ALGORITHMS: dict[str, Algorithm] = {
     "ppo": ppo.ALGORITHM,
 }
 ALGOS: tuple[str, ...] = tuple(ALGORITHMS)  # the built-in ones, in order (the paper's first)
+BUILT_IN: dict[str, Algorithm] = dict(ALGORITHMS)  # what those names held before any ``register``
 
 # each algorithm setting's name -> the algorithm that declares it (filled below)
 SETTING_OWNER: dict[str, str] = {}

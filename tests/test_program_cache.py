@@ -1,0 +1,157 @@
+"""The program cache (``obsjax.program_cache``): whole compiled programs kept between runs, keyed by
+what makes them, loaded without tracing; and the initial states drawn in one compiled call. The
+command's round trip (a repeated ``python -m obsjax.train`` loads both programs, bit for bit the
+same run) is in test_train_cli.py."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from obsjax import program_cache, runs
+from obsjax.agents import TrainConfig
+from obsjax.experiment import build_trainer
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("OBSJAX_PROGRAM_CACHE", "")  # on (the suite turns it off)
+    assert program_cache.enable(tmp_path) == tmp_path / "programs"
+    yield tmp_path / "programs"
+    program_cache.disable()
+
+
+def _f(x, y):
+    return {"sum": x * 2.0 + y, "n": jnp.sum(x > 0)}
+
+
+ARGS = (jnp.arange(6.0).reshape(2, 3), jnp.float32(0.5))
+
+
+def _get(name="f", settings=None, args=ARGS):
+    return program_cache.compiled(lambda: jax.jit(_f).lower(*args), name, settings or {"a": 1}, args)
+
+
+def test_a_kept_program_loads_and_computes_the_same(cache):
+    first, loaded = _get()
+    assert not loaded and len(list(cache.glob("*.bin"))) == 1
+    again, loaded = _get()
+    assert loaded
+    out, want = again(*ARGS), _f(*ARGS)
+    assert jax.tree.structure(out) == jax.tree.structure(want)
+    for a, b in zip(jax.tree.leaves(out), jax.tree.leaves(want)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    with pytest.raises(TypeError):  # a loaded program checks its arguments as a compiled one does
+        again(jnp.zeros((3, 3)), ARGS[1])
+
+
+def test_the_key_changes_with_whatever_makes_the_program(monkeypatch):
+    base = program_cache.key("f", {"a": 1}, ARGS)
+    assert program_cache.key("f", {"a": 1}, ARGS) == base  # stable
+    others = [
+        program_cache.key("g", {"a": 1}, ARGS),  # another program
+        program_cache.key("f", {"a": 2}, ARGS),  # other settings
+        program_cache.key("f", {"a": 1}, (jnp.zeros((2, 4)), ARGS[1])),  # another shape
+        program_cache.key("f", {"a": 1}, (ARGS[0].astype(jnp.int32), ARGS[1])),  # another dtype
+        program_cache.key("f", {"a": 1}, (ARGS[0], 0.5)),  # a weakly typed Python float
+        program_cache.key("f", {"a": 1}, [ARGS[0], ARGS[1]]),  # another tree
+    ]
+    jax.config.update("jax_default_matmul_precision", "highest")
+    try:
+        others.append(program_cache.key("f", {"a": 1}, ARGS))  # another jax setting
+    finally:
+        jax.config.update("jax_default_matmul_precision", None)
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_experimental_ynn_fusion_type=-reduce")
+    others.append(program_cache.key("f", {"a": 1}, ARGS))  # other XLA flags
+    monkeypatch.setattr(program_cache, "_fingerprint", "other code or another machine")
+    others.append(program_cache.key("f", {"a": 1}, ARGS))
+    assert len(set(others)) == len(others) and base not in others
+
+
+def test_the_code_digest_sees_every_source_file(tmp_path):
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "a.py").write_text("x = 1\n")
+    (tmp_path / "sub" / "b.py").write_text("y = 2\n")
+    digests = [program_cache.sources_digest(tmp_path)]
+    (tmp_path / "sub" / "b.py").write_text("y = 3\n")  # an edit
+    digests.append(program_cache.sources_digest(tmp_path))
+    (tmp_path / "c.py").write_text("")  # a new file
+    digests.append(program_cache.sources_digest(tmp_path))
+    (tmp_path / "c.py").rename(tmp_path / "sub" / "c.py")  # a move
+    digests.append(program_cache.sources_digest(tmp_path))
+    assert len(set(digests)) == 4
+    assert program_cache.sources_digest(tmp_path) == digests[-1]
+
+
+def test_a_damaged_entry_is_compiled_again_and_replaced(cache):
+    _get()
+    (entry,) = cache.glob("*.bin")
+    good = entry.read_bytes()
+    for bad in (good[:-100], good[:-1] + bytes([good[-1] ^ 1]), b"not a program"):
+        entry.write_bytes(bad)
+        _, loaded = _get()
+        assert not loaded and entry.read_bytes() == good  # compiled again, and the entry written anew
+        assert _get()[1]
+
+
+def test_off_keeps_nothing_and_the_folder_keeps_the_newest(cache, monkeypatch, tmp_path):
+    monkeypatch.setattr(program_cache, "MAX_ENTRIES", 2)
+    for a in (1, 2, 3):
+        _get(settings={"a": a})
+    kept = {p.name for p in cache.glob("*.bin")}
+    assert len(kept) == 2 and f"{program_cache.key('f', {'a': 1}, ARGS)}.bin" not in kept  # the oldest went
+    monkeypatch.setenv("OBSJAX_PROGRAM_CACHE", "off")
+    assert program_cache.enable(tmp_path) is None and program_cache.folder() is None
+    assert not _get(settings={"a": 4})[1] and {p.name for p in cache.glob("*.bin")} == kept
+    assert runs.enable_compilation_cache("off", programs=True) is None and program_cache.folder() is None
+
+
+def test_initial_states_are_the_old_eager_keys_traced_in_one_call(cache):
+    config = TrainConfig.create(
+        scenario="B", num_envs=2, timesteps_per_batch=16, seeds=2, seed=-3, hidden=(8,), vf_minibatch=16
+    )
+    trainer = build_trainer(config)
+    old = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(runs.seed_keys(config), trainer.hyper)
+    program = runs.program_settings(config)
+    # without the cache, then compiled (past JAX's cache, which holds it from the first call), then loaded
+    states = [runs.initial_states(trainer, p) for p in (None, program, program)]
+    for state in states:
+        for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(old)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert len(list(cache.glob("*.bin"))) == 1
+    np.testing.assert_array_equal(  # seed i is fold_in(PRNGKey(seed), i), a Python int's low 32 bits
+        np.asarray(runs.seed_keys(config)[1]), np.asarray(jax.random.fold_in(jax.random.PRNGKey(-3), 1))
+    )
+
+
+def test_what_the_key_leaves_out_is_not_in_the_programs():
+    """``runs.program_settings`` leaves out the budget, evaluation, chunking, the base seed and every
+    traced coefficient: two configs that differ in all of them lower to the same programs, so
+    they may share the cache's entries; a static setting changes the key."""
+    import dataclasses
+
+    from obsjax.agents.algorithm import is_traced
+
+    base = TrainConfig.create(scenario="A", num_envs=2, timesteps_per_batch=16, hidden=(8,), vf_minibatch=16)
+    algo = base.algo_config
+    traced = {f.name: getattr(algo, f.name) * 0.5 for f in dataclasses.fields(algo) if is_traced(f)}
+    other = base.replace(
+        seed=12345, gamma=0.9, lam=0.8, kappa=0.3, Q=(0.5, 0.4, 0.03, 0.6),
+        total_timesteps=999, eval_episodes=3, chunk_updates=7, **traced,
+    )  # fmt: skip
+    assert set(traced) and runs.program_settings(other) == runs.program_settings(base)
+    texts = []
+    for config in (base, other):
+        trainer = build_trainer(config)
+        init, args = runs.init_program(trainer)
+        state = init(*args)
+        run = jax.jit(jax.vmap(trainer.run_masked, in_axes=(0, None, None, None)), static_argnums=2)
+        chunk_args = (state, trainer.hyper, np.int32(2))
+        texts.append((init.lower(*args).as_text(), run.lower(state, trainer.hyper, 2, np.int32(2)).as_text()))
+        assert program_cache.key("chunk", runs.program_settings(config), chunk_args) == program_cache.key(
+            "chunk", runs.program_settings(base), chunk_args
+        )
+    assert texts[0] == texts[1]
+    assert runs.program_settings(base.replace(hidden=(16,))) != runs.program_settings(base)
