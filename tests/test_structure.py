@@ -21,6 +21,7 @@ RANKS = {
     "obsjax.machine": 0,
     "obsjax.binning": 0,
     "obsjax.processes": 0,
+    "obsjax.program_cache": 0,
     "obsjax.observation": 1,
     "obsjax.agents": 2,
     "obsjax.evaluation": 3,
