@@ -108,13 +108,21 @@ def test_off_keeps_nothing_and_the_folder_keeps_the_newest(cache, monkeypatch, t
     assert runs.enable_compilation_cache("off", programs=True) is None and program_cache.folder() is None
 
 
-def test_initial_states_are_the_old_eager_keys_traced_in_one_call(cache):
-    config = TrainConfig.create(
-        scenario="B", num_envs=2, timesteps_per_batch=16, seeds=2, seed=-3, hidden=(8,), vf_minibatch=16
+def test_initial_states_are_the_old_eager_keys_traced_and_what_the_key_leaves_out_is_not_in_the_programs(cache):
+    """The initial states are the eager keys' states bit for bit, compiled or loaded. And
+    ``runs.program_settings`` leaves out the budget, evaluation, chunking, the base seed and every
+    traced coefficient: two configs that differ in all of them lower to the same programs, so they
+    may share the cache's entries; a static setting changes the key."""
+    import dataclasses
+
+    from obsjax.agents.algorithm import is_traced
+
+    base = TrainConfig.create(
+        scenario="A", num_envs=2, timesteps_per_batch=16, seeds=2, seed=-3, hidden=(8,), vf_minibatch=16
     )
-    trainer = build_trainer(config)
-    old = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(runs.seed_keys(config), trainer.hyper)
-    program = runs.program_settings(config)
+    trainer = build_trainer(base)
+    old = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(runs.seed_keys(base), trainer.hyper)
+    program = runs.program_settings(base)
     # without the cache, then compiled (past JAX's cache, which holds it from the first call), then loaded
     states = [runs.initial_states(trainer, p) for p in (None, program, program)]
     for state in states:
@@ -122,36 +130,26 @@ def test_initial_states_are_the_old_eager_keys_traced_in_one_call(cache):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert len(list(cache.glob("*.bin"))) == 1
     np.testing.assert_array_equal(  # seed i is fold_in(PRNGKey(seed), i), a Python int's low 32 bits
-        np.asarray(runs.seed_keys(config)[1]), np.asarray(jax.random.fold_in(jax.random.PRNGKey(-3), 1))
+        np.asarray(runs.seed_keys(base)[1]), np.asarray(jax.random.fold_in(jax.random.PRNGKey(-3), 1))
     )
 
-
-def test_what_the_key_leaves_out_is_not_in_the_programs():
-    """``runs.program_settings`` leaves out the budget, evaluation, chunking, the base seed and every
-    traced coefficient: two configs that differ in all of them lower to the same programs, so
-    they may share the cache's entries; a static setting changes the key."""
-    import dataclasses
-
-    from obsjax.agents.algorithm import is_traced
-
-    base = TrainConfig.create(scenario="A", num_envs=2, timesteps_per_batch=16, hidden=(8,), vf_minibatch=16)
     algo = base.algo_config
     traced = {f.name: getattr(algo, f.name) * 0.5 for f in dataclasses.fields(algo) if is_traced(f)}
     other = base.replace(
         seed=12345, gamma=0.9, lam=0.8, kappa=0.3, Q=(0.5, 0.4, 0.03, 0.6),
         total_timesteps=999, eval_episodes=3, chunk_updates=7, **traced,
     )  # fmt: skip
-    assert set(traced) and runs.program_settings(other) == runs.program_settings(base)
+    assert set(traced) and runs.program_settings(other) == program
     texts = []
     for config in (base, other):
-        trainer = build_trainer(config)
+        trainer = build_trainer(config) if config is other else trainer
         init, args = runs.init_program(trainer)
-        state = init(*args)
+        state = states[0]  # the same shapes for both: lowering needs no more
         run = jax.jit(jax.vmap(trainer.run_masked, in_axes=(0, None, None, None)), static_argnums=2)
         chunk_args = (state, trainer.hyper, np.int32(2))
         texts.append((init.lower(*args).as_text(), run.lower(state, trainer.hyper, 2, np.int32(2)).as_text()))
         assert program_cache.key("chunk", runs.program_settings(config), chunk_args) == program_cache.key(
-            "chunk", runs.program_settings(base), chunk_args
+            "chunk", program, chunk_args
         )
     assert texts[0] == texts[1]
-    assert runs.program_settings(base.replace(hidden=(16,))) != runs.program_settings(base)
+    assert runs.program_settings(base.replace(hidden=(16,))) != program
