@@ -57,3 +57,33 @@ def test_bounds_input_scaling_reaches_both_networks():
     np.testing.assert_allclose(scaled.critic(p["critic"], obs), plain.critic(p["critic"], unit), rtol=1e-6)
     np.testing.assert_allclose(scaled.actor(p["actor"], (), obs)[1][0][0], plain.actor(p["actor"], (), unit)[1][0][0])
     assert not np.allclose(plain.critic(p["critic"], obs), plain.critic(p["critic"], unit))
+
+
+def test_the_reverse_mode_layers_give_autodiffs_gradients_and_refuse_forward_mode():
+    """``reverse_mode_dot_general``'s own backward pass (the weight gradient from the activations
+    transposed first, so XLA's CPU backend runs it as a plain product): the same values as autodiff,
+    on 1, 2 and 3 batch axes and vmapped over seeds; the same parameters and outputs; forward mode
+    is refused. PPO asks for it; TRPO, whose Fisher products use jax.jvp, does not."""
+    from obsjax.agents.networks import MLP
+    from obsjax.agents.registry import ALGORITHMS
+
+    plain, fast = MLP((16, 8), 3, 1.0), MLP((16, 8), 3, 1.0, reverse_mode_only=True)
+
+    def loss(net, p, x):
+        return (net.apply(p, x) ** 2 * np.arange(1, 4)).sum()
+
+    grad = jax.jit(jax.grad(loss, (1, 2)), static_argnums=0)
+    for shape in ((5,), (2, 7, 5)):
+        x = jax.random.normal(jax.random.PRNGKey(len(shape)), shape)
+        params = plain.init(jax.random.PRNGKey(0), x)
+        assert jax.tree.structure(fast.init(jax.random.PRNGKey(0), x)) == jax.tree.structure(params)
+        np.testing.assert_array_equal(np.asarray(fast.apply(params, x)), np.asarray(plain.apply(params, x)))
+        for a, b in zip(jax.tree.leaves(grad(fast, params, x)), jax.tree.leaves(grad(plain, params, x))):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+    seeds = jax.vmap(plain.init, in_axes=(0, None))(jax.random.split(jax.random.PRNGKey(1), 3), x)
+    g_fast, g_plain = (jax.jit(jax.vmap(jax.grad(lambda p, n=n: loss(n, p, x))))(seeds) for n in (fast, plain))
+    for a, b in zip(jax.tree.leaves(g_fast), jax.tree.leaves(g_plain)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+    with pytest.raises(TypeError, match="forward-mode"):
+        jax.jvp(lambda p: fast.apply(p, x), (params,), (params,))
+    assert ALGORITHMS["ppo"].reverse_mode_only and not ALGORITHMS["trpo"].reverse_mode_only

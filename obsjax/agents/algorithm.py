@@ -228,6 +228,9 @@ class Algorithm(NamedTuple):
     update: Callable[..., tuple[Any, Any, UpdateStats]]  # (policy, params, opt_state, batch, key, config)
     # (config, batch_size) -> None; raises ValueError on settings that do not fit the batch
     check: Callable[[Any, int], None] = lambda config, batch_size: None
+    # True for an algorithm that differentiates its networks in reverse mode only (never ``jax.jvp``):
+    # their layers then get ``networks.reverse_mode_dot_general``'s faster backward pass
+    reverse_mode_only: bool = False
 
 
 PERMUTATION_TIE_BOUND = 2.0**-20  # at most this chance that some pair is tied in every round (below)

@@ -42,21 +42,63 @@ def orthogonal(scale: float = 1.0):
     return init
 
 
+@jax.custom_vjp
+def _matmul(x: jax.Array, w: jax.Array) -> jax.Array:
+    return jax.lax.dot_general(x, w, (((x.ndim - 1,), (0,)), ((), ())))
+
+
+def _matmul_fwd(x, w):
+    return _matmul(x, w), (x, w)
+
+
+def _matmul_bwd(residuals, g):
+    x, w = residuals
+    k, n = w.shape
+    # the weight gradient from the activations transposed first, behind a barrier: left to itself
+    # XLA folds the transpose into the product, a contraction over both operands' row axis, which
+    # its CPU backend does not hand to YNNPACK (measured: 51-58 against 88-90 GFLOP/s)
+    xt = jax.lax.optimization_barrier(x.reshape(-1, k).T)
+    dw = xt @ g.reshape(-1, n)
+    dx = jax.lax.dot_general(g, w, (((g.ndim - 1,), (1,)), ((), ())))
+    return dx, dw
+
+
+_matmul.defvjp(_matmul_fwd, _matmul_bwd)
+
+
+def reverse_mode_dot_general(lhs, rhs, dimension_numbers, precision=None, preferred_element_type=None):
+    """``lax.dot_general`` for ``nn.Dense`` (``lhs @ kernel``) with its own backward pass, whose weight
+    gradient runs as a plain matrix product on XLA's CPU backend (``_matmul_bwd``). The same values
+    as autodiff's to float rounding; reverse mode only: forward-mode autodiff (``jax.jvp``) of it
+    is an error. Any other contraction is ``lax.dot_general``'s."""
+    plain = dimension_numbers == (((lhs.ndim - 1,), (0,)), ((), ())) and rhs.ndim == 2
+    if plain and precision is None and preferred_element_type is None:
+        return _matmul(lhs, rhs)
+    return jax.lax.dot_general(lhs, rhs, dimension_numbers, precision, preferred_element_type)
+
+
 class MLP(nn.Module):
     """tanh hidden layers and a linear output; with ``features`` the output and the last hidden
-    layer's activations (gSDE's latent features), from the same parameters."""
+    layer's activations (gSDE's latent features), from the same parameters. ``reverse_mode_only``
+    gives its layers ``reverse_mode_dot_general``'s backward pass, for an algorithm that never
+    takes forward-mode derivatives (PPO: 1.1-1.3x updates on this CPU; TRPO's Fisher products use
+    ``jax.jvp``); the parameters are the same either way."""
 
     hidden: Sequence[int]
     out_dim: int
     out_scale: float
     features: bool = False
+    reverse_mode_only: bool = False
 
     @nn.compact
     def __call__(self, x: jax.Array):
+        dot = reverse_mode_dot_general if self.reverse_mode_only else None
         for h in self.hidden:
-            x = nn.Dense(h, kernel_init=orthogonal(np.sqrt(2.0)), bias_init=nn.initializers.zeros)(x)
+            x = nn.Dense(h, kernel_init=orthogonal(np.sqrt(2.0)), bias_init=nn.initializers.zeros, dot_general=dot)(x)
             x = jnp.tanh(x)
-        out = nn.Dense(self.out_dim, kernel_init=orthogonal(self.out_scale), bias_init=nn.initializers.zeros)(x)
+        out = nn.Dense(
+            self.out_dim, kernel_init=orthogonal(self.out_scale), bias_init=nn.initializers.zeros, dot_general=dot
+        )(x)
         return (out, x) if self.features else out
 
 

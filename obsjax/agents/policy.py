@@ -183,6 +183,7 @@ def make_policy(
     sde_log_std_init: float = 0.0,
     ar1_rho: float = 0.0,
     ar1_parts: str = "control",
+    reverse_mode_only: bool = False,
 ) -> Policy:
     """The policy for any env with a Tuple (control, decision) action space (``CostlyObservation``).
 
@@ -195,6 +196,8 @@ def make_policy(
     Both networks read the observation through ``input_scaler(space, input_scaling)``.
     ``exploration="gsde"`` (MLP only) explores with state-dependent noise (``_gsde_policy``),
     ``"ar1"`` (MLP only) with noise correlated in time (``_ar1_policy``, correlation ``ar1_rho``).
+    ``reverse_mode_only`` (for an algorithm that never takes ``jax.jvp`` of the networks, PPO) gives
+    the MLP networks a faster backward pass (``networks.MLP``); the parameters are the same.
     """
     if network not in NETWORKS:
         raise ValueError(f"unknown network {network!r}; valid: {', '.join(NETWORKS)}")
@@ -207,7 +210,7 @@ def make_policy(
     scale = input_scaler(obs_space, input_scaling)
     if network == "gru":
         return _gru_policy(dist, to_env, obs_dim, tuple(hidden), int(gru_size), scale)
-    mlp = _mlp_policy(dist, to_env, obs_dim, tuple(hidden), scale)
+    mlp = _mlp_policy(dist, to_env, obs_dim, tuple(hidden), scale, reverse_mode_only)
     if exploration == "gsde":
         return _gsde_policy(mlp, tuple(hidden), scale, int(sde_sample_freq), float(sde_log_std_init))
     if exploration == "ar1":
@@ -215,10 +218,12 @@ def make_policy(
     return mlp
 
 
-def _mlp_policy(dist: ActionDist, to_env, obs_dim: int, hidden: tuple[int, ...], scale) -> Policy:
+def _mlp_policy(
+    dist: ActionDist, to_env, obs_dim: int, hidden: tuple[int, ...], scale, reverse_mode_only: bool = False
+) -> Policy:
     """The ``"mlp"`` network (the paper's): separate tanh MLPs, a state-independent log std."""
-    actor_net = MLP(hidden, max(dist.num_outputs, 1), 0.01)
-    critic_net = MLP(hidden, 1, 1.0)
+    actor_net = MLP(hidden, max(dist.num_outputs, 1), 0.01, reverse_mode_only=reverse_mode_only)
+    critic_net = MLP(hidden, 1, 1.0, reverse_mode_only=reverse_mode_only)
 
     def init(key):
         ka, kc = jax.random.split(key)

@@ -146,4 +146,4 @@ def check(config: Config, batch_size: int) -> None:
         raise ValueError(f"the minibatch ({config.minibatch}) is larger than the batch ({batch_size})")
 
 
-ALGORITHM = Algorithm("ppo", Config, init, update, check)
+ALGORITHM = Algorithm("ppo", Config, init, update, check, reverse_mode_only=True)  # no jax.jvp of the networks

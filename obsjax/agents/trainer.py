@@ -121,6 +121,7 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
         sde_log_std_init=config.sde_log_std_init,
         ar1_rho=config.ar1_rho,
         ar1_parts=config.ar1_parts,
+        reverse_mode_only=algorithm.reverse_mode_only,
     )
     default_hyper = hyper_from_config(config, env_params)
     num_envs, num_steps = config.num_envs, config.num_steps
