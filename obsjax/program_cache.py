@@ -63,10 +63,11 @@ _fingerprint: str | None = None
 
 def enable(cache_folder: str | os.PathLike) -> pathlib.Path | None:
     """Keep compiled programs in ``cache_folder/programs`` (the compilation cache's folder), unless
-    ``$OBSJAX_PROGRAM_CACHE`` says off or the run spans several processes. Returns the folder in
-    use, or None."""
+    ``$OBSJAX_PROGRAM_CACHE`` says off or there are several devices (a loaded executable runs on
+    every device, which a program sharded otherwise, or not at all, refuses; measured with two CPU
+    devices), which several processes also mean. Returns the folder in use, or None."""
     global _folder
-    if os.environ.get("OBSJAX_PROGRAM_CACHE", "").lower() in OFF or jax.process_count() > 1:
+    if os.environ.get("OBSJAX_PROGRAM_CACHE", "").lower() in OFF or jax.device_count() > 1:
         _folder = None
         return None
     _folder = pathlib.Path(cache_folder) / "programs"
