@@ -18,9 +18,12 @@ from obsjax.observation import SCENARIOS
 
 @pytest.mark.parametrize("env_id", obsjax.ENV_IDS)
 def test_gymnasiums_checker_passes_on_every_env_and_scenario(env_id):
-    # the flattened form depends only on the kind of control: checked for one discrete, one continuous
-    forms = (False, True) if env_id in ("CartPole-v1", "Pendulum-v0") else (False,)
-    for scenario in (None, *SCENARIOS):
+    # the flattened form depends only on the kind of control: checked for one discrete, one continuous;
+    # so do the scenarios beyond the paper's (wrappers that read only the sensors' count): every one on
+    # those two envs, the paper's A and B on the others
+    both = env_id in ("CartPole-v1", "Pendulum-v0")
+    forms = (False, True) if both else (False,)
+    for scenario in (None, *SCENARIOS) if both else (None, "A", "B"):
         for flatten in forms:
             env = og.make(env_id, scenario, flatten=flatten)
             with warnings.catch_warnings():
