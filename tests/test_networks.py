@@ -73,14 +73,15 @@ def test_the_reverse_mode_layers_give_autodiffs_gradients_and_refuse_forward_mod
         return (net.apply(p, x) ** 2 * np.arange(1, 4)).sum()
 
     grad = jax.jit(jax.grad(loss, (1, 2)), static_argnums=0)
+    init, apply = jax.jit(plain.init), jax.jit(lambda net, p, x: net.apply(p, x), static_argnums=0)
     for shape in ((5,), (2, 7, 5)):
         x = jax.random.normal(jax.random.PRNGKey(len(shape)), shape)
-        params = plain.init(jax.random.PRNGKey(0), x)
-        assert jax.tree.structure(fast.init(jax.random.PRNGKey(0), x)) == jax.tree.structure(params)
-        np.testing.assert_array_equal(np.asarray(fast.apply(params, x)), np.asarray(plain.apply(params, x)))
+        params = init(jax.random.PRNGKey(0), x)
+        assert jax.tree.structure(jax.eval_shape(fast.init, jax.random.PRNGKey(0), x)) == jax.tree.structure(params)
+        np.testing.assert_array_equal(np.asarray(apply(fast, params, x)), np.asarray(apply(plain, params, x)))
         for a, b in zip(jax.tree.leaves(grad(fast, params, x)), jax.tree.leaves(grad(plain, params, x))):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
-    seeds = jax.vmap(plain.init, in_axes=(0, None))(jax.random.split(jax.random.PRNGKey(1), 3), x)
+    seeds = jax.jit(jax.vmap(plain.init, in_axes=(0, None)))(jax.random.split(jax.random.PRNGKey(1), 3), x)
     g_fast, g_plain = (jax.jit(jax.vmap(jax.grad(lambda p, n=n: loss(n, p, x))))(seeds) for n in (fast, plain))
     for a, b in zip(jax.tree.leaves(g_fast), jax.tree.leaves(g_plain)):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
