@@ -20,8 +20,11 @@ With one process (no flags) all of this is the identity, and nothing changes.
 from __future__ import annotations
 
 import argparse
+import os
+import pathlib
 import re
 import sys
+import tempfile
 from typing import Any
 
 import jax
@@ -240,6 +243,28 @@ def count() -> int:
 def is_writer() -> bool:
     """Whether this process writes the run's files: process 0 (the only one, without jax.distributed)."""
     return jax.process_index() == 0
+
+
+def atomic_write(path: str | os.PathLike, data: bytes | str) -> pathlib.Path:
+    """Write ``data`` to ``path`` atomically: a temporary file beside it, flushed, fsynced, renamed over it.
+    In a process other than 0 of several (``is_writer``), nothing is written."""
+    path = pathlib.Path(path)
+    if not is_writer():
+        return path
+    raw = data.encode() if isinstance(data, str) else data
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(raw)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
 
 
 def sharding(size: int, what: str = "seeds", required: bool = True):

@@ -45,12 +45,13 @@ import pathlib
 import pickle
 import platform
 import sys
-import tempfile
 from collections.abc import Callable
 from typing import Any
 
 import jax
 import numpy as np
+
+from obsjax.processes import atomic_write
 
 MAGIC = b"obsjax-program-1\n"
 MAX_ENTRIES = 32
@@ -130,7 +131,7 @@ def _cpu() -> str:
         name = name.strip()
         if name in wanted and name not in found:
             found[name] = value.strip()
-    return json.dumps(found, sort_keys=True) or platform.processor()
+    return json.dumps(found, sort_keys=True) if found else platform.processor()
 
 
 def _abstract(args: Any) -> str:
@@ -199,16 +200,7 @@ def _store(path: pathlib.Path, compiled) -> None:
     data = MAGIC + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            pathlib.Path(tmp).unlink(missing_ok=True)
-            raise
+        atomic_write(path, data)
         _prune(path.parent)
     except OSError:  # an unwritable cache only costs compile time
         return

@@ -27,7 +27,6 @@ import io
 import json
 import os
 import pathlib
-import tempfile
 import time
 from collections.abc import Callable, Iterator
 from typing import Any, NamedTuple
@@ -45,6 +44,7 @@ from obsjax.agents.trainer import Metrics, Trainer
 from obsjax.evaluation import aggregate, make_evaluate, summarize
 from obsjax.experiment import build_trainer
 from obsjax.observation.presets import get_preset
+from obsjax.processes import atomic_write  # every write of a run folder; also runs.atomic_write
 
 CONFIG, METRICS, CHECKPOINT, EVAL, BINS = "config.json", "metrics.csv", "checkpoint.msgpack", "eval.json", "bins.npz"
 
@@ -158,28 +158,6 @@ def unique_folder(base: str | os.PathLike) -> pathlib.Path:
 
 
 # ---------------------------------------------------------------------------------------------- files
-def atomic_write(path: str | os.PathLike, data: bytes | str) -> pathlib.Path:
-    """Write ``data`` to ``path`` atomically: a temporary file beside it, flushed, fsynced, renamed over it.
-    In a process other than 0 of several (``processes.is_writer``), nothing is written."""
-    path = pathlib.Path(path)
-    if not processes.is_writer():
-        return path
-    raw = data.encode() if isinstance(data, str) else data
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(raw)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
 def newer_than(paths, than: str | os.PathLike) -> bool:
     """Every one of ``paths`` exists and was written after ``than`` (a make-like freshness check:
     a figure need not be drawn again from data older than it)."""
