@@ -31,6 +31,7 @@ import jax
 import numpy as np
 
 DEFAULT_TIMEOUT_S = 60
+WATCHDOG_LEAD_S = 5  # JAX's own deadline this long after --init-timeout, when XLA would abort the process
 COMMANDS = ("obsjax.train", "obsjax.sweep")  # the commands that take the flags
 _early_error: str | None = None  # why starting from the command line failed, told by initialize()
 
@@ -120,11 +121,11 @@ def initialize(args: argparse.Namespace) -> None:
         raise RuntimeError(_early_error)
     if jax.distributed.is_initialized():
         return  # started from the command line (start_from_command_line)
-    kwargs: dict[str, Any] = {"initialization_timeout": args.init_timeout}
+    # XLA's client aborts the whole process (SIGABRT, its own stack trace) when the processes do not
+    # all register by JAX's deadline: ours (_watchdog) comes first and exits with a clear message
+    kwargs: dict[str, Any] = {"initialization_timeout": args.init_timeout + WATCHDOG_LEAD_S}
     if args.coordinator is not None:
-        # XLA's client aborts the whole process when it cannot register, with its own message: check
-        # first what can be checked (process 0's port is free, the others can reach it), and say what
-        # is being waited for, so that an abort after it reads as the missing process it is
+        # check first what can be checked: process 0's port is free, the others can reach it
         if args.process_id == 0:
             _check_port_free(args.coordinator)
         else:
@@ -138,6 +139,17 @@ def initialize(args: argparse.Namespace) -> None:
         kwargs.update(
             coordinator_address=args.coordinator, num_processes=args.num_processes, process_id=args.process_id
         )
+    where = f"coordinator {args.coordinator}" if args.coordinator else "the cluster's coordinator"
+    watchdog = _watchdog(
+        args.init_timeout,
+        f"the processes did not all meet at {where} within {args.init_timeout} s: "
+        + (
+            f"are the other {args.num_processes - 1} process(es) started, with the same --coordinator and "
+            f"--num-processes {args.num_processes}?"
+            if args.coordinator is not None and args.process_id == 0
+            else "are every process and process 0 started, with the same --num-processes?"
+        ),
+    )
     try:
         jax.distributed.initialize(**kwargs)
     except Exception as error:  # jax's RuntimeError, XLA's runtime error: DEADLINE_EXCEEDED, UNAVAILABLE, ...
@@ -146,14 +158,32 @@ def initialize(args: argparse.Namespace) -> None:
                 "jax.distributed must start before JAX does: run the command as python -m obsjax.train (or "
                 "obsjax.sweep) with the process flags, not from a program that has already used JAX"
             ) from None
-        where = f"coordinator {args.coordinator}" if args.coordinator else "the cluster's coordinator"
         raise RuntimeError(
             f"the processes did not meet at {where} within {args.init_timeout} s "
             f"(is process 0 running, and are --num-processes and the address the same everywhere?): "
             f"{str(error).splitlines()[0] if str(error) else type(error).__name__}"
         ) from None
+    finally:
+        watchdog.cancel()
     if args.coordinator is not None:
         _check_agreement(args.num_processes, args.process_id)
+
+
+def _watchdog(timeout_s: float, message: str):
+    """A started timer that, unless cancelled within ``timeout_s``, prints ``error: message`` and ends
+    the process with exit status 2: nothing is written before the processes meet, and XLA's client
+    would otherwise abort the process a little later."""
+    import threading
+
+    def expire() -> None:
+        print(f"error: {message}", file=sys.stderr, flush=True)
+        sys.stdout.flush()
+        os._exit(2)
+
+    timer = threading.Timer(timeout_s, expire)
+    timer.daemon = True
+    timer.start()
+    return timer
 
 
 def start(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int | None:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import pathlib
 import socket
 import subprocess
@@ -17,6 +16,7 @@ import pytest
 from obsjax import runs
 from obsjax import sweep as sweep_cli
 from obsjax import train as train_cli
+from tests import subprocesses
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 VOLATILE = {"env_steps_per_s", "wall_s"}
@@ -37,16 +37,9 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _env(devices: int = 1) -> dict:
-    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    if devices > 1:
-        env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={devices}").strip()
-    return env
-
-
 def _run(command: str, args: list[str], devices: int = 1, timeout: int = 240) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", command, *args], env=_env(devices), cwd=ROOT, capture_output=True, text=True,
+        [sys.executable, "-m", command, *args], env=subprocesses.env(devices), cwd=ROOT, capture_output=True, text=True,
         timeout=timeout,
     )  # fmt: skip
 
@@ -56,7 +49,7 @@ def _together(argvs: list[list[str]], envs: list[dict] | None = None, timeout: i
     procs = [
         subprocess.Popen(
             [sys.executable, "-m", *argv],
-            env=(envs or [_env()] * len(argvs))[i],
+            env=(envs or [subprocesses.env()] * len(argvs))[i],
             cwd=ROOT,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -104,7 +97,7 @@ def test_two_processes_train_exactly_as_one_process_with_two_devices(tmp_path):
     slurm = {"SLURM_JOB_ID": str(_free_port()), "SLURM_STEP_NODELIST": "localhost", "SLURM_NTASKS": "2",
              "SLURM_LOCALID": "0"}  # fmt: skip
     argv = ["obsjax.train", *TRAIN, "--out", str(tmp_path / "two"), "--distributed"]
-    two = _together([argv, argv], [{**_env(), **slurm, "SLURM_PROCID": str(i)} for i in range(2)])
+    two = _together([argv, argv], [subprocesses.env(**slurm, SLURM_PROCID=str(i)) for i in range(2)])
     assert [p.returncode for p in two] == [0, 0], two[0].stdout[-3000:] + two[1].stdout[-3000:]
     assert "2 processes" in two[0].stdout and "evaluation" in two[0].stdout
     assert "evaluation" not in two[1].stdout  # process 1 says nothing and writes nothing
@@ -133,14 +126,27 @@ def test_two_processes_sweep_exactly_as_one_process_with_two_devices(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_coordinator_that_cannot_be_reached_fails_clearly_within_the_timeout(tmp_path):
+def test_a_coordinator_that_cannot_be_reached_or_a_process_that_never_comes_fails_clearly_within_the_timeout(
+    tmp_path,
+):
+    """Process 1 alone cannot reach process 0; process 0 alone waits for a process 1 that never
+    comes (XLA's client would abort it with its own stack trace at JAX's deadline): each exits with
+    status 2 and a message after --init-timeout, and neither writes anything."""
     t0 = time.perf_counter()
-    flags = ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", "2", "--process-id", "1"]
-    proc = _run("obsjax.train", [*TRAIN, "--out", str(tmp_path / "never"), *flags, "--init-timeout", "2"], timeout=60)
-    assert proc.returncode == 2
-    assert "cannot reach the coordinator 127.0.0.1:" in proc.stderr and "within 2 s" in proc.stderr
+    argvs = [
+        ["obsjax.train", *TRAIN, "--out", str(tmp_path / f"never{i}"), "--coordinator", f"127.0.0.1:{_free_port()}",
+         "--num-processes", "2", "--process-id", str(i), "--init-timeout", "2"]
+        for i in (1, 0)
+    ]  # fmt: skip
+    alone_1, alone_0 = _together(argvs, timeout=60)
+    assert alone_1.returncode == 2, alone_1.stdout
+    assert "cannot reach the coordinator 127.0.0.1:" in alone_1.stdout and "within 2 s" in alone_1.stdout
+    assert alone_0.returncode == 2, alone_0.stdout[-3000:]
+    assert "error: the processes did not all meet at coordinator 127.0.0.1:" in alone_0.stdout
+    assert "within 2 s: are the other 1 process(es) started" in alone_0.stdout
+    assert "Check failure" not in alone_0.stdout  # XLA's abort, which the watchdog forestalls
     assert time.perf_counter() - t0 < 45  # the timeout, an interpreter start and JAX's import
-    assert not (tmp_path / "never").exists()
+    assert not (tmp_path / "never0").exists() and not (tmp_path / "never1").exists()
 
 
 @pytest.mark.parametrize(
@@ -186,7 +192,7 @@ def test_processes_that_disagree_on_the_count_or_share_an_id_fail_clearly(tmp_pa
 
     first = subprocess.Popen(
         [sys.executable, "-m", "obsjax.train", *common, "--num-processes", "2", "--process-id", "0"],
-        env=_env(), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        env=subprocesses.env(), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
         for _ in range(200):  # until the first process 0 serves the port
@@ -204,6 +210,7 @@ def test_processes_that_disagree_on_the_count_or_share_an_id_fail_clearly(tmp_pa
 def test_process_flags_after_jax_has_started_say_how_to_run_them(tmp_path, capsys):
     """In a program that has already used JAX (this one), jax.distributed cannot start: the command
     says so and how to run it, instead of jax's own message."""
+    jax.devices()  # JAX has started here, whichever tests ran before in this process
     flags = ["--coordinator", f"127.0.0.1:{_free_port()}", "--num-processes", "2", "--process-id", "0"]
     assert train_cli.main([*TRAIN, "--out", str(tmp_path / "never"), *flags, "--init-timeout", "2"]) == 2
     assert "jax.distributed must start before JAX does: run the command as python -m obsjax.train" in (

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import pathlib
 import subprocess
 import sys
@@ -18,6 +17,7 @@ from obsjax import runs
 from obsjax import train as cli
 from obsjax.agents import TrainConfig
 from obsjax.experiment import build_trainer
+from tests import subprocesses
 
 COMMON = [
     "--env",
@@ -317,7 +317,7 @@ def test_the_persistent_compilation_cache_changes_nothing_but_compile_time(tmp_p
     (whole executables by config, code and machine, so a repeated run skips tracing too)."""
     cache = tmp_path / "cache"
     args = [sys.executable, "-m", "obsjax.train", *TINY, "--scenario", "A", "--total-timesteps", "128"]
-    env = {**os.environ, "OBSJAX_PROGRAM_CACHE": ""}  # on, as for a user (the suite turns it off)
+    env = subprocesses.env(OBSJAX_PROGRAM_CACHE="")  # on, as for a user (the suite turns it off)
     outs, printed = {}, {}
     # the cold run compiles as a run without a cache does (and fills both caches); the warm one loads
     for name, setting in (("cold", str(cache)), ("warm", str(cache))):
