@@ -4,10 +4,16 @@ A persistent XLA compilation cache in a fresh temporary folder: many tests build
 training programs (the same HLO from different ``make_trainer`` calls), and within one session
 each is then compiled once. The folder is new every session, so no test depends on an old cache.
 
-XLA's CPU backend compiles at LLVM optimisation level 0 in tests. The tests' budgets are tiny, so
-their time is mostly compilation, which this cuts by about a sixth; it changes no semantics (no
-fast-math), and tests that compare two runs compile both under the same flags. Set before jax
-is imported, so that subprocesses started by tests inherit it too.
+XLA's CPU backend compiles at LLVM optimisation level 0 in tests, and with its older, elemental
+fusion emitters (``--xla_cpu_use_fusion_emitters=false``). The tests' budgets are tiny, so their
+time is mostly compilation: level 0 cuts it by about a sixth, the elemental emitters by half again
+(a tiny TRPO chunk 3.3 -> 1.5 s; the whole suite 11.5 -> 6 CPU-minutes, measured 2026-12-14). Neither
+changes semantics (no fast-math), and tests that compare two runs compile both under the same flags.
+But under the elemental emitters two differently built programs can round the same expression
+differently (Pendulum's cos inside and outside the wrapper, by one ulp), where the default emitters,
+which users run, agree: the tests that check such agreement to the last bit compile with the default
+emitters (``tests/exact.py``). Set before jax is imported, so that subprocesses started by tests
+inherit it too.
 """
 
 from __future__ import annotations
@@ -16,10 +22,11 @@ import os
 import shutil
 import tempfile
 
-os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
+FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
+os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + FAST_COMPILE).strip()
 
 import jax  # noqa: E402
-import pytest
+import pytest  # noqa: E402
 
 _CACHE = tempfile.mkdtemp(prefix="obsjax-test-xla-cache-")
 os.environ["OBSJAX_COMPILATION_CACHE"] = _CACHE  # the commands' cache, in tests and their subprocesses

@@ -13,6 +13,7 @@ from scipy import stats
 import obsjax
 from obsjax import observation as ob
 from obsjax.envs import cartpole, mountain_car
+from tests import exact
 
 
 def _mc_state(pos=-0.5, vel=0.01):
@@ -40,7 +41,7 @@ def test_beta_zero_is_exact(env_id, noise):
     obs, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
     control = jax.vmap(env.control_space(params).sample)(keys)
     decision = jnp.zeros((64, env.n))
-    step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+    step = exact.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))  # the reading and the truth agree to the bit
     for _ in range(5):
         obs, state, r, term, trunc, info = step(keys, state, (control, decision), params)
         np.testing.assert_array_equal(np.asarray(info["final_observation"]), np.asarray(info["true_obs"]))
@@ -109,8 +110,8 @@ def test_beta_is_clipped_to_bounds():
 
 
 # ---------------------------------------------------------------- hold-last
-def _rollout(env, params, decisions, controls, seed=0):
-    """Step one env through ``decisions`` with auto-reset; return per-step outputs as NumPy."""
+def _rollout(env, params, decisions, controls, seed=0, jit=jax.jit):
+    """Step one env through ``decisions`` with auto-reset, compiled by ``jit``; return per-step outputs as NumPy."""
     key = jax.random.PRNGKey(seed)
     obs0, state = env.reset(key, params)
 
@@ -121,7 +122,7 @@ def _rollout(env, params, decisions, controls, seed=0):
         obs, state, r, term, trunc, info = env.step(sub, state, (c, d), params)
         return (state, key), (obs, r, term | trunc, info)
 
-    _, out = jax.lax.scan(body, (state, key), (controls, decisions))
+    _, out = jit(lambda carry, xs: jax.lax.scan(body, carry, xs))((state, key), (controls, decisions))
     return np.asarray(obs0), jax.tree.map(np.asarray, out)
 
 
@@ -186,8 +187,8 @@ def test_levels_with_zero_and_infinity_equal_scenario_b():
     T = 500
     decisions = jnp.asarray(rng.integers(0, 2, T), jnp.int32)
     controls = jnp.asarray(rng.uniform(-2, 2, (T, 1)), jnp.float32)
-    _, out_b = _rollout(env_b, params_b, decisions, controls)
-    _, out_l = _rollout(env_l, params_l, decisions, controls)
+    _, out_b = _rollout(env_b, params_b, decisions, controls, jit=exact.jit)  # two programs, agreeing to the bit
+    _, out_l = _rollout(env_l, params_l, decisions, controls, jit=exact.jit)
     for a, b in zip(jax.tree.leaves(out_b), jax.tree.leaves(out_l)):
         np.testing.assert_array_equal(a, b)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import pathlib
 import socket
 import subprocess
@@ -16,7 +17,6 @@ import pytest
 from obsjax import runs
 from obsjax import sweep as sweep_cli
 from obsjax import train as train_cli
-from tests import subprocesses
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 VOLATILE = {"env_steps_per_s", "wall_s"}
@@ -31,6 +31,13 @@ SWEEP = [
 ]  # fmt: skip
 
 
+def _env(devices: int = 1, **extra: str) -> dict:
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", **extra}
+    if devices > 1:
+        env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={devices}").strip()
+    return env
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -39,7 +46,7 @@ def _free_port() -> int:
 
 def _run(command: str, args: list[str], devices: int = 1, timeout: int = 240) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", command, *args], env=subprocesses.env(devices), cwd=ROOT, capture_output=True, text=True,
+        [sys.executable, "-m", command, *args], env=_env(devices), cwd=ROOT, capture_output=True, text=True,
         timeout=timeout,
     )  # fmt: skip
 
@@ -49,7 +56,7 @@ def _together(argvs: list[list[str]], envs: list[dict] | None = None, timeout: i
     procs = [
         subprocess.Popen(
             [sys.executable, "-m", *argv],
-            env=(envs or [subprocesses.env()] * len(argvs))[i],
+            env=(envs or [_env()] * len(argvs))[i],
             cwd=ROOT,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -97,7 +104,7 @@ def test_two_processes_train_exactly_as_one_process_with_two_devices(tmp_path):
     slurm = {"SLURM_JOB_ID": str(_free_port()), "SLURM_STEP_NODELIST": "localhost", "SLURM_NTASKS": "2",
              "SLURM_LOCALID": "0"}  # fmt: skip
     argv = ["obsjax.train", *TRAIN, "--out", str(tmp_path / "two"), "--distributed"]
-    two = _together([argv, argv], [subprocesses.env(**slurm, SLURM_PROCID=str(i)) for i in range(2)])
+    two = _together([argv, argv], [_env(**slurm, SLURM_PROCID=str(i)) for i in range(2)])
     assert [p.returncode for p in two] == [0, 0], two[0].stdout[-3000:] + two[1].stdout[-3000:]
     assert "2 processes" in two[0].stdout and "evaluation" in two[0].stdout
     assert "evaluation" not in two[1].stdout  # process 1 says nothing and writes nothing
@@ -192,7 +199,7 @@ def test_processes_that_disagree_on_the_count_or_share_an_id_fail_clearly(tmp_pa
 
     first = subprocess.Popen(
         [sys.executable, "-m", "obsjax.train", *common, "--num-processes", "2", "--process-id", "0"],
-        env=subprocesses.env(), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        env=_env(), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
         for _ in range(200):  # until the first process 0 serves the port

@@ -17,6 +17,7 @@ from obsjax.agents import ALGORITHMS, Algorithm, TrainConfig, UpdateStats, make_
 from obsjax.agents.algorithm import is_traced, setting, traced
 from obsjax.agents.registry import SETTING_OWNER, unregister
 from obsjax.experiment import build_env
+from tests import exact
 
 
 @pytest.mark.parametrize("name", sorted(ALGORITHMS))
@@ -118,8 +119,8 @@ def test_a_registered_algorithm_trains_and_gets_flags():
         assert runs.program_settings(config) is None and runs.program_settings(TrainConfig()) is not None
         env, params = build_env(config)
         trainer = make_trainer(config, env, params)
-        state, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(0))
-        initial = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+        state, metrics = exact.jit(trainer.train)(jax.random.PRNGKey(0))  # two programs, agreeing to the bit
+        initial = exact.jit(trainer.init)(jax.random.PRNGKey(0))
         for a, b in zip(jax.tree.leaves(state.params), jax.tree.leaves(initial.params)):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))  # step_scale 0: it stood still
         assert metrics.update.tolist() == [1, 2]

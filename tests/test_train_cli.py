@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import pathlib
 import subprocess
 import sys
@@ -17,7 +18,7 @@ from obsjax import runs
 from obsjax import train as cli
 from obsjax.agents import TrainConfig
 from obsjax.experiment import build_trainer
-from tests import subprocesses
+from tests import exact
 
 COMMON = [
     "--env",
@@ -279,10 +280,10 @@ def test_a_masked_chunk_equals_the_plain_run_and_a_shorter_one():
                                 vf_minibatch=32, total_timesteps=256)  # fmt: skip
     trainer = build_trainer(config)
     state = trainer.init(jax.random.PRNGKey(0))
-    plain, m_plain = jax.jit(trainer.run, static_argnums=2)(state, None, 3)
-    masked, m_masked = jax.jit(trainer.run_masked, static_argnums=2)(state, None, 3, jnp.int32(3))
-    short, _ = jax.jit(trainer.run, static_argnums=2)(state, None, 2)
-    cut, _ = jax.jit(trainer.run_masked, static_argnums=2)(state, None, 3, jnp.int32(2))
+    plain, m_plain = exact.jit(trainer.run, static_argnums=2)(state, None, 3)  # programs agreeing to the bit
+    masked, m_masked = exact.jit(trainer.run_masked, static_argnums=2)(state, None, 3, jnp.int32(3))
+    short, _ = exact.jit(trainer.run, static_argnums=2)(state, None, 2)
+    cut, _ = exact.jit(trainer.run_masked, static_argnums=2)(state, None, 3, jnp.int32(2))
     for a, b in zip(jax.tree.leaves(plain), jax.tree.leaves(masked)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     for a, b in zip(jax.tree.leaves(short), jax.tree.leaves(cut)):
@@ -300,10 +301,10 @@ def test_kappa_warmup_ramps_the_rollouts_kappa_from_zero():
     state = warm.init(jax.random.PRNGKey(0))
     warmed = by_hand = constant = state
     for kappa in (0.0, 0.25, 0.5):  # (hyper passed in each: a closed-over one is folded, rounding otherwise)
-        warmed, _ = jax.jit(warm.update)(warmed, warm.hyper)
+        warmed, _ = exact.jit(warm.update)(warmed, warm.hyper)  # two programs, agreeing to the bit
         hyper = plain.hyper.replace(env_params=plain.hyper.env_params.replace(kappa=jnp.float32(kappa)))
-        by_hand, _ = jax.jit(plain.update)(by_hand, hyper)
-        constant, _ = jax.jit(plain.update)(constant, plain.hyper)
+        by_hand, _ = exact.jit(plain.update)(by_hand, hyper)
+        constant, _ = exact.jit(plain.update)(constant, plain.hyper)
     for a, b in zip(jax.tree.leaves(warmed), jax.tree.leaves(by_hand)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert not all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(warmed), jax.tree.leaves(constant)))
@@ -317,7 +318,7 @@ def test_the_persistent_compilation_cache_changes_nothing_but_compile_time(tmp_p
     (whole executables by config, code and machine, so a repeated run skips tracing too)."""
     cache = tmp_path / "cache"
     args = [sys.executable, "-m", "obsjax.train", *TINY, "--scenario", "A", "--total-timesteps", "128"]
-    env = subprocesses.env(OBSJAX_PROGRAM_CACHE="")  # on, as for a user (the suite turns it off)
+    env = {**os.environ, "OBSJAX_PROGRAM_CACHE": ""}  # on, as for a user (the suite turns it off)
     outs, printed = {}, {}
     # the cold run compiles as a run without a cache does (and fills both caches); the warm one loads
     for name, setting in (("cold", str(cache)), ("warm", str(cache))):

@@ -12,6 +12,7 @@ from obsjax.agents import algorithm
 from obsjax.agents import distributions as D
 from obsjax.agents.gae import gae
 from obsjax.agents.trpo import conjugate_gradient, fisher_vector_product, line_search
+from tests import exact
 
 jax.config.update("jax_enable_x64", False)
 
@@ -250,9 +251,9 @@ def test_gauss_newton_fisher_products_equal_the_hessian_ones_and_so_does_the_upd
         return  # policy step's two compiles took half of this case's time)
     hp = trainer.hyper.algo
     steps = {
-        f: jax.jit(lambda a, f=f: policy_step(policy, a, batch, hp, cg_iters=10, fvp_subsample=5, tries=10, fisher=f))(
-            actor
-        )
+        f: exact.jit(  # CG amplifies rounding: the two steps' programs round as users' do
+            lambda a, f=f: policy_step(policy, a, batch, hp, cg_iters=10, fvp_subsample=5, tries=10, fisher=f)
+        )(actor)
         for f in ("hessian", "gauss-newton")
     }
     (new_h, ls_h, _), (new_g, ls_g, _) = steps["hessian"], steps["gauss-newton"]
