@@ -10,9 +10,10 @@ the comparison is skipped with a message). Both sides train each env's original 
 same settings: 16 envs x 128 steps per update, 10 epochs of 8 minibatches, Adam at 3e-4, gamma
 0.99, GAE lambda 0.95, clip 0.2, no entropy term, value coefficient 0.5, gradient norm clipped
 at 0.5, 64x64 tanh actor and critic, no observation or reward normalisation, and the same
-env-step budget. For each: compile time, env-steps/s (compile excluded) for 1 seed and for
-``--seeds`` seeds vmapped in one call, and the final return: each library's own evaluation of its
-trained policy, 128 episodes with sampled actions (rejax's ``evaluate``; obsjax's ``make_evaluate``).
+env-step budget. For each: compile time, env-steps/s (compile excluded; the best of ``--repeats``
+timed runs after a warm-up, on both sides) for 1 seed and for ``--seeds`` seeds vmapped in one
+call, and the final return: each library's own evaluation of its trained policy, 128 episodes
+with sampled actions (rejax's ``evaluate``; obsjax's ``make_evaluate``).
 
 Where the algorithms differ at these settings (their own choices, kept): rejax clips the value
 loss and steps actor and critic with two optimisers; obsjax (stable-baselines3's PPO) does neither
@@ -48,6 +49,7 @@ import json, sys, time
 import jax, jax.numpy as jnp
 from rejax import PPO
 env_id, steps, seeds, s = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), json.loads(sys.argv[4])
+repeats = int(sys.argv[5])
 algo = PPO.create(env=env_id, num_envs=s["num_envs"], num_steps=s["num_steps"], num_epochs=s["epochs"],
                   num_minibatches=s["minibatches"], learning_rate=s["lr"], gamma=s["gamma"], gae_lambda=s["lam"],
                   clip_eps=s["clip"], ent_coef=s["ent"], vf_coef=s["vf"], max_grad_norm=s["max_grad_norm"],
@@ -59,9 +61,11 @@ for n in (1, seeds):
     fn = jax.jit(jax.vmap(algo.train))
     t0 = time.perf_counter(); compiled = fn.lower(keys).compile(); compile_s = time.perf_counter() - t0
     jax.block_until_ready(compiled(keys))  # warm
-    t0 = time.perf_counter(); ts, (lengths, returns) = jax.block_until_ready(compiled(keys))
-    run_s = time.perf_counter() - t0
-    out[str(n)] = {"compile_s": compile_s, "env_steps_per_s": n * steps / run_s,
+    runs_s = []
+    for _ in range(repeats):
+        t0 = time.perf_counter(); ts, (lengths, returns) = jax.block_until_ready(compiled(keys))
+        runs_s.append(time.perf_counter() - t0)
+    out[str(n)] = {"compile_s": compile_s, "env_steps_per_s": n * steps / min(runs_s), "runs_s": runs_s,
                    "final_return": float(jnp.mean(returns[:, -1]))}
 print("RESULT " + json.dumps(out))
 """
@@ -84,16 +88,16 @@ def ensure_venv(venv: pathlib.Path, log=print) -> pathlib.Path | None:
     return python
 
 
-def rejax_side(python: pathlib.Path, env_id: str, steps: int, seeds: int) -> dict:
-    proc = subprocess.run([str(python), "-c", REJAX_SIDE, env_id, str(steps), str(seeds), json.dumps(SETTINGS)],
-                          capture_output=True, text=True, timeout=3600, env={"JAX_PLATFORMS": "cpu"})  # fmt: skip
+def rejax_side(python: pathlib.Path, env_id: str, steps: int, seeds: int, repeats: int) -> dict:
+    argv = [str(python), "-c", REJAX_SIDE, env_id, str(steps), str(seeds), json.dumps(SETTINGS), str(repeats)]
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=3600, env={"JAX_PLATFORMS": "cpu"})
     lines = [line for line in proc.stdout.splitlines() if line.startswith("RESULT ")]
     if proc.returncode or not lines:
         raise RuntimeError(f"rejax on {env_id} failed: {proc.stderr[-2000:]}")
     return json.loads(lines[-1].removeprefix("RESULT "))
 
 
-def obsjax_side(env_id: str, steps: int, seeds: int) -> dict:
+def obsjax_side(env_id: str, steps: int, seeds: int, repeats: int) -> dict:
     import numpy as np
 
     from obsjax.agents import TrainConfig
@@ -117,14 +121,16 @@ def obsjax_side(env_id: str, steps: int, seeds: int) -> dict:
         compiled = fn.lower(keys).compile()
         compile_s = time.perf_counter() - t0
         jax.block_until_ready(compiled(keys))  # warm
-        t0 = time.perf_counter()
-        state = jax.block_until_ready(compiled(keys))
-        run_s = time.perf_counter() - t0
+        runs_s = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            state = jax.block_until_ready(compiled(keys))
+            runs_s.append(time.perf_counter() - t0)
         eval_keys = jax.random.split(jax.random.PRNGKey(1), n)
         stats = jax.jit(jax.vmap(evaluate, in_axes=(0, 0, None)))(
             state.params["actor"], eval_keys, trainer.hyper.env_params
         )
-        out[str(n)] = {"compile_s": compile_s, "env_steps_per_s": n * steps / run_s,
+        out[str(n)] = {"compile_s": compile_s, "env_steps_per_s": n * steps / min(runs_s), "runs_s": runs_s,
                        "final_return": float(np.mean(np.asarray(stats.task_return)))}  # fmt: skip
     return out
 
@@ -157,25 +163,28 @@ def main(argv=None) -> int:
     parser.add_argument("--envs", nargs="+", choices=ENVS, default=list(ENVS))
     parser.add_argument("--steps", type=int, default=131_072, help="env-steps per seed")
     parser.add_argument("--seeds", type=int, default=16, help="seeds vmapped in one call")
+    parser.add_argument(
+        "--repeats", type=int, default=3, help="timed runs of each compiled call after a warm-up; the best counts"
+    )
     parser.add_argument("--out", default="benchmarks/results/rejax")
     args = parser.parse_args(argv)
     batch = SETTINGS["num_envs"] * SETTINGS["num_steps"]
-    if args.steps < batch or args.steps % batch or args.seeds < 2:
-        parser.error(f"--steps must be a positive multiple of the batch ({batch}) and --seeds >= 2")
+    if args.steps < batch or args.steps % batch or args.seeds < 2 or args.repeats < 1:
+        parser.error(f"--steps must be a positive multiple of the batch ({batch}), --seeds >= 2 and --repeats >= 1")
     python = ensure_venv(pathlib.Path(args.venv))
     rows = []
     rejax_jax = None
     for env_id in args.envs:  # alternating: each env's rejax run, then obsjax's
         row: dict = {"env": env_id}
         if python is not None:
-            x = rejax_side(python, env_id, args.steps, args.seeds)
+            x = rejax_side(python, env_id, args.steps, args.seeds, args.repeats)
             rejax_jax = x.pop("jax")
             row["rejax"] = x
-        row["obsjax"] = obsjax_side(env_id, args.steps, args.seeds)
+        row["obsjax"] = obsjax_side(env_id, args.steps, args.seeds, args.repeats)
         rows.append(row)
         print(json.dumps(row), flush=True)
-    results = {"machine": summary(), "steps": args.steps, "seeds": args.seeds, "settings": SETTINGS,
-               "rejax_jax": rejax_jax, "rows": rows}  # fmt: skip
+    results = {"machine": summary(), "steps": args.steps, "seeds": args.seeds, "repeats": args.repeats,
+               "settings": SETTINGS, "rejax_jax": rejax_jax, "rows": rows}  # fmt: skip
     write(pathlib.Path(args.out), "rejax", results, markdown)
     print(markdown(results))
     return 0
