@@ -18,6 +18,7 @@ import pathlib
 import sys
 
 from obsjax.agents.acting import POLICY_MODES
+from obsjax.envs.random_bits import unroll_jax_threefry_on_cpu
 from obsjax.runs import (
     FolderLock,
     RunFolderError,
@@ -53,6 +54,7 @@ def main(argv=None) -> int:
     if not is_run(run_dir):
         parser.error(f"{run_dir}: no config.json and checkpoint.msgpack there (not a run folder)")
     enable_compilation_cache(args.compilation_cache)
+    unroll_jax_threefry_on_cpu()  # a command: jax.random's hash unrolled (envs.random_bits)
     try:
         with FolderLock(run_dir):  # not while a training process writes it
             _, trainer, state = load_run(run_dir)

@@ -11,6 +11,7 @@ import pathlib
 import sys
 
 from obsjax.agents.policy import HEADS
+from obsjax.envs.random_bits import unroll_jax_threefry_on_cpu
 from obsjax.paper import BUDGET
 from obsjax.reproduction import BEYOND_PAPER, FULL, QUICK, cell_config, check_presets, parse_cells, reproduce
 from obsjax.runs import RunFolderError, add_compilation_cache_flag, check_folder_path, enable_compilation_cache
@@ -70,6 +71,7 @@ def main(argv=None) -> int:
     except ValueError as error:
         parser.error(str(error))
     enable_compilation_cache(args.compilation_cache, programs=True)  # a command: the code is what is on disk
+    unroll_jax_threefry_on_cpu()  # a command: jax.random's hash unrolled (envs.random_bits)
     try:
         reproduce(
             pathlib.Path(args.out),

@@ -19,6 +19,7 @@ from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
 from obsjax.agents.policy import NETWORKS
 from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
+from obsjax.envs.random_bits import unroll_jax_threefry_on_cpu
 from obsjax.experiment import check_buildable
 from obsjax.frontier import KAPPA_MULTIPLES, QUICK_KAPPA_MULTIPLES, default_kappas, sweep
 from obsjax.observation.memory import FEATURES
@@ -217,6 +218,7 @@ def main(argv=None) -> int:
         f"{config.num_updates} updates of {config.timesteps_per_batch} env-steps each -> {out}" + processes.note()
     )
     enable_compilation_cache(args.compilation_cache)
+    unroll_jax_threefry_on_cpu()  # a command: jax.random's hash unrolled (envs.random_bits)
     try:
         sweep(
             config,

@@ -28,6 +28,7 @@ from obsjax.agents.policy import AR1_PARTS, EXPLORATIONS, HEADS, INPUT_SCALINGS,
 from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
 from obsjax.envs.batched import STEPPINGS
+from obsjax.envs.random_bits import unroll_jax_threefry_on_cpu
 from obsjax.experiment import check_buildable
 from obsjax.observation import FEATURES, SCENARIOS
 from obsjax.observation.wrapper import FILLS
@@ -225,6 +226,7 @@ def main(argv: list[str] | None = None) -> int:
         f"({config.num_envs} envs x {config.num_steps} steps)" + processes.note()
     )
     enable_compilation_cache(args.compilation_cache, programs=True)  # a command: the code is what is on disk
+    unroll_jax_threefry_on_cpu()  # a command: jax.random's hash unrolled (envs.random_bits)
     try:
         train_run(
             config,

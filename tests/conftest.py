@@ -28,11 +28,16 @@ os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + FAST_COMPILE)
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
+from obsjax.envs.random_bits import unroll_jax_threefry_on_cpu  # noqa: E402
+
 _CACHE = tempfile.mkdtemp(prefix="obsjax-test-xla-cache-")
 os.environ["OBSJAX_COMPILATION_CACHE"] = _CACHE  # the commands' cache, in tests and their subprocesses
 # no program cache (obsjax.program_cache): its key sees the code on disk, and tests patch code at run
 # time; the tests of the program cache turn it on themselves
 os.environ["OBSJAX_PROGRAM_CACHE"] = "off"
+# the commands' lowering of jax.random's hash (unrolled on the CPU), in every test: a test that runs
+# a command in-process and compares it with programs it built itself sees one lowering
+unroll_jax_threefry_on_cpu()
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)

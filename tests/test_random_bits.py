@@ -49,3 +49,37 @@ def test_keys_that_are_not_threefry_are_refused():
         random_bits.bits(jax.random.key(0, impl="rbg"), (4,))
     with pytest.raises(ValueError, match="two uint32 words"):
         random_bits.bits(jnp.zeros(3, jnp.uint32), (4,))
+
+
+def test_jax_random_lowered_unrolled_draws_what_the_rolled_loop_draws():
+    """``unroll_jax_threefry_on_cpu`` (on in every test, as in the commands) changes how jax.random's
+    hash is lowered, not what it draws: keys, words, uniforms and normals equal those of JAX's own
+    rolled CPU lowering, in both of JAX's layouts; and the program it lowers has no loop left."""
+    from jax._src.random import threefry2x32 as jax_threefry  # JAX's own CPU rule, to compare with
+    from jax.extend.random import threefry2x32_p
+    from jax.interpreters import mlir
+
+    def draws(key):
+        a, b = jax.random.split(key)
+        return (jax.random.split(b, 3), jax.random.bits(a, (5, 7)), jax.random.uniform(b, (1001,)),
+                jax.random.normal(a, (3, 4)), jax.random.randint(b, (9,), 0, 100))  # fmt: skip
+
+    key = jax.random.PRNGKey(11)
+    out, loops = {}, {}
+    try:
+        for lowering in ("rolled", "unrolled"):
+            if lowering == "rolled":
+                mlir.register_lowering(threefry2x32_p, jax_threefry._threefry2x32_cpu_lowering_rule, platform="cpu")
+            else:
+                random_bits.unroll_jax_threefry_on_cpu()
+            for partitionable in (True, False):
+                with jax.threefry_partitionable(partitionable):
+                    fn = jax.jit(lambda k: draws(k))  # a new function: lowered now, under this rule
+                    out[lowering, partitionable] = jax.tree.map(np.asarray, fn(key))
+                    loops[lowering, partitionable] = "while" in fn.lower(key).as_text()
+    finally:
+        random_bits.unroll_jax_threefry_on_cpu()
+    for partitionable in (True, False):
+        for a, b in zip(jax.tree.leaves(out["rolled", partitionable]), jax.tree.leaves(out["unrolled", partitionable])):
+            np.testing.assert_array_equal(a, b)
+        assert loops["rolled", partitionable] and not loops["unrolled", partitionable]

@@ -109,3 +109,29 @@ def uniform(key: jax.Array, shape: tuple[int, ...], minval: float = 0.0, maxval:
     unit = lax.bitcast_convert_type(lax.shift_right_logical(words, np.uint32(9)) | one, jnp.float32) - np.float32(1.0)
     lo, hi = np.float32(minval), np.float32(maxval)
     return lax.max(lo, unit * (hi - lo) + lo)
+
+
+def _threefry2x32_rule(k0, k1, x0, x1):
+    """The hash for the lowering of ``threefry2x32_p``: its operands broadcast to one shape."""
+    shape = jnp.broadcast_shapes(k0.shape, k1.shape, x0.shape, x1.shape)
+    return threefry2x32(*(jnp.broadcast_to(a, shape) for a in (k0, k1, x0, x1)))
+
+
+def unroll_jax_threefry_on_cpu() -> None:
+    """Lower ``jax.random``'s threefry-2x32 hash as its 20 rounds written out, on the CPU, in the
+    programs JAX lowers from now on in this process; the commands (train, sweep, reproduce, evaluate)
+    and the benchmarks call it first.
+
+    JAX lowers it on the CPU as a rolled loop of five passes. In a rollout that is one loop of
+    several tiny ops a pass for each of a step's handful of draws, which dominates a step that does
+    little else: the paper's TRPO with one seed ran 1.12-1.46x faster unrolled (CartPole B, Pendulum A,
+    Mountain Car B), PPO 1.2x, and 1.03-1.15x with 16 seeds vmapped (measured side by side in one
+    process, 2026-12-14), compiling no slower. The words are the same (the same hash, tested), but
+    the programs around them fuse otherwise, so floating-point results can differ in the last bit
+    from a program lowered without it (Pendulum A's did; CartPole's and Mountain Car's B were bit
+    for bit the same). Not done on ``import obsjax``, which should not change the lowering of a
+    user's own programs; a library user may call it too."""
+    from jax.extend.random import threefry2x32_p
+    from jax.interpreters import mlir
+
+    mlir.register_lowering(threefry2x32_p, mlir.lower_fun(_threefry2x32_rule, multiple_results=True), platform="cpu")
