@@ -54,7 +54,8 @@ def test_keys_that_are_not_threefry_are_refused():
 def test_jax_random_lowered_unrolled_draws_what_the_rolled_loop_draws():
     """``unroll_jax_threefry_on_cpu`` (on in every test, as in the commands) changes how jax.random's
     hash is lowered, not what it draws: keys, words, uniforms and normals equal those of JAX's own
-    rolled CPU lowering, in both of JAX's layouts; and the program it lowers has no loop left."""
+    rolled CPU lowering, in both of JAX's layouts, small draws (unrolled: no loop left) and large
+    ones (its own loop)."""
     from jax._src.random import threefry2x32 as jax_threefry  # JAX's own CPU rule, to compare with
     from jax.extend.random import threefry2x32_p
     from jax.interpreters import mlir
@@ -76,10 +77,12 @@ def test_jax_random_lowered_unrolled_draws_what_the_rolled_loop_draws():
                 with jax.threefry_partitionable(partitionable):
                     fn = jax.jit(lambda k: draws(k))  # a new function: lowered now, under this rule
                     out[lowering, partitionable] = jax.tree.map(np.asarray, fn(key))
-                    loops[lowering, partitionable] = "while" in fn.lower(key).as_text()
+                    small = jax.jit(lambda k: jax.random.normal(jax.random.split(k)[1], (2, 3)))
+                    big = jax.jit(lambda k: jax.random.bits(k, (4 * random_bits.UNROLLED_UP_TO,)))
+                    loops[lowering, partitionable] = ["while" in f.lower(key).as_text() for f in (small, big)]
     finally:
         random_bits.unroll_jax_threefry_on_cpu()
     for partitionable in (True, False):
         for a, b in zip(jax.tree.leaves(out["rolled", partitionable]), jax.tree.leaves(out["unrolled", partitionable])):
             np.testing.assert_array_equal(a, b)
-        assert loops["rolled", partitionable] and not loops["unrolled", partitionable]
+        assert loops["rolled", partitionable] == [True, True] and loops["unrolled", partitionable] == [False, True]

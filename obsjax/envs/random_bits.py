@@ -111,10 +111,35 @@ def uniform(key: jax.Array, shape: tuple[int, ...], minval: float = 0.0, maxval:
     return lax.max(lo, unit * (hi - lo) + lo)
 
 
+UNROLLED_UP_TO = 512  # blocks a hash: the draws of a step of a few envs (x seeds); larger ones loop
+
+
+def _threefry2x32_rolled(k0, k1, x0, x1):
+    """The same hash as ``threefry2x32``, as JAX lowers it on the CPU: five passes of four rounds in a loop."""
+    ks = (k0, k1, k0 ^ k1 ^ _PARITY)
+    rotations = jnp.asarray(_ROTATIONS, jnp.uint32)
+
+    def one_pass(i, carry):
+        x0, x1, ks = carry
+        r = rotations[i % 2]
+        for j in range(4):
+            x0 = x0 + x1
+            x1 = x0 ^ (lax.shift_left(x1, r[j]) | lax.shift_right_logical(x1, np.uint32(32) - r[j]))
+        x0 = x0 + ks[1]
+        x1 = x1 + ks[2] + (i + 1).astype(jnp.uint32)
+        return x0, x1, (ks[1], ks[2], ks[0])
+
+    x0, x1, _ = lax.fori_loop(0, 5, one_pass, (x0 + ks[0], x1 + ks[1], ks))
+    return x0, x1
+
+
 def _threefry2x32_rule(k0, k1, x0, x1):
-    """The hash for the lowering of ``threefry2x32_p``: its operands broadcast to one shape."""
+    """The lowering of ``threefry2x32_p`` (operands broadcast to one shape): unrolled for a small
+    draw, where a loop's per-pass overhead is the cost; as a loop for a large one, where the
+    unrolled hash, fused into its readers, compiled 1.5-2.5x slower (a 1000-episode evaluation)."""
     shape = jnp.broadcast_shapes(k0.shape, k1.shape, x0.shape, x1.shape)
-    return threefry2x32(*(jnp.broadcast_to(a, shape) for a in (k0, k1, x0, x1)))
+    args = [jnp.broadcast_to(a, shape) for a in (k0, k1, x0, x1)]
+    return (threefry2x32 if math.prod(shape) <= UNROLLED_UP_TO else _threefry2x32_rolled)(*args)
 
 
 def unroll_jax_threefry_on_cpu() -> None:
