@@ -41,6 +41,7 @@ from obsjax.agents.algorithm import is_traced
 from obsjax.agents.config import TrainConfig
 from obsjax.agents.registry import ALGORITHMS, ALGOS, BUILT_IN
 from obsjax.agents.trainer import Metrics, Trainer
+from obsjax.envs import random_bits
 from obsjax.evaluation import aggregate, make_evaluate, summarize
 from obsjax.experiment import build_trainer
 from obsjax.observation.presets import get_preset
@@ -319,11 +320,15 @@ def enable_compilation_cache(setting: str | None = None, programs: bool = False)
 def program_settings(config: TrainConfig) -> dict[str, Any] | None:
     """What determines the programs of a run of ``config`` together with the code, as
     ``program_cache`` keys them; None (nothing kept) for an algorithm registered from outside
-    obsjax, whose code the cache does not fingerprint."""
+    obsjax, whose code the cache does not fingerprint. It holds how jax.random's hash is lowered in
+    this process (``random_bits.jax_threefry_unrolled``), which the code on disk does not say."""
     if config.algo not in ALGOS or ALGORITHMS[config.algo] is not BUILT_IN[config.algo]:
         return None
     outside = {*RESUMABLE, *NOT_IN_PROGRAMS, *(f.name for f in dataclasses.fields(config.algo_config) if is_traced(f))}
-    return {"config": {k: v for k, v in config.to_dict().items() if k not in outside}}
+    return {
+        "config": {k: v for k, v in config.to_dict().items() if k not in outside},
+        "threefry_unrolled": random_bits.jax_threefry_unrolled(),
+    }
 
 
 def add_compilation_cache_flag(parser) -> None:

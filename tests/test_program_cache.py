@@ -12,6 +12,7 @@ import pytest
 
 from obsjax import program_cache, runs
 from obsjax.agents import TrainConfig
+from obsjax.envs import random_bits
 from obsjax.experiment import build_trainer
 
 
@@ -111,7 +112,9 @@ def test_off_keeps_nothing_and_the_folder_keeps_the_newest(cache, monkeypatch, t
     assert program_cache.enable(tmp_path) is None and program_cache.folder() is None
 
 
-def test_initial_states_are_the_old_eager_keys_traced_and_what_the_key_leaves_out_is_not_in_the_programs(cache):
+def test_initial_states_are_the_old_eager_keys_traced_and_what_the_key_leaves_out_is_not_in_the_programs(
+    cache, monkeypatch
+):
     """The initial states are the eager keys' states bit for bit, compiled or loaded. And
     ``runs.program_settings`` leaves out the budget, evaluation, chunking, the base seed and every
     traced coefficient: two configs that differ in all of them lower to the same programs, so they
@@ -156,3 +159,7 @@ def test_initial_states_are_the_old_eager_keys_traced_and_what_the_key_leaves_ou
         )
     assert texts[0] == texts[1]
     assert runs.program_settings(base.replace(hidden=(16,))) != program
+    # how jax.random's hash is lowered changes the program, not the code on disk: the key holds it
+    assert program["threefry_unrolled"] is True  # as in the commands (conftest)
+    monkeypatch.setattr(random_bits, "_unrolled", False)
+    assert runs.program_settings(base) != program

@@ -112,6 +112,7 @@ def uniform(key: jax.Array, shape: tuple[int, ...], minval: float = 0.0, maxval:
 
 
 UNROLLED_UP_TO = 512  # blocks a hash: the draws of a step of a few envs (x seeds); larger ones loop
+_unrolled = False  # whether unroll_jax_threefry_on_cpu has run in this process
 
 
 def _threefry2x32_rolled(k0, k1, x0, x1):
@@ -159,4 +160,12 @@ def unroll_jax_threefry_on_cpu() -> None:
     from jax.extend.random import threefry2x32_p
     from jax.interpreters import mlir
 
+    global _unrolled
     mlir.register_lowering(threefry2x32_p, mlir.lower_fun(_threefry2x32_rule, multiple_results=True), platform="cpu")
+    _unrolled = True
+
+
+def jax_threefry_unrolled() -> bool:
+    """Whether this process lowers jax.random's hash unrolled (``unroll_jax_threefry_on_cpu``): a
+    program's compiled code depends on it, so the program cache's key holds it."""
+    return _unrolled
