@@ -35,8 +35,15 @@ _ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
 _PARITY = np.uint32(0x1BD11BDA)
 
 
-def _rotate_left(x: jax.Array, d: int) -> jax.Array:
-    return lax.shift_left(x, np.uint32(d)) | lax.shift_right_logical(x, np.uint32(32 - d))
+def _rotate_left(x: jax.Array, d) -> jax.Array:
+    """``x`` rotated left by ``d`` bits (a Python int, or a uint32 array inside a loop)."""
+    return lax.shift_left(x, np.uint32(d) if isinstance(d, int) else d) | lax.shift_right_logical(x, np.uint32(32) - d)
+
+
+def _round(x0: jax.Array, x1: jax.Array, r) -> tuple[jax.Array, jax.Array]:
+    """One of threefry-2x32's rounds, rotating by ``r``."""
+    x0 = x0 + x1
+    return x0, x0 ^ _rotate_left(x1, r)
 
 
 def threefry2x32(k0: jax.Array, k1: jax.Array, x0: jax.Array, x1: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -45,8 +52,7 @@ def threefry2x32(k0: jax.Array, k1: jax.Array, x0: jax.Array, x1: jax.Array) -> 
     x0, x1 = x0 + ks[0], x1 + ks[1]
     for i in range(5):
         for r in _ROTATIONS[i % 2]:
-            x0 = x0 + x1
-            x1 = x0 ^ _rotate_left(x1, r)
+            x0, x1 = _round(x0, x1, r)
         x0 = x0 + ks[(i + 1) % 3]
         x1 = x1 + ks[(i + 2) % 3] + np.uint32(i + 1)
     return x0, x1
@@ -124,8 +130,7 @@ def _threefry2x32_rolled(k0, k1, x0, x1):
         x0, x1, ks = carry
         r = rotations[i % 2]
         for j in range(4):
-            x0 = x0 + x1
-            x1 = x0 ^ (lax.shift_left(x1, r[j]) | lax.shift_right_logical(x1, np.uint32(32) - r[j]))
+            x0, x1 = _round(x0, x1, r[j])
         x0 = x0 + ks[1]
         x1 = x1 + ks[2] + (i + 1).astype(jnp.uint32)
         return x0, x1, (ks[1], ks[2], ks[0])
@@ -150,9 +155,11 @@ def unroll_jax_threefry_on_cpu() -> None:
 
     JAX lowers it on the CPU as a rolled loop of five passes. In a rollout that is one loop of
     several tiny ops a pass for each of a step's handful of draws, which dominates a step that does
-    little else: the paper's TRPO with one seed ran 1.12-1.46x faster unrolled (CartPole B, Pendulum A,
-    Mountain Car B), PPO 1.2x, and 1.03-1.15x with 16 seeds vmapped (measured side by side in one
-    process, 2026-12-14), compiling no slower. The words are the same (the same hash, tested), but
+    little else. Draws of more than ``UNROLLED_UP_TO`` blocks keep a loop (``_threefry2x32_rule``).
+    Side by side in one process (``benchmarks/threefry_lowering.py``, 2026-12-14): the paper's TRPO
+    with one seed 1.24-1.40x faster (CartPole B, Pendulum A, Mountain Car B), PPO 1.05x, and
+    0.95-1.05x with 16 seeds vmapped; a Pendulum A evaluation compiled up to 0.9 s slower. The
+    words are the same (the same hash, tested), but
     the programs around them fuse otherwise, so floating-point results can differ in the last bit
     from a program lowered without it (Pendulum A's did; CartPole's and Mountain Car's B were bit
     for bit the same). Not done on ``import obsjax``, which should not change the lowering of a
