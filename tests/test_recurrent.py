@@ -45,6 +45,58 @@ def test_a_replayed_sequence_equals_acting_step_by_step(hidden):
     assert not np.allclose(np.asarray(jax.tree.leaves(other)[0][0]), np.asarray(jax.tree.leaves(replay)[0][0]))
 
 
+def _replay_losses(policy, obs, starts, weights):
+    """A loss of the actor's outputs over a sequence, through the replay and through a scan of the
+    actor's own step (flax's GRUCell, differentiated by JAX as it stands)."""
+
+    def outputs(dist_params):
+        return sum(jnp.sum(w * x) for w, x in zip(weights, jax.tree.leaves(dist_params)))
+
+    def replay(net, carry0):
+        return outputs(policy.sequence_actor(net, carry0, obs, starts))
+
+    def stepwise(net, carry0):
+        def step(carry, x):
+            o, start = x
+            carry, d = policy.actor(net, policy.reset_carry(carry, start), o)
+            return carry, d
+
+        return outputs(jax.lax.scan(step, carry0, (obs, starts))[1])
+
+    return replay, stepwise
+
+
+def test_the_replays_derivatives_equal_those_of_the_actor_stepped():
+    """``networks.gru_states`` has its derivative written out (so that reverse mode does not add a
+    weight cotangent every step): the gradient, the Hessian-vector product TRPO's Fisher takes
+    (forward over reverse) and the Jacobian-vector product of the Gauss-Newton form equal JAX's own
+    derivatives of the actor's step scanned, in the weights and in the first carry, across resets,
+    and under vmap over seeds."""
+    env, params, policy = _gru("Pendulum-v0", "B", (16, 12))
+    T, B = 40, 3
+    obs = jax.random.normal(jax.random.PRNGKey(1), (T, B, 3))
+    starts = jax.random.bernoulli(jax.random.PRNGKey(2), 0.1, (T, B))
+    nets = jax.vmap(lambda k: policy.init(k)["actor"])(jax.random.split(jax.random.PRNGKey(0), 2))
+    carry0 = jax.random.normal(jax.random.PRNGKey(3), (2, B, 8))
+    out = policy.sequence_actor(jax.tree.map(lambda x: x[0], nets), carry0[0], obs, starts)
+    weights = [jax.random.normal(jax.random.PRNGKey(4 + i), x.shape) for i, x in enumerate(jax.tree.leaves(out))]
+    replay, stepwise = _replay_losses(policy, obs, starts, weights)
+    tangent = jax.tree.map(lambda x: 0.3 * jax.random.normal(jax.random.PRNGKey(9), x.shape), (nets, carry0))
+
+    def derivatives(loss):
+        def one(net, c0, v):
+            grad = jax.grad(loss, argnums=(0, 1))
+            return grad(net, c0), jax.jvp(grad, (net, c0), v)[1], jax.jvp(loss, (net, c0), v)[1]
+
+        return jax.jit(jax.vmap(one))(nets, carry0, tangent)
+
+    ours, reference = derivatives(replay), derivatives(stepwise)
+    for a, b in zip(jax.tree.leaves(ours), jax.tree.leaves(reference)):
+        scale = float(np.max(np.abs(np.asarray(b)))) + 1e-6
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=2e-4, atol=2e-5 * scale)
+    assert any(float(np.max(np.abs(np.asarray(g)))) > 1e-3 for g in jax.tree.leaves(ours[0][1]))  # carry0 matters
+
+
 def test_the_carry_resets_on_done_and_the_batch_replays_the_collected_log_probs():
     env = CostlyObservation(CueProbe(), "none")  # 3-step episodes
     params = env.default_params

@@ -212,12 +212,13 @@ def test_distribution_parts_against_monte_carlo(part, params, other):
 )
 def test_gauss_newton_fisher_products_equal_the_hessian_ones_and_so_does_the_update(env_id, scenario, network, mask):
     """At the old policy J' H J v is the KL's Hessian times v (its gradient in the distribution is
-    zero there): the products agree to rounding, through a GRU's replay and with unread decisions
+    zero there): the products agree to rounding (and with them those of the gradient linearised
+    once, the GRU's form), through a GRU's replay and with unread decisions
     masked, and (for the MLPs) one policy step with either takes the same try to the same parameters."""
     from obsjax.agents import TrainConfig
     from obsjax.agents.acting import collect
     from obsjax.agents.algorithm import batch_dist_params
-    from obsjax.agents.trpo import gauss_newton_fvp, policy_step
+    from obsjax.agents.trpo import gauss_newton_fvp, hessian_fvp, policy_step
     from obsjax.experiment import build_trainer
 
     config = TrainConfig.create(env=env_id, scenario=scenario, policy=network, gru_size=8, hidden=(16,),
@@ -247,6 +248,8 @@ def test_gauss_newton_fisher_products_equal_the_hessian_ones_and_so_does_the_upd
     scale = float(jnp.max(jnp.abs(hessian)))
     assert scale > 0
     np.testing.assert_allclose(np.asarray(gn), np.asarray(hessian), rtol=1e-3, atol=1e-4 * scale)
+    once = jax.jit(lambda v: hessian_fvp(lambda th: kl_of_dist(dist_sub(th)), theta, 0.0, linearize_once=True)(v))(v)
+    np.testing.assert_allclose(np.asarray(once), np.asarray(hessian), rtol=1e-4, atol=1e-5 * scale)
     if network == "gru":  # the step is CG on these products, checked for the MLPs below (and a GRU
         return  # policy step's two compiles took half of this case's time)
     hp = trainer.hyper.algo

@@ -140,22 +140,78 @@ def recurrent_mlp_sequence(net: RecurrentMLP, variables, h0: jax.Array, xs: jax.
         return x @ layer["kernel"] + layer["bias"]
 
     e = jnp.tanh(dense(p["Dense_0"], xs))
-    inputs = (dense(gru["ir"], e), dense(gru["iz"], e), dense(gru["in"], e), starts)
     w_h = jnp.concatenate([gru["hr"]["kernel"], gru["hz"]["kernel"], gru["hn"]["kernel"]], axis=-1)
-    b_n = gru["hn"]["bias"]
-    size = net.gru
-
-    def step(h, x):
-        i_r, i_z, i_n, start = x
-        h = jnp.where(start[..., None], 0.0, h)
-        g = h @ w_h
-        r = jax.nn.sigmoid(i_r + g[..., :size])
-        z = jax.nn.sigmoid(i_z + g[..., size : 2 * size])
-        n = jnp.tanh(i_n + r * (g[..., 2 * size :] + b_n))
-        h = (1.0 - z) * n + z * h
-        return h, h
-
-    _, y = jax.lax.scan(step, h0, inputs)
+    y = gru_states(w_h, gru["hn"]["bias"], h0, dense(gru["ir"], e), dense(gru["iz"], e), dense(gru["in"], e), starts)
     for i in range(1, len(net.hidden)):
         y = jnp.tanh(dense(p[f"Dense_{i}"], y))
     return dense(p[f"Dense_{len(net.hidden)}"], y)
+
+
+def _gru_scan(w_h, b_n, h0, i_r, i_z, i_n, starts):
+    """The GRU recurrence, step by step: the states after each step, (T, ..., size)."""
+    size = h0.shape[-1]
+
+    def step(h, x):
+        ir, iz, in_, start = x
+        h = jnp.where(start[..., None], 0.0, h)
+        g = h @ w_h
+        r = jax.nn.sigmoid(ir + g[..., :size])
+        z = jax.nn.sigmoid(iz + g[..., size : 2 * size])
+        n = jnp.tanh(in_ + r * (g[..., 2 * size :] + b_n))
+        h = (1.0 - z) * n + z * h
+        return h, h
+
+    return jax.lax.scan(step, h0, (i_r, i_z, i_n, starts))[1]
+
+
+@jax.custom_jvp
+def gru_states(w_h, b_n, h0, i_r, i_z, i_n, starts):
+    """The states a GRU takes over a time-major sequence: ``h0`` zeroed where ``starts``, then
+    ``h = (1 - z) n + z h`` with ``r, z = sigmoid(i + h W)``, ``n = tanh(i_n + r (h W_n + b_n))``
+    (flax's ``GRUCell``; ``w_h`` holds the three recurrent kernels side by side).
+
+    Its derivative is written out (``_gru_states_jvp``) so that only the state's tangent runs step
+    by step. Differentiating the scan above as it stands, JAX's reverse mode added a (size,
+    3 size) weight cotangent on every step and split the tangent step into two loops besides the
+    forward one, each step a handful of tiny kernels: on the CPU a backward step cost 6x a forward
+    one (docs/training.md)."""
+    return _gru_scan(w_h, b_n, h0, i_r, i_z, i_n, starts)
+
+
+@gru_states.defjvp
+def _gru_states_jvp(primals, tangents):
+    """The tangent of the states, dh_t = A_t dh_{t-1} + (the inputs' and weights' part), with every
+    coefficient of A_t and the whole second part computed for all steps at once from the states
+    (the weights' part h_{t-1} dW as one matmul): the loop carries dh alone and reads one packed
+    row a step, so reverse mode (its transpose) and forward over reverse (TRPO's Fisher-vector
+    products) stay one small loop each."""
+    w_h, b_n, h0, i_r, i_z, i_n, starts = primals
+    dw, db, dh0, di_r, di_z, di_n, _ = tangents
+    size = h0.shape[-1]
+    hs = _gru_scan(w_h, b_n, h0, i_r, i_z, i_n, starts)
+    keep = ~starts[..., None]
+    h_prev = jnp.where(keep, jnp.concatenate([h0[None], hs[:-1]]), 0.0)  # the state each step starts from
+    g = h_prev @ w_h
+    r = jax.nn.sigmoid(i_r + g[..., :size])
+    z = jax.nn.sigmoid(i_z + g[..., size : 2 * size])
+    a = g[..., 2 * size :] + b_n
+    n = jnp.tanh(i_n + r * a)
+    c = h_prev @ dw
+    # per step: the linear inputs (u_r, u_z, u_n, di_n) packed side by side, and the coefficients
+    u = jnp.concatenate([c[..., :size] + di_r, c[..., size : 2 * size] + di_z, c[..., 2 * size :] + db, di_n], -1)
+    kept = jnp.broadcast_to(keep, z.shape).astype(z.dtype)
+    k = (r * (1.0 - r), z * (1.0 - z), 1.0 - n * n, a, r, h_prev - n, 1.0 - z, z, kept)
+
+    def step(dh, x):  # every op reads dh or u: none on the coefficients alone, which JAX would loop over apart
+        u, (sr, sz, sn, a, r, hn, omz, z, keep) = x
+        ur, uz, un, din = (u[..., i * size : (i + 1) * size] for i in range(4))
+        dh = keep * dh
+        q = dh @ w_h
+        dr = sr * (ur + q[..., :size])
+        dz = sz * (uz + q[..., size : 2 * size])
+        dn = sn * (din + dr * a + r * (un + q[..., 2 * size :]))
+        dh = dz * hn + omz * dn + z * dh
+        return dh, dh
+
+    _, dhs = jax.lax.scan(step, dh0, (u, k))
+    return hs, dhs
