@@ -141,7 +141,8 @@ def recurrent_mlp_sequence(net: RecurrentMLP, variables, h0: jax.Array, xs: jax.
 
     e = jnp.tanh(dense(p["Dense_0"], xs))
     w_h = jnp.concatenate([gru["hr"]["kernel"], gru["hz"]["kernel"], gru["hn"]["kernel"]], axis=-1)
-    y = gru_states(w_h, gru["hn"]["bias"], h0, dense(gru["ir"], e), dense(gru["iz"], e), dense(gru["in"], e), starts)
+    i_r, i_z, i_n = dense(gru["ir"], e), dense(gru["iz"], e), dense(gru["in"], e)
+    y = gru_states(w_h, gru["hn"]["bias"], h0, i_r, i_z, i_n, jnp.asarray(starts, bool))
     for i in range(1, len(net.hidden)):
         y = jnp.tanh(dense(p[f"Dense_{i}"], y))
     return dense(p[f"Dense_{len(net.hidden)}"], y)
