@@ -15,11 +15,13 @@ from obsjax.agents.acting import act_and_step
 from obsjax.agents.config import TrainConfig
 from obsjax.envs import cartpole
 from obsjax.envs.batched import (
+    RESET_POOL_DIVISOR,
     Uniforms,
     batch_step,
     default_reset_pool,
     draws_per_step,
     reset_draws,
+    reset_pool_divisor,
     reset_states,
     step_uses_key,
 )
@@ -37,16 +39,23 @@ def _cartpole_states(n, x):
     return cartpole.EnvState(x=jnp.asarray(x, jnp.float32), x_dot=z, theta=z, theta_dot=z, time=jnp.zeros(n, jnp.int32))
 
 
-@pytest.mark.parametrize("ending", [100, N], ids=["from-the-pool", "more-than-the-pool"])
-def test_every_new_episode_starts_from_its_own_draw_of_the_reset_distribution(ending):
-    """``ending`` envs end their episode in one step: with 100 (< the pool of N // 16) they take pool
-    states, with all N the step draws one per env. Either way each new episode's start is its own
-    (no two alike) and uniform on [-0.05, 0.05]^4, as CartPole's reset draws it; the others go on."""
+@pytest.mark.parametrize(
+    "ending, pool", [(100, N // 16), (N, N // 16), (100, None)],
+    ids=["from-the-pool", "more-than-the-pool", "cartpoles-own-draws"],
+)  # fmt: skip
+def test_every_new_episode_starts_from_its_own_draw_of_the_reset_distribution(ending, pool):
+    """``ending`` envs end their episode in one step: with 100 (< a pool of N // 16) they take pool
+    states, with all N the step draws one per env, and so it does always by CartPole's own default
+    (``reset_pool_divisor`` 1: no pool). Either way each new episode's start is its own (no two
+    alike) and uniform on [-0.05, 0.05]^4, as CartPole's reset draws it; the others go on."""
     env = cartpole.CartPole()
     params = env.default_params
-    assert ending < default_reset_pool(N) or ending == N
+    assert reset_pool_divisor(env) == 1 and default_reset_pool(N, reset_pool_divisor(env)) == N
+    assert pool is None or ending < default_reset_pool(N) == pool or ending == N
     x = jnp.where(jnp.arange(N) < ending, 2.45, 0.0)
-    step = jax.jit(lambda k: batch_step(env, k, _cartpole_states(N, x), jnp.ones(N, jnp.int32), params))
+    step = jax.jit(
+        lambda k: batch_step(env, k, _cartpole_states(N, x), jnp.ones(N, jnp.int32), params, reset_pool=pool)
+    )
     starts = []
     for seed in range(8 if ending < N else 1):
         obs, state, _, term, trunc, info = step(jax.random.PRNGKey(seed))
@@ -230,6 +239,17 @@ def test_a_wrapper_that_works_in_step_is_stepped_per_env_not_bypassed():
     key = jax.random.PRNGKey(1)
     step = act_and_step(env, params, act, (), obs, state, key, key, stepping="batched")[2]
     assert np.all(np.asarray(step.env_state.episode_lengths) == 1)  # LogWrapper's own bookkeeping ran
+
+
+def test_each_env_declares_its_reset_pool_and_the_wrappers_pass_it_on():
+    """CartPole and Mountain Car draw every env's reset state each batched step (cheaper than a
+    pool's gathers, docs/benchmarks.md), Pendulum keeps a pool of one per 16 envs (its reset's cos
+    and sin cost more than the gathers); a wrapped env resets as its inner env does."""
+    for env_id, divisor in [("CartPole-v1", 1), ("MountainCarContinuous-v0", 1), ("Pendulum-v0", RESET_POOL_DIVISOR)]:
+        for scenario in ("none", "B", "A"):
+            assert reset_pool_divisor(obsjax.make(env_id, scenario)[0]) == divisor
+    with pytest.raises(ValueError, match="reset_pool_divisor must be >= 1, got 0"):
+        reset_pool_divisor(type("Env", (), {"reset_pool_divisor": 0})())
 
 
 def test_reset_pool_and_stepping_names_are_checked():

@@ -16,8 +16,13 @@ with the randomness drawn once for the batch:
   or (N, k), changed the rate by under 5%), by ``random_bits.uniform`` (jax's threefry words,
   unrolled and with both words of each block used: 3-4x ``jax.random.uniform``'s rate here); any
   other env that draws gets a key from a single ``split`` of the batch's key;
-- reset states drawn only as often as needed: a pool of ``reset_pool`` states (default N // 16)
-  per step, in one vmapped draw, handed to the envs whose episode ended, in order of their index.
+- reset states drawn only as often as needed: a pool of ``reset_pool`` states (default N // d,
+  d the env's ``reset_pool_divisor``: 16 unless it says otherwise) per step, in one vmapped draw,
+  handed to the envs whose episode ended, in order of their index. CartPole and Mountain Car
+  declare d = 1, a state of its own for every env each step: their resets are a few uniforms, and
+  drawing N of them cost less than a pool's gathers (one element per env per state component,
+  which XLA's CPU backend runs as scalar loops): CartPole B 29M -> 47M env-steps/s at 8192 envs
+  (docs/benchmarks.md). Pendulum keeps the pool: its reset's cos and sin for N envs cost more.
   An env whose ``reset_env`` takes its numbers drawn ahead (``reset_draws(env)`` = k: ours, and a
   wrapper over them) gets them as ``Uniforms`` drawn by ``random_bits.uniform`` in one call, (k,
   pool), in place of a key split per pool state (which, at 8192 envs, was half of CartPole's step).
@@ -88,8 +93,17 @@ def check_stepping(stepping: str) -> str:
     return stepping
 
 
-def default_reset_pool(num_envs: int) -> int:
-    return max(1, num_envs // RESET_POOL_DIVISOR)
+def reset_pool_divisor(env: Any) -> int:
+    """One reset state drawn per this many envs a step (1: every env's own, no pool): what the env
+    declares as ``reset_pool_divisor`` (an env that does not say: ``RESET_POOL_DIVISOR``)."""
+    d = int(getattr(env, "reset_pool_divisor", RESET_POOL_DIVISOR))
+    if d < 1:
+        raise ValueError(f"reset_pool_divisor must be >= 1, got {d}")
+    return d
+
+
+def default_reset_pool(num_envs: int, divisor: int = RESET_POOL_DIVISOR) -> int:
+    return max(1, num_envs // divisor)
 
 
 def _step_keys(env, key: jax.Array, n: int, ahead: bool):
@@ -115,7 +129,7 @@ def reset_states(env, key: jax.Array, params: Any, done: jax.Array, reset_pool: 
     among the done envs, or, when more than ``reset_pool`` are done, a draw of its own. Where not
     ``done`` the values are some valid reset state, to be discarded by the caller."""
     n = done.shape[0]
-    pool = default_reset_pool(n) if reset_pool is None else int(reset_pool)
+    pool = default_reset_pool(n, reset_pool_divisor(env)) if reset_pool is None else int(reset_pool)
     if pool < 1:
         raise ValueError(f"reset_pool must be >= 1, got {reset_pool}")
     k = reset_draws(env)

@@ -44,6 +44,7 @@ class CartPole(environment.Environment[EnvState, EnvParams]):
     obs_names = ("x", "x_dot", "theta", "theta_dot")
     step_uses_key = False  # step_env draws nothing (envs.batched gives it no key of its own)
     reset_draws = 4  # reset_env also takes 4 U[-1, 1) numbers drawn ahead (envs.batched.Uniforms) for its key
+    reset_pool_divisor = 1  # batched stepping: every env's reset drawn, cheaper than a pool's gathers
 
     @property
     def default_params(self) -> EnvParams:

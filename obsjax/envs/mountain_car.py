@@ -55,6 +55,7 @@ class MountainCarContinuous(environment.Environment[EnvState, EnvParams]):
     obs_names = ("position", "velocity")
     step_uses_key = False  # step_env draws nothing (envs.batched gives it no key of its own)
     reset_draws = 1  # reset_env also takes 1 U[-1, 1) number drawn ahead (envs.batched.Uniforms) for its key
+    reset_pool_divisor = 1  # batched stepping: every env's reset drawn, cheaper than a pool's gathers
 
     @property
     def default_params(self) -> EnvParams:

@@ -14,10 +14,10 @@ original layout), ``uniform`` equals ``jax.random.uniform`` there (tested). A di
 an independent stream, as with ``jax.random``, and the words are a pure function of the key, so
 vmapped over keys each lane gets what it would get alone.
 
-The words are computed inside a loop that runs once (``_written_once``). Left to itself XLA fuses
+The words are computed inside a conditional XLA cannot resolve (``_written_once``). Left to itself XLA fuses
 the unrolled hash into every reader of the words, and recomputes it in each: Scenario A's step,
 whose noise is read in several places, ran 16% slower than with ``jax.random``, and two draws
-summed 7x slower a word. XLA does not fuse across a loop, and its CPU pipeline drops
+summed 7x slower a word. XLA does not fuse across a conditional, and its CPU pipeline drops
 ``lax.optimization_barrier`` before fusion can see it.
 """
 
@@ -92,19 +92,14 @@ def bits(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
 
 
 def _written_once(make, k: jax.Array, shape: tuple[int, ...]) -> jax.Array:
-    """``make(k)``, computed in a while loop that runs once: its condition reads the key, so XLA
-    cannot count the trips and remove the loop, and XLA does not fuse across a loop, so the words
-    are written to memory once and their readers load them. (Under vmap the loop still runs once.)"""
+    """``make(k)``, computed in one branch of a conditional whose predicate reads the key (true for
+    every key, which XLA cannot know), so XLA cannot remove it, and does not fuse across it: the
+    words are written to memory once and their readers load them. (Under vmap it is still computed
+    once.) A while loop that ran once did the same, but its carried buffer was filled with zeros
+    and copied on every draw: at 65536 envs, three more passes over a (4, 65536) array a step
+    (CartPole A 36.5M -> 40.8M env-steps/s, docs/benchmarks.md)."""
     once = (k[0] | np.uint32(1)) != np.uint32(0)  # true for every key
-
-    def more(state):
-        return jnp.logical_and(jnp.logical_not(state[0]), once)
-
-    def body(state):
-        return jnp.bool_(True), make(k)
-
-    _, words = lax.while_loop(more, body, (jnp.bool_(False), jnp.zeros(shape, jnp.uint32)))
-    return words
+    return lax.cond(once, make, lambda k: jnp.zeros(shape, jnp.uint32), k)
 
 
 def uniform(key: jax.Array, shape: tuple[int, ...], minval: float = 0.0, maxval: float = 1.0) -> jax.Array:

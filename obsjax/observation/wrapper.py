@@ -38,7 +38,7 @@ from flax import struct
 from gymnax.environments import environment, spaces
 from jax.experimental import checkify
 
-from obsjax.envs.batched import Uniforms, reset_draws, step_uses_key
+from obsjax.envs.batched import Uniforms, reset_draws, reset_pool_divisor, step_uses_key
 from obsjax.observation.scenarios import Scenario, get_scenario
 from obsjax.observation.sensors import Sensors, identity
 
@@ -393,6 +393,12 @@ class CostlyObservation(environment.Environment):
         """How many U[-1, 1) numbers ``reset_env`` takes as ``Uniforms`` in place of its key: the inner
         env's (the wrapper's own reset draws nothing)."""
         return reset_draws(self._env)
+
+    @property
+    def reset_pool_divisor(self) -> int:
+        """The batched stepping's reset pool, one state per this many envs: the inner env's (the
+        wrapper's reset adds no draw of its own)."""
+        return reset_pool_divisor(self._env)
 
     @property
     def draws_per_step(self) -> int | None:
