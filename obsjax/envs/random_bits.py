@@ -97,7 +97,7 @@ def _written_once(make, k: jax.Array, shape: tuple[int, ...]) -> jax.Array:
     words are written to memory once and their readers load them. (Under vmap it is still computed
     once.) A while loop that ran once did the same, but its carried buffer was filled with zeros
     and copied on every draw: at 65536 envs, three more passes over a (4, 65536) array a step
-    (CartPole A 36.5M -> 40.8M env-steps/s, docs/benchmarks.md)."""
+    (CartPole A with a reset pool, 65536 envs: 36.5M -> 41.7M env-steps/s, docs/benchmarks.md)."""
     once = (k[0] | np.uint32(1)) != np.uint32(0)  # true for every key
     return lax.cond(once, make, lambda k: jnp.zeros(shape, jnp.uint32), k)
 
