@@ -174,8 +174,8 @@ def gru_states(w_h, b_n, h0, i_r, i_z, i_n, starts):
     Its derivative is written out (``_gru_states_jvp``) so that only the state's tangent runs step
     by step. Differentiating the scan above as it stands, JAX's reverse mode added a (size,
     3 size) weight cotangent on every step and split the tangent step into two loops besides the
-    forward one, each step a handful of tiny kernels: on the CPU a backward step cost 6x a forward
-    one (docs/training.md)."""
+    forward one, each step a handful of tiny kernels: on the CPU a gradient cost 5.5x a forward
+    pass (docs/training.md)."""
     return _gru_scan(w_h, b_n, h0, i_r, i_z, i_n, starts)
 
 
