@@ -34,7 +34,6 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 from benchmarks.machine import describe  # noqa: E402
 from benchmarks.part import write  # noqa: E402
 from obsjax.agents import TrainConfig, networks, trpo  # noqa: E402
-from obsjax.envs.random_bits import unroll_jax_threefry_on_cpu  # noqa: E402
 from obsjax.experiment import build_trainer  # noqa: E402
 
 VARIANTS = ("autodiff", "custom-jvp", "custom-jvp + linearize once")
@@ -79,13 +78,16 @@ def replay_alone(steps: int = 1024) -> list[dict]:
     rows = []
     for name in VARIANTS[:2]:
         with variant(name):
-            ops = {
-                "forward": jax.jit(loss),
-                "gradient": jax.jit(jax.grad(loss)),
-                "Hessian-vector product": jax.jit(lambda p, v: jax.jvp(jax.grad(loss), (p,), (v,))[1]),
+            ops = {  # each op with its arguments
+                "forward": (jax.jit(loss), (params,)),
+                "gradient": (jax.jit(jax.grad(loss)), (params,)),
+                "Hessian-vector product": (
+                    jax.jit(lambda p, v: jax.jvp(jax.grad(loss), (p,), (v,))[1]),
+                    (params, params),
+                ),
             }
-            for op, fn in ops.items():
-                ms = _best_ms(fn, params) if op != "Hessian-vector product" else _best_ms(fn, params, params)
+            for op, (fn, args) in ops.items():
+                ms = _best_ms(fn, *args)
                 rows.append({"variant": name, "op": op, "ms": ms})
                 print(f"replay | {name} | {op} | {ms:.2f} ms", flush=True)
     return rows
@@ -160,7 +162,6 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
     if args.updates < 1 or args.repeats < 1:
         parser.error(f"--updates and --repeats must be >= 1, got {args.updates} and {args.repeats}")
-    unroll_jax_threefry_on_cpu()
     result = {
         "machine": describe(),
         "date": time.strftime("%Y-%m-%d %H:%M"),

@@ -100,9 +100,8 @@ def hessian_fvp(mean_kl, theta: jax.Array, damping, linearize_once: bool = False
     part: for a GRU, whose replay dominates, the forward pass and its gradient then run once per
     update, not once per product (TRPO, CartPole B, the paper's batch: 6.5k -> 8.1k env-steps/s
     for 1 seed, 5.5k -> 6.9k for 16; benchmarks/gru_derivative.py). For the MLP it was slower with
-    16 seeds vmapped (96k
-    against 76k env-steps/s: the stored residuals outweigh a forward pass on 205 samples), so
-    TRPO takes it for recurrent policies only. The two agree to rounding (tested)."""
+    16 seeds vmapped (96k against 76k env-steps/s: the stored residuals outweigh a forward pass on
+    205 samples), so TRPO takes it for recurrent policies only. The two agree to rounding (tested)."""
     if not linearize_once:
         return lambda v: fisher_vector_product(mean_kl, theta, v, damping)
     _, hvp = jax.linearize(jax.grad(mean_kl), theta)
