@@ -77,7 +77,7 @@ def batch_sample(space, key: jax.Array, n: int) -> Any:
     if isinstance(space, MultiBinary):
         return uniform_ints(key, (n, *space.shape), 2, space.dtype)
     if isinstance(space, spaces.Box):  # drawn (d, n), moved to (n, d): faster at 8192 envs here, slower at 65536
-        drawn = random_bits.uniform(key, (*space.shape, n))
+        drawn = random_bits.packed_uniform(key, (*space.shape, n))
         unit = jnp.moveaxis(drawn, -1, 0)
         return (space.low + unit * (jnp.asarray(space.high) - space.low)).astype(space.dtype)
     return jax.vmap(space.sample)(jax.random.split(key, n))

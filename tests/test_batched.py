@@ -136,30 +136,39 @@ def test_batched_and_per_env_steps_agree_on_everything_that_is_not_random(scenar
     assert not step_uses_key(obsjax.make("CartPole-v1", "B")[0]) and step_uses_key(obsjax.make("CartPole-v1", "A")[0])
 
 
-@pytest.mark.parametrize("auto_reset", [False, True], ids=["keys", "drawn-ahead"])
-def test_batched_noise_keeps_its_distribution(auto_reset):
+@pytest.mark.parametrize(
+    "env_id, auto_reset", [("Pendulum-v0", False), ("Pendulum-v0", True), ("CartPole-v1", True)],
+    ids=["keys", "drawn-ahead", "drawn-ahead-four-from-three-words"],
+)  # fmt: skip
+def test_batched_noise_keeps_its_distribution(env_id, auto_reset):
     """Scenario A's readings stepped batched: (reading - truth) / (Q beta) is uniform on [-1, 1] per
     sensor, whether each env draws from its key (no reset: evaluation) or the batch's numbers are
-    drawn ahead in one call (training's auto-reset step); and the sensors' draws are independent."""
-    env, params = obsjax.make("Pendulum-v0", "A")
-    assert draws_per_step(env) == env.n == 2
+    drawn ahead in one call (training's auto-reset step; CartPole's four sensors take their four
+    numbers from three words, ``random_bits.packed_uniform``); and the sensors' draws are independent."""
+    env, params = obsjax.make(env_id, "A")
+    assert draws_per_step(env) == env.n == {"Pendulum-v0": 2, "CartPole-v1": 4}[env_id]
     obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.PRNGKey(0), N), params)
     beta = jnp.full((N, env.n), 0.5)
-    step = jax.jit(lambda k: batch_step(env, k, state, (jnp.zeros((N, 1)), beta), params, auto_reset=auto_reset))
+    control = jnp.zeros((N, 1)) if env_id == "Pendulum-v0" else jnp.zeros(N, jnp.int32)
+    step = jax.jit(lambda k: batch_step(env, k, state, (control, beta), params, auto_reset=auto_reset))
     seen, _, _, _, _, info = step(jax.random.PRNGKey(3))
-    assert env.sensors.names == ("theta", "theta_dot")
+    names = {"Pendulum-v0": ("theta", "theta_dot"), "CartPole-v1": cartpole.CartPole.obs_names}
+    assert env.sensors.names == names[env_id]
     readings = np.asarray(jax.vmap(env.sensors.read)(seen))
     truth = np.asarray(jax.vmap(env.sensors.read)(info["final_observation"] if auto_reset else info["true_obs"]))
-    if auto_reset:  # Pendulum never ends in one step: every env's reading is of this step
+    if auto_reset:  # no episode ends in one step from its start: every env's reading is of this step
         assert not np.any(np.asarray(info["terminated"]) | np.asarray(info["truncated"]))
         truth = np.asarray(jax.vmap(env.sensors.read)(info["true_obs"]))
-    delta = readings - truth
-    delta[:, 0] = (delta[:, 0] + np.pi) % (2 * np.pi) - np.pi  # the angle, read back from cos and sin
+    delta = (readings - truth).astype(np.float64)
+    if env_id == "Pendulum-v0":
+        delta[:, 0] = (delta[:, 0] + np.pi) % (2 * np.pi) - np.pi  # the angle, read back from cos and sin
     scaled = delta / (np.asarray(params.Q) * 0.5)
     for column in scaled.T:
         assert stats.kstest(column, stats.uniform(-1, 2).cdf).pvalue > 1e-3
-    assert abs(stats.pearsonr(scaled[:, 0], scaled[:, 1])[0]) < 4 / np.sqrt(N)
-    assert len(np.unique(scaled[:, 0])) > 0.99 * N  # each env its own draw
+    corr = np.corrcoef(scaled.T)
+    assert np.all(np.abs(corr[np.triu_indices(env.n, 1)]) < 4 / np.sqrt(N))
+    for column in scaled.T:
+        assert len(np.unique(column)) > 0.99 * N  # each env its own draw
 
 
 def test_numbers_drawn_ahead_map_to_the_noise_as_the_formulas_say():

@@ -44,6 +44,34 @@ def test_uniforms_are_uniform_and_lanes_draw_as_alone():
         np.testing.assert_array_equal(together[i], random_bits.bits(keys[i], (5, 6)))
 
 
+def test_packed_uniforms_take_every_bit_once_and_are_independent_and_uniform():
+    """``packed_uniform``: four numbers from three words, made from exactly the bits the formula
+    names (checked against numpy on the same words), each row uniform on ``uniform``'s 2^23 values
+    (KS, and every one of a number's 23 bits set half the time), the rows uncorrelated; fewer than
+    four rows are ``uniform``'s numbers exactly; a shape without a leading axis is refused."""
+    key = jax.random.key(7)
+    n = 100_000
+    u = np.asarray(random_bits.packed_uniform(key, (6, n)))  # one group of four, then two rows of a word each
+    words = np.asarray(random_bits.bits(key, (5, n)))
+    top = words >> 9
+    low = ((words[0] & 0x1FF) << 14) | ((words[1] & 0x1FF) << 5) | (words[2] & 0x1F)
+    mantissas = np.stack([top[0], top[1], top[2], low, top[3], top[4]])
+    np.testing.assert_array_equal(u, (mantissas | 0x3F800000).view(np.float32) - np.float32(1.0))
+    assert u.min() >= 0.0 and u.max() < 1.0
+    ints = (u * 2**23).astype(np.int64)
+    for row in range(6):
+        assert stats.kstest(u[row], stats.uniform(0, 1).cdf).pvalue > 1e-3
+        share = ((ints[row][:, None] >> np.arange(23)) & 1).mean(0)  # each bit of the number
+        assert np.all(np.abs(share - 0.5) < 5 * 0.5 / np.sqrt(n)), (row, share)
+    corr = np.corrcoef(u)
+    assert np.all(np.abs(corr[np.triu_indices(6, 1)]) < 0.01)
+    for shape in [(1, 7), (3, 5), (2,)]:
+        np.testing.assert_array_equal(random_bits.packed_uniform(key, shape, -1.0, 1.0),
+                                      random_bits.uniform(key, shape, -1.0, 1.0))  # fmt: skip
+    with pytest.raises(ValueError, match="leading axis"):
+        random_bits.packed_uniform(key, ())
+
+
 def test_keys_that_are_not_threefry_are_refused():
     with pytest.raises(ValueError, match="threefry"):
         random_bits.bits(jax.random.key(0, impl="rbg"), (4,))

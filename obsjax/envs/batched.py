@@ -13,8 +13,10 @@ with the randomness drawn once for the batch:
   noise, a random skip) gets k numbers uniform on [-1, 1), ``Uniforms``, all N k of them drawn
   in one call laid out (k, N) (for four numbers an env, ~22 ns an env against ~86 ns for a key
   split per env, split again inside the wrapper, then drawn; in a whole step the layout, (k, N)
-  or (N, k), changed the rate by under 5%), by ``random_bits.uniform`` (jax's threefry words,
-  unrolled and with both words of each block used: 3-4x ``jax.random.uniform``'s rate here); any
+  or (N, k), changed the rate by under 5%), by ``random_bits.packed_uniform`` (jax's threefry
+  words, unrolled and with both words of each block used: 3-4x ``jax.random.uniform``'s rate
+  here; four 23-bit numbers from every three words, as many random bits a number as
+  ``jax.random.uniform`` gives, and a quarter fewer words for CartPole's four); any
   other env that draws gets a key from a single ``split`` of the batch's key;
 - reset states drawn only as often as needed: a pool of ``reset_pool`` states (default N // d,
   d the env's ``reset_pool_divisor``: 16 unless it says otherwise) per step, in one vmapped draw,
@@ -24,7 +26,7 @@ with the randomness drawn once for the batch:
   which XLA's CPU backend runs as scalar loops): CartPole B 29M -> 47M env-steps/s at 8192 envs
   (docs/benchmarks.md). Pendulum keeps the pool: its reset's cos and sin for N envs cost more.
   An env whose ``reset_env`` takes its numbers drawn ahead (``reset_draws(env)`` = k: ours, and a
-  wrapper over them) gets them as ``Uniforms`` drawn by ``random_bits.uniform`` in one call, (k,
+  wrapper over them) gets them as ``Uniforms`` drawn by ``random_bits.packed_uniform`` in one call, (k,
   pool), in place of a key split per pool state (which, at 8192 envs, was half of CartPole's step).
   When more episodes end in one step than the pool holds, that step draws a state for every env
   instead (``lax.cond``): no env ever shares a reset state, so each new episode starts from its
@@ -113,7 +115,7 @@ def _step_keys(env, key: jax.Array, n: int, ahead: bool):
         return key, None
     k = draws_per_step(env) if ahead else None
     if k:
-        return Uniforms(random_bits.uniform(key, (k, n), -1.0, 1.0)), 1
+        return Uniforms(random_bits.packed_uniform(key, (k, n), -1.0, 1.0)), 1
     return jax.random.split(key, n), 0
 
 
@@ -136,8 +138,9 @@ def reset_states(env, key: jax.Array, params: Any, done: jax.Array, reset_pool: 
 
     def reset(key, m):  # m reset states: from numbers drawn ahead in one call if the env takes them
         if k:
-            return jax.vmap(env.reset_env, in_axes=(1, None))(Uniforms(random_bits.uniform(key, (k, m), -1.0, 1.0)),
-                                                              params)  # fmt: skip
+            return jax.vmap(env.reset_env, in_axes=(1, None))(
+                Uniforms(random_bits.packed_uniform(key, (k, m), -1.0, 1.0)), params
+            )
         return jax.vmap(env.reset_env, in_axes=(0, None))(jax.random.split(key, m), params)
 
     if pool >= n:

@@ -102,14 +102,51 @@ def _written_once(make, k: jax.Array, shape: tuple[int, ...]) -> jax.Array:
     return lax.cond(once, make, lambda k: jnp.zeros(shape, jnp.uint32), k)
 
 
+def _from_mantissas(mantissas: jax.Array, minval: float, maxval: float) -> jax.Array:
+    """23-bit integers as float32 numbers on [minval, maxval), as ``jax.random.uniform`` maps them: the
+    mantissa of a number in [1, 2), less 1, scaled."""
+    one = np.array(1.0, np.float32).view(np.uint32)
+    unit = lax.bitcast_convert_type(mantissas | one, jnp.float32) - np.float32(1.0)
+    lo, hi = np.float32(minval), np.float32(maxval)
+    return lax.max(lo, unit * (hi - lo) + lo)
+
+
 def uniform(key: jax.Array, shape: tuple[int, ...], minval: float = 0.0, maxval: float = 1.0) -> jax.Array:
     """float32 numbers uniform on [minval, maxval) of ``shape``, mapped from ``bits`` as
     ``jax.random.uniform`` maps its words (the top 23 bits as the mantissa of a number in [1, 2))."""
-    words = bits(key, shape)
-    one = np.array(1.0, np.float32).view(np.uint32)
-    unit = lax.bitcast_convert_type(lax.shift_right_logical(words, np.uint32(9)) | one, jnp.float32) - np.float32(1.0)
-    lo, hi = np.float32(minval), np.float32(maxval)
-    return lax.max(lo, unit * (hi - lo) + lo)
+    return _from_mantissas(lax.shift_right_logical(bits(key, shape), np.uint32(9)), minval, maxval)
+
+
+def packed_uniform(key: jax.Array, shape: tuple[int, ...], minval: float = 0.0, maxval: float = 1.0) -> jax.Array:
+    """float32 numbers uniform on [minval, maxval) of ``shape`` = (k, ...), each from 23 random bits
+    as ``uniform`` makes it, but four numbers from every three words along the first axis, where
+    ``uniform`` spends a word a number and drops its low 9 bits.
+
+    With k = 4 q + r, the words are ``bits(key, (3 q + r, ...))``. In group g < q, rows 4g, 4g + 1
+    and 4g + 2 are the top 23 bits of words 3g, 3g + 1 and 3g + 2, and row 4g + 3 is their low bits,
+    9 + 9 + 5 of them, put together; the last r rows are the top 23 bits of a word each. No bit
+    serves twice, so the numbers are independent, each uniform on the 2^23 values ``uniform``'s
+    (and ``jax.random.uniform``'s) are. For k < 4 this is ``uniform``, number for number. The
+    batched stepping draws its numbers so (``obsjax.envs.batched``): CartPole's four reset numbers
+    and Scenario A's four noise numbers in three words, a quarter of its threefry work saved, which
+    made CartPole A and levels 4-10% faster at 8192 and 65536 envs (docs/benchmarks.md)."""
+    shape = tuple(int(d) for d in shape)
+    if not shape:
+        raise ValueError("packed_uniform needs a leading axis to pack along, got shape ()")
+    q, r = divmod(shape[0], 4)
+    words = bits(key, (3 * q + r, *shape[1:]))
+    top = lax.shift_right_logical(words, np.uint32(9))
+    rows = []
+    for g in range(q):
+        w0, w1, w2 = words[3 * g], words[3 * g + 1], words[3 * g + 2]
+        low = (
+            lax.shift_left(w0 & np.uint32(0x1FF), np.uint32(14))
+            | lax.shift_left(w1 & np.uint32(0x1FF), np.uint32(5))
+            | (w2 & np.uint32(0x1F))
+        )
+        rows += [top[3 * g], top[3 * g + 1], top[3 * g + 2], low]
+    rows += [top[3 * q + i] for i in range(r)]
+    return _from_mantissas(jnp.stack(rows), minval, maxval)
 
 
 UNROLLED_UP_TO = 512  # blocks a hash: the draws of a step of a few envs (x seeds); larger ones loop
