@@ -117,3 +117,20 @@ def test_the_random_rollout_keeps_the_observations_and_rewards_it_makes():
     exact, noisy, charged = last((0.0, 0.0), 0.0), last((0.5, 0.05), 0.0), last((0.5, 0.05), 5.0)
     assert np.isfinite(float(exact.last_obs_mean)) and float(exact.last_obs_mean) != float(noisy.last_obs_mean)
     assert float(charged.last_shaped_reward_mean) > float(noisy.last_shaped_reward_mean)  # A's bonus for noise
+
+
+@pytest.mark.parametrize("mode", ["none", "A", "levels", "component-skip", "timer"])
+def test_the_random_rollout_steps_every_observation_mode_of_cartpole(mode):
+    """The stepping benchmark's workload runs every mode it times, batched (the quick run above
+    covers the unwrapped env and B): the random actions drawn for each decision space, an empty
+    one too, and a task return from the episodes that ended."""
+    import jax
+    import numpy as np
+
+    import obsjax
+    from benchmarks.random_policy import make_random_rollout
+
+    env, params = obsjax.make("CartPole-v1", mode)
+    stats = make_random_rollout(env, params, 64, 40, "batched")(jax.random.PRNGKey(0))
+    assert int(stats.steps) == 64 * 40 and int(stats.episodes) > 0
+    assert 0.0 < float(stats.sampled_fraction) <= 1.0 and np.isfinite(float(stats.last_obs_mean))

@@ -65,7 +65,7 @@ def test_packed_uniforms_take_every_bit_once_and_are_independent_and_uniform():
         assert np.all(np.abs(share - 0.5) < 5 * 0.5 / np.sqrt(n)), (row, share)
     corr = np.corrcoef(u)
     assert np.all(np.abs(corr[np.triu_indices(6, 1)]) < 0.01)
-    for shape in [(1, 7), (3, 5), (2,)]:
+    for shape in [(1, 7), (3, 5), (2,), (0, 4)]:
         np.testing.assert_array_equal(random_bits.packed_uniform(key, shape, -1.0, 1.0),
                                       random_bits.uniform(key, shape, -1.0, 1.0))  # fmt: skip
     with pytest.raises(ValueError, match="leading axis"):

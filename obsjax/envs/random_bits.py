@@ -134,6 +134,8 @@ def packed_uniform(key: jax.Array, shape: tuple[int, ...], minval: float = 0.0, 
     if not shape:
         raise ValueError("packed_uniform needs a leading axis to pack along, got shape ()")
     q, r = divmod(shape[0], 4)
+    if q == 0:
+        return uniform(key, shape, minval, maxval)
     words = bits(key, (3 * q + r, *shape[1:]))
     top = lax.shift_right_logical(words, np.uint32(9))
     rows = []
