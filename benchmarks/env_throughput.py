@@ -7,10 +7,15 @@ each env, the unwrapped obsjax env and every learned observation mode of the wra
 64, 1024, 8192 and 65536 environments (one jit-compiled ``lax.scan`` of vmapped steps, compile time apart),
 stepped by ``obsjax.envs.batched`` (randomness drawn per batch, as training's ``--stepping
 batched`` and evaluation step); the unwrapped env also through gymnax's API (a key per env per
-step, ``per-env keys``, training's default); beside them, in the same run and alternating
-with them, gymnasium's env in a plain Python loop and ``gymnasium.make_vec`` (its own vectorised
-env where it has one, CartPole's; else ``SyncVectorEnv``) at the same sizes. gymnasium has no
-observation modes: its numbers are the original env's, the cost of the modes is ours alone.
+step, ``per-env keys``, training's default); beside them, in the same run, gymnasium's env in a
+plain Python loop and ``gymnasium.make_vec`` (its own vectorised env where it has one,
+CartPole's; else ``SyncVectorEnv``) at the same sizes. gymnasium has no observation modes: its
+numbers are the original env's, the cost of the modes is ours alone.
+
+At each size every mode is compiled and run once untimed, then all of them and gymnasium's vector
+env are timed in turn, ``REPEATS`` rounds, and each rate is its best run (``best_rates``): on a
+shared host the same program's rate moves by half within seconds, and timing each side in a
+burst of its own made the ratios a matter of which side caught a slow spell.
 
 Peak memory: for obsjax, XLA's own account of the compiled program (arguments + outputs +
 temporaries, ``compiled.memory_analysis()``); for gymnasium, ``tracemalloc``'s peak while making
@@ -40,13 +45,13 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 import obsjax  # noqa: E402
 from benchmarks import part  # noqa: E402
 from benchmarks.machine import describe  # noqa: E402
-from benchmarks.random_policy import make_random_rollout, timed  # noqa: E402
+from benchmarks.random_policy import make_random_rollout  # noqa: E402
 from obsjax.observation import LEARNED  # noqa: E402
 
 GYM_IDS = {"Pendulum-v0": "Pendulum-v1", "MountainCarContinuousVertical-v0": "MountainCarContinuous-v0"}
 SIZES = (1, 64, 1024, 8192, 65536)
 SYNC_MAX = 8192
-REPEATS = 3  # each rate, obsjax's and gymnasium's vector env's, is the best of this many timed runs
+REPEATS = 5  # each rate, obsjax's and gymnasium's vector env's, is the best of this many timed runs, after a warm-up
 PER_ENV = "per-env"  # the gymnax API's stepping (a key per env per step), measured beside the batched path
 
 
@@ -83,53 +88,87 @@ def _make_vec(gym, env_id: str, n: int):
         return gym.make_vec(gid, num_envs=n, vectorization_mode="sync"), "sync"
 
 
-def gymnasium_vector(env_id: str, n: int, total_steps: int, memory: bool) -> dict | None:
-    """Env-steps/s of ``gymnasium.make_vec`` at ``n`` envs (auto-reset inside), and its peak memory."""
+def gymnasium_vector_peak(env_id: str, n: int) -> int | None:
+    """Peak memory (bytes, ``tracemalloc``) of making ``gymnasium.make_vec`` at ``n`` envs and stepping
+    it 10 times: an untimed pass of its own, since tracemalloc slows every allocation."""
     gym = _gym()
     if gym is None:
         return None
-    if memory:
-        tracemalloc.start()
-    env, kind = _make_vec(gym, env_id, n)
-    if env is None:
-        if memory:
-            tracemalloc.stop()
-        return None
-    env.action_space.seed(0)
-    env.reset(seed=0)
-    # timed: warmed up, then the best of REPEATS runs of >= 20 steps, as obsjax's rate is its best run;
-    # the memory pass (tracemalloc slows every allocation) steps once, briefly
-    steps = max(5 if memory else 20, min(2000, total_steps // n))
-    for _ in range(0 if memory else 2):  # numpy's first steps allocate
-        env.step(env.action_space.sample())
-    best = float("inf")
-    for _ in range(1 if memory else REPEATS):
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            env.step(env.action_space.sample())  # sampled inside the timing, as obsjax samples inside its scan
-        best = min(best, time.perf_counter() - t0)
-    rate = n * steps / best
-    peak = None
-    if memory:
-        peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.start()
+    try:
+        env, _ = _make_vec(gym, env_id, n)
+        if env is None:
+            return None
+        env.action_space.seed(0)
+        env.reset(seed=0)
+        for _ in range(10):
+            env.step(env.action_space.sample())
+        env.close()
+        return tracemalloc.get_traced_memory()[1]
+    finally:
         tracemalloc.stop()
-    env.close()
-    return {"rate": rate, "kind": kind, "peak_bytes": peak}
 
 
-def obsjax_rate(env, params, n: int, total_steps: int, stepping: str = "batched") -> dict:
-    steps = max(10, min(2000, total_steps // n))
-    fn = make_random_rollout(env, params, n, steps, stepping)
-    key = jax.random.PRNGKey(0)
-    t0 = time.perf_counter()
-    compiled = fn.lower(key).compile()  # compiled here, not in timed(), for XLA's memory account
-    compile_s = time.perf_counter() - t0
-    mem = compiled.memory_analysis()
-    peak = None
-    if mem is not None:
-        peak = int(mem.argument_size_in_bytes + mem.output_size_in_bytes + mem.temp_size_in_bytes)
-    stats, _, run_s = timed(compiled, key, repeats=REPEATS)  # the best of REPEATS runs, as gymnasium's
-    return {"rate": int(stats.steps) / run_s, "compile_s": compile_s, "peak_bytes": peak}
+class GymnasiumVector:
+    """``gymnasium.make_vec`` at ``n`` envs (auto-reset inside), made and warmed up, timed a run at a
+    time (``once``: ``steps`` steps, >= 20, actions sampled inside the timing, as obsjax samples inside
+    its scan). ``env`` is None where it cannot be made (``SyncVectorEnv`` stops at ``SYNC_MAX``)."""
+
+    def __init__(self, gym, env_id: str, n: int, total_steps: int):
+        self.env, self.kind = _make_vec(gym, env_id, n)
+        self.steps = max(20, min(2000, total_steps // n))
+        self.work = n * self.steps
+        if self.env is not None:
+            self.env.action_space.seed(0)
+            self.env.reset(seed=0)
+            for _ in range(2):  # numpy's first steps allocate
+                self.env.step(self.env.action_space.sample())
+
+    def once(self) -> float:
+        t0 = time.perf_counter()
+        for _ in range(self.steps):
+            self.env.step(self.env.action_space.sample())
+        return time.perf_counter() - t0
+
+    def close(self) -> None:
+        if self.env is not None:
+            self.env.close()
+
+
+class ObsjaxRollout:
+    """A random-policy rollout of ``n`` envs, compiled (compile time and XLA's memory account kept),
+    run once untimed, then timed a run at a time (``once``)."""
+
+    def __init__(self, env, params, n: int, total_steps: int, stepping: str = "batched"):
+        steps = max(10, min(2000, total_steps // n))
+        fn = make_random_rollout(env, params, n, steps, stepping)
+        self.key = jax.random.PRNGKey(0)
+        t0 = time.perf_counter()
+        self.compiled = fn.lower(self.key).compile()
+        self.compile_s = time.perf_counter() - t0
+        mem = self.compiled.memory_analysis()
+        self.peak_bytes = None
+        if mem is not None:
+            self.peak_bytes = int(mem.argument_size_in_bytes + mem.output_size_in_bytes + mem.temp_size_in_bytes)
+        self.work = int(jax.block_until_ready(self.compiled(self.key)).steps)  # the warm-up run
+        self.runs = 0
+
+    def once(self) -> float:
+        self.runs += 1
+        t0 = time.perf_counter()
+        jax.block_until_ready(self.compiled(jax.random.fold_in(self.key, self.runs)))
+        return time.perf_counter() - t0
+
+
+def best_rates(timers: dict[str, Any], rounds: int = REPEATS) -> dict[str, float]:
+    """Work per second of each timer's best run, the timers run in turn, ``rounds`` times over: each
+    rate's runs are spread over the whole measurement, so a slow spell of a shared host (here the
+    same run of a mode read 24M and 38M env-steps/s a few seconds apart) weighs on every side alike."""
+    best = dict.fromkeys(timers, float("inf"))
+    for _ in range(rounds):
+        for name, timer in timers.items():
+            best[name] = min(best[name], timer.once())
+    return {name: timers[name].work / best[name] for name in timers}
 
 
 def run(quick: bool = False, envs=None, sizes=None, modes=None, log=print) -> dict:
@@ -137,35 +176,49 @@ def run(quick: bool = False, envs=None, sizes=None, modes=None, log=print) -> di
     sizes = list(sizes or ((1, 64) if quick else SIZES))
     modes = list(modes or ((None, "B") if quick else (None, *LEARNED)))
     total = 20_000 if quick else 2_000_000  # env-steps per measurement; small batches run longer
-    have_gym = _gym() is not None
-    if not have_gym:
+    gym = _gym()
+    if gym is None:
         log("gymnasium is not installed: its side of the stepping comparison is skipped (pip install -e '.[bench]')")
     results = {"machine": describe(), "sizes": sizes, "rows": [], "gymnasium": {}}
+    kinds = [(m, "batched") for m in modes] + ([(None, PER_ENV)] if None in modes else [])
     for env_id in envs:
         gym_row: dict[str, Any] = {"loop": None, "vector": {}}
-        if have_gym:
-            # alternate: gymnasium's loop, then obsjax sizes each followed by gymnasium's vector env at that size
+        if gym is not None:
             gym_row["loop"] = gymnasium_loop_rate(env_id, 2_000 if quick else 50_000)
-        for mode, stepping in [(m, "batched") for m in modes] + ([(None, PER_ENV)] if None in modes else []):
-            env, params = obsjax.make(env_id, mode)
+        rows = {}
+        for mode, stepping in kinds:
             name = (mode or "unwrapped") + (" (per-env keys)" if stepping == PER_ENV else "")
-            row = {"env": env_id, "mode": name, "rates": {}, "compile_s": {}, "peak_bytes": {}}
-            for n in sizes:
-                r = obsjax_rate(env, params, n, total, stepping)
-                row["rates"][n], row["compile_s"][n], row["peak_bytes"][n] = r["rate"], r["compile_s"], r["peak_bytes"]
-                if have_gym and mode is None and stepping != PER_ENV:
-                    v = gymnasium_vector(env_id, n, total // 4, memory=False)
-                    measured = gymnasium_vector(env_id, n, 10 * n, memory=True) if v is not None else None
-                    if v is not None and measured is not None:
-                        v["peak_bytes"] = measured["peak_bytes"]
-                    gym_row["vector"][n] = v
+            rows[name] = {"env": env_id, "mode": name, "rates": {}, "compile_s": {}, "peak_bytes": {}}
+        for n in sizes:  # every mode at this size, and gymnasium's vector env, timed in turn
+            timers: dict[str, Any] = {}
+            for (mode, stepping), name in zip(kinds, rows, strict=True):
+                env, params = obsjax.make(env_id, mode)
+                timers[name] = ObsjaxRollout(env, params, n, total, stepping)
+                rows[name]["compile_s"][n], rows[name]["peak_bytes"][n] = (
+                    timers[name].compile_s,
+                    timers[name].peak_bytes,
+                )
+            vector = GymnasiumVector(gym, env_id, n, total // 4) if gym is not None else None
+            if vector is not None and vector.env is not None:
+                timers["gymnasium"] = vector
+            rates = best_rates(timers)
+            for name in rows:
+                rows[name]["rates"][n] = rates[name]
+            if vector is not None:
+                vector.close()
+                gym_row["vector"][n] = None
+                if vector.env is not None:
+                    peak = gymnasium_vector_peak(env_id, n)
+                    gym_row["vector"][n] = {"rate": rates["gymnasium"], "kind": vector.kind, "peak_bytes": peak}
+            del timers
+        for row in rows.values():
             results["rows"].append(row)
             log(
                 f"{env_id:34s} {row['mode']:28s} "
                 + " ".join(f"{n}:{row['rates'][n] / 1e6:7.3f}M" for n in sizes)
                 + f"  (compile {np.mean(list(row['compile_s'].values())):.2f} s)"
             )
-        if have_gym:
+        if gym is not None:
             results["gymnasium"][env_id] = gym_row
             vec = gym_row["vector"]
             cells = [f"{n}:" + ("-" if vec.get(n) is None else f"{vec[n]['rate'] / 1e3:.0f}k") for n in sizes]

@@ -128,10 +128,12 @@ def make_random_rollout(env, params, num_envs: int, num_steps: int, stepping: st
 
 
 def timed(fn: Callable[[jax.Array], Any], key: jax.Array, repeats: int = 1) -> tuple[Any, float, float]:
-    """Run ``fn`` once to compile, then ``repeats`` times; return (output, compile_s, best run_s)."""
+    """Compile ``fn`` (unless it is compiled), run it once untimed (a first run pays one-time costs:
+    buffers, the thread pool), then ``repeats`` times; return (output, compile_s, best run_s)."""
     t0 = time.perf_counter()
     compiled = fn.lower(key).compile() if hasattr(fn, "lower") else fn
     compile_s = time.perf_counter() - t0
+    jax.block_until_ready(compiled(jax.random.fold_in(key, repeats)))  # warm-up, untimed
     best = float("inf")
     out = None
     for i in range(repeats):
