@@ -80,6 +80,15 @@ def add_process_flags(parser: argparse.ArgumentParser) -> None:
         help="start jax.distributed from the cluster's environment (SLURM, Open MPI, ...) without the flags above",
     )
     group.add_argument(
+        "--cpu-devices",
+        default="auto",
+        metavar="N|auto",
+        help="CPU devices to split the batch of seeds over, one per core at most (XLA's CPU backend runs "
+        "a program's many small ops on one core, so 16 seeds on two devices train about twice as fast "
+        "here). auto: the most, up to the cores, that divide the batch (one for one seed: the default "
+        "run is as before); 1: one device. One process only (default auto)",
+    )
+    group.add_argument(
         "--init-timeout",
         type=int,
         default=DEFAULT_TIMEOUT_S,
@@ -97,6 +106,15 @@ def check_process_flags(args: argparse.Namespace) -> str | None:
         return "--distributed detects the cluster itself: give it, or --coordinator/--num-processes/--process-id"
     if args.init_timeout < 1:
         return f"--init-timeout must be >= 1 second, got {args.init_timeout}"
+    if args.cpu_devices != "auto":
+        try:
+            devices = int(args.cpu_devices)
+        except ValueError:
+            devices = 0
+        if devices < 1:
+            return f"--cpu-devices must be auto or a whole number >= 1, got {args.cpu_devices!r}"
+        if devices > 1 and (args.distributed or any(explicit)):
+            return "--cpu-devices above 1 is for one process; with several, each process has its own devices"
     if all(explicit):
         if args.num_processes < 1:
             return f"--num-processes must be >= 1, got {args.num_processes}"
@@ -186,12 +204,61 @@ def _watchdog(timeout_s: float, message: str):
     return timer
 
 
-def start(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int | None:
-    """A command's start: the process flags checked (``parser.error`` says what is wrong) and
+def cores() -> int:
+    """The CPU cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def cpu_devices_for(flag: str, batch: int | None, available: int | None = None) -> int:
+    """The CPU devices ``--cpu-devices`` asks for: a number as given, or for ``auto`` the largest
+    count up to ``available`` cores that divides ``batch`` (1 for a batch of one, or unknown)."""
+    if flag != "auto":
+        return int(flag)
+    available = cores() if available is None else available
+    if not batch or batch < 2:
+        return 1
+    return max(d for d in range(1, max(1, available) + 1) if batch % d == 0)
+
+
+def set_cpu_devices(flag: str, batch: int | None) -> None:
+    """Give JAX's CPU backend the devices ``--cpu-devices`` asks for, before the backend starts (its
+    device count is fixed then). A backend already started (a test calling a command's ``main``, a
+    program that used JAX first) keeps its devices under ``auto``; a number it cannot have is an
+    error. The batch of seeds is then sharded over the devices (``sharding``), as over several
+    processes' devices; with one device, or a batch they do not divide, nothing changes."""
+    from jax._src import xla_bridge
+
+    wanted = cpu_devices_for(flag, batch)
+    if xla_bridge.backends_are_initialized():
+        have = jax.local_device_count("cpu") if "cpu" in xla_bridge.backends() else 1
+        if flag != "auto" and wanted != have:
+            raise RuntimeError(
+                f"--cpu-devices {flag}: JAX's backend has already started, with {have} CPU device(s); "
+                "run the command as python -m obsjax.train (or obsjax.sweep) to choose them"
+            )
+        return
+    chosen_outside = jax.config.jax_num_cpu_devices >= 0 or "host_platform_device_count" in os.environ.get(
+        "XLA_FLAGS", ""
+    )  # $JAX_NUM_CPU_DEVICES or XLA's own flag: the environment's choice stands under auto
+    if flag != "auto" or (wanted > 1 and not chosen_outside):
+        jax.config.update("jax_num_cpu_devices", wanted)
+
+
+def start(parser: argparse.ArgumentParser, args: argparse.Namespace, batch: int | None = None) -> int | None:
+    """A command's start: the process flags checked (``parser.error`` says what is wrong), the CPU
+    devices set for a batch of ``batch`` seeds (``--cpu-devices``, one process only) and
     ``jax.distributed`` started; the exit status 2, after the message, if the processes did not meet."""
     problem = check_process_flags(args)
     if problem:
         parser.error(problem)
+    if not wants_processes(args):
+        try:
+            set_cpu_devices(args.cpu_devices, batch)
+        except RuntimeError as error:
+            parser.error(str(error))
     try:
         initialize(args)
     except RuntimeError as error:
@@ -207,8 +274,11 @@ def say(line: str) -> None:
 
 
 def note() -> str:
-    """``, N processes`` for a command's first line when there are several; else nothing."""
-    return f", {count()} processes" if count() > 1 else ""
+    """``, N processes`` (or ``, N CPU devices`` in one process) for a command's first line when
+    there are several; else nothing."""
+    if count() > 1:
+        return f", {count()} processes"
+    return f", {jax.device_count()} CPU devices" if jax.device_count() > 1 and jax.default_backend() == "cpu" else ""
 
 
 def _check_agreement(num_processes: int, process_id: int) -> None:

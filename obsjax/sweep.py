@@ -170,13 +170,15 @@ def parse_settings(pairs: list[str], config: TrainConfig) -> dict:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    failed = processes.start(parser, args)  # before anything touches JAX's backend; nothing written yet
-    if failed is not None:
-        return failed
     kappas = args.kappas or default_kappas(
         args.env, args.scenario, QUICK_KAPPA_MULTIPLES if args.quick else KAPPA_MULTIPLES
     )
     seeds = 2 if args.quick and args.seeds == 3 else args.seeds
+    # before JAX's backend starts; nothing written yet. The learned family's batch, kappas x seeds,
+    # sets the CPU devices (--cpu-devices auto); a family they do not divide runs on one
+    failed = processes.start(parser, args, batch=len(kappas) * seeds)
+    if failed is not None:
+        return failed
     episodes = 100 if args.quick and args.episodes == 1000 else args.episodes
     if args.total_timesteps is not None:
         budget = args.total_timesteps

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import pathlib
 import sys
 import time
@@ -190,12 +191,29 @@ def resume_config(args: argparse.Namespace) -> tuple[pathlib.Path, TrainConfig]:
     return out, config.replace(**given).validate() if given else config
 
 
+def _seeds_asked(args: argparse.Namespace) -> int | None:
+    """The seeds a command line asks for, read before JAX starts (``--cpu-devices auto`` divides them):
+    ``--seeds``, else the resumed run's or the ``--config`` file's, else None (the default, one)."""
+    if args.seeds is not None:
+        return args.seeds
+    for path in ([pathlib.Path(args.resume) / "config.json"] if args.resume else []) + (
+        [pathlib.Path(args.config)] if args.config else []
+    ):
+        try:
+            seeds = json.loads(path.read_text()).get("seeds")
+        except (OSError, ValueError, AttributeError):
+            continue  # the command's own checks report an unreadable file
+        if isinstance(seeds, int):
+            return seeds
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if processes.wants_processes(args) and not (args.out or args.resume):
         parser.error("with several processes give --out (or --resume): every process must name the same run folder")
-    failed = processes.start(parser, args)  # before anything touches JAX's backend; nothing written yet
+    failed = processes.start(parser, args, batch=_seeds_asked(args))  # before JAX's backend starts; nothing written
     if failed is not None:
         return failed
     try:

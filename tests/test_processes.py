@@ -14,7 +14,7 @@ import time
 import jax
 import pytest
 
-from obsjax import runs
+from obsjax import processes, runs
 from obsjax import sweep as sweep_cli
 from obsjax import train as train_cli
 
@@ -110,6 +110,12 @@ def test_two_processes_train_exactly_as_one_process_with_two_devices(tmp_path):
     assert "evaluation" not in two[1].stdout  # process 1 says nothing and writes nothing
     a, b = tmp_path / "one", tmp_path / "two"
     assert _rows(a / "metrics.csv") == _rows(b / "metrics.csv") and len(_rows(a / "metrics.csv")) == 4
+    # --cpu-devices 2 makes the same two devices as XLA's flag: the same program, to the last bit
+    asked = _run("obsjax.train", [*TRAIN, "--out", str(tmp_path / "asked"), "--cpu-devices", "2"])
+    assert asked.returncode == 0, asked.stderr
+    assert "2 CPU devices" in asked.stdout and "2 CPU devices" in one.stdout
+    assert _rows(tmp_path / "asked" / "metrics.csv") == _rows(a / "metrics.csv")
+    assert (tmp_path / "asked" / "checkpoint.msgpack").read_bytes() == (a / "checkpoint.msgpack").read_bytes()
     assert json.loads((a / "eval.json").read_text()) == json.loads((b / "eval.json").read_text())
     assert (a / "checkpoint.msgpack").read_bytes() == (b / "checkpoint.msgpack").read_bytes()
     resolved = json.loads((b / "config.json").read_text())["resolved"]
@@ -165,6 +171,9 @@ def test_a_coordinator_that_cannot_be_reached_or_a_process_that_never_comes_fail
         (["--coordinator", "h:1", "--num-processes", "2", "--process-id", "0", "--distributed"], "detects the cluster"),
         (["--num-processes", "0", "--process-id", "0", "--coordinator", "h:1"], "--num-processes must be >= 1"),
         (["--distributed", "--init-timeout", "0"], "--init-timeout must be >= 1"),
+        (["--cpu-devices", "0"], "--cpu-devices must be auto or a whole number >= 1, got '0'"),
+        (["--cpu-devices", "two"], "--cpu-devices must be auto or a whole number >= 1, got 'two'"),
+        (["--distributed", "--cpu-devices", "2"], "--cpu-devices above 1 is for one process"),
     ],
 )
 @pytest.mark.parametrize("cli", [train_cli, sweep_cli], ids=["train", "sweep"])
@@ -224,3 +233,25 @@ def test_process_flags_after_jax_has_started_say_how_to_run_them(tmp_path, capsy
         capsys.readouterr().err
     )
     assert not (tmp_path / "never").exists()
+
+
+def test_cpu_devices_auto_takes_the_most_devices_up_to_the_cores_that_divide_the_batch():
+    """``--cpu-devices auto``: one device for one seed (the default run as before) or a batch the
+    cores do not divide; otherwise the largest count up to the cores that divides it."""
+    assert processes.cpu_devices_for("auto", None, 2) == 1 and processes.cpu_devices_for("auto", 1, 2) == 1
+    assert processes.cpu_devices_for("auto", 16, 2) == 2 and processes.cpu_devices_for("auto", 3, 2) == 1
+    assert processes.cpu_devices_for("auto", 24, 16) == 12 and processes.cpu_devices_for("auto", 7, 16) == 7
+    assert processes.cpu_devices_for("auto", 16, 1) == 1 and processes.cpu_devices_for("3", 16, 2) == 3
+
+
+@pytest.mark.parametrize("cli", [train_cli, sweep_cli], ids=["train", "sweep"])
+def test_cpu_devices_asked_after_jax_has_started_say_how_to_run_them(tmp_path, capsys, cli):
+    """In a process whose JAX backend has started (this one) ``auto`` keeps its devices, and a
+    number it cannot have is refused before anything is written."""
+    jax.devices()  # started
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["--cpu-devices", str(jax.local_device_count() + 1), "--out", str(out)])
+    assert exit_info.value.code == 2
+    assert "JAX's backend has already started" in capsys.readouterr().err
+    assert not out.exists()
