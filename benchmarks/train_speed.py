@@ -1,6 +1,6 @@
 """Training throughput of TRPO and PPO: env-steps/s, compile time apart, and distance from the matmul limit.
 
-    python benchmarks/train_speed.py [--quick]
+    python benchmarks/train_speed.py [--quick] [--cpu-devices N]
 
 Configurations: the paper's 1024-step batch from one env (1 seed, and 16 seeds vmapped in one
 call) and the large-batch preset (2048 envs x 16 steps, 1 seed). Each runs a compiled chunk of
@@ -25,22 +25,30 @@ import jax.numpy as jnp
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 from benchmarks.machine import describe  # noqa: E402
+from obsjax import processes  # noqa: E402
 from obsjax.agents import TrainConfig, apply_preset  # noqa: E402
 from obsjax.experiment import build_trainer  # noqa: E402
 
 
 def matmul_gflops() -> dict:
+    """The machine's matmul rate for two shapes: the better of the product on one device and, with
+    several, its rows split over all of them (the way training splits its seeds), so that a run
+    over several devices is measured against all the cores' rate, not one's."""
     out = {}
     for m, k, n in [(16384, 64, 64), (2048, 2048, 2048)]:
         a = jax.random.normal(jax.random.PRNGKey(0), (m, k))
         b = jax.random.normal(jax.random.PRNGKey(1), (k, n))
         f = jax.jit(lambda a, b: jnp.tanh(a @ b))
-        jax.block_until_ready(f(a, b))
-        reps = 50 if m * k * n < 1e9 else 5
-        t0 = time.perf_counter()
-        for _ in range(reps):
-            jax.block_until_ready(f(a, b))
-        out[f"{m}x{k}@{k}x{n}"] = 2 * m * k * n * reps / (time.perf_counter() - t0) / 1e9
+        split = processes.sharding(m)
+        rates = []
+        for x in [a] if split is None else [a, jax.device_put(a, split)]:
+            jax.block_until_ready(f(x, b))
+            reps = 50 if m * k * n < 1e9 else 5
+            t0 = time.perf_counter()
+            for _ in range(reps):
+                jax.block_until_ready(f(x, b))
+            rates.append(2 * m * k * n * reps / (time.perf_counter() - t0) / 1e9)
+        out[f"{m}x{k}@{k}x{n}"] = max(rates)
     return out
 
 
@@ -75,7 +83,7 @@ def measure(env: str, algo: str, layout: str, seeds: int, updates: int) -> dict:
     config = apply_preset(TrainConfig(env=env, scenario="A", algo=algo, seeds=seeds, total_timesteps=10**9), layout)
     trainer = build_trainer(config)
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
-    state = jax.jit(jax.vmap(trainer.init))(keys)
+    state = processes.shard(jax.jit(jax.vmap(trainer.init))(keys), seeds)  # over the devices (--cpu-devices)
     run = jax.jit(jax.vmap(trainer.run, in_axes=(0, None, None)), static_argnums=2)
     t0 = time.perf_counter()
     compiled = run.lower(state, None, updates).compile()
@@ -104,7 +112,12 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--out", default="benchmarks/results")
+    parser.add_argument(
+        "--cpu-devices", default="1", metavar="N|auto",
+        help="CPU devices to split the seeds over, as the commands' --cpu-devices (default 1: one device)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
+    processes.set_cpu_devices(args.cpu_devices, 16)  # before any JAX op: the 16-seed rows divide over them
     machine = describe()
     print(machine, flush=True)
     limit = matmul_gflops()
@@ -132,7 +145,8 @@ def main(argv=None):
         json.dumps({"machine": machine, "matmul_gflops": limit, "rows": rows}, indent=2)
     )
     lines = [
-        f"Machine: {machine['cpu']}, {machine['cores']} cores, JAX {machine['jax']}; matmul limit "
+        f"Machine: {machine['cpu']}, {machine['cores']} cores, JAX {machine['jax']}, "
+        f"{jax.local_device_count()} CPU device(s); matmul limit "
         + ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in limit.items())
         + ".",
         "",

@@ -2,6 +2,7 @@
 
     python benchmarks/versus_rejax.py [--venv benchmarks/.venv-rejax] [--envs CartPole-v1 Pendulum-v1]
                                       [--steps 131072] [--seeds 16] [--out benchmarks/results/rejax]
+                                      [--cpu-devices 1]
 
 rejax 0.1.3 unpacks gymnax's old five-value ``step`` and breaks on the gymnax 1.0 obsjax is built
 on, so it runs in a virtual environment of its own (``--venv``: made on first use with
@@ -46,7 +47,7 @@ EVAL_EPISODES = 128
 
 REJAX_SIDE = r"""
 import json, sys, time
-import jax, jax.numpy as jnp
+import jax, jax.numpy as jnp, numpy as np
 from rejax import PPO
 env_id, steps, seeds, s = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), json.loads(sys.argv[4])
 repeats = int(sys.argv[5])
@@ -55,9 +56,12 @@ algo = PPO.create(env=env_id, num_envs=s["num_envs"], num_steps=s["num_steps"], 
                   clip_eps=s["clip"], ent_coef=s["ent"], vf_coef=s["vf"], max_grad_norm=s["max_grad_norm"],
                   total_timesteps=steps, eval_freq=steps, skip_initial_evaluation=True,
                   agent_kwargs={"activation": "tanh", "hidden_layer_sizes": s["hidden"]})
-out = {"jax": jax.__version__}
+out = {"jax": jax.__version__, "devices": jax.local_device_count()}
 for n in (1, seeds):
     keys = jax.random.split(jax.random.PRNGKey(0), n)
+    if jax.local_device_count() > 1 and n % jax.local_device_count() == 0:  # split over the devices, as obsjax's
+        mesh = jax.sharding.Mesh(np.array(jax.devices()), ("batch",))
+        keys = jax.device_put(keys, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch")))
     fn = jax.jit(jax.vmap(algo.train))
     t0 = time.perf_counter(); compiled = fn.lower(keys).compile(); compile_s = time.perf_counter() - t0
     jax.block_until_ready(compiled(keys))  # warm
@@ -88,9 +92,12 @@ def ensure_venv(venv: pathlib.Path, log=print) -> pathlib.Path | None:
     return python
 
 
-def rejax_side(python: pathlib.Path, env_id: str, steps: int, seeds: int, repeats: int) -> dict:
+def rejax_side(python: pathlib.Path, env_id: str, steps: int, seeds: int, repeats: int, devices: int = 1) -> dict:
+    """rejax's run in its own venv; with ``devices`` > 1 its seeds are split over as many CPU devices
+    (``JAX_NUM_CPU_DEVICES``), as obsjax's are, so that both sides use the cores alike."""
     argv = [str(python), "-c", REJAX_SIDE, env_id, str(steps), str(seeds), json.dumps(SETTINGS), str(repeats)]
-    proc = subprocess.run(argv, capture_output=True, text=True, timeout=3600, env={"JAX_PLATFORMS": "cpu"})
+    env = {"JAX_PLATFORMS": "cpu", "JAX_NUM_CPU_DEVICES": str(devices)}
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=3600, env=env)
     lines = [line for line in proc.stdout.splitlines() if line.startswith("RESULT ")]
     if proc.returncode or not lines:
         raise RuntimeError(f"rejax on {env_id} failed: {proc.stderr[-2000:]}")
@@ -100,6 +107,7 @@ def rejax_side(python: pathlib.Path, env_id: str, steps: int, seeds: int, repeat
 def obsjax_side(env_id: str, steps: int, seeds: int, repeats: int) -> dict:
     import numpy as np
 
+    from obsjax import processes
     from obsjax.agents import TrainConfig
     from obsjax.evaluation import make_evaluate
     from obsjax.experiment import build_trainer
@@ -115,7 +123,7 @@ def obsjax_side(env_id: str, steps: int, seeds: int, repeats: int) -> dict:
     evaluate = make_evaluate(trainer.env, trainer.policy, EVAL_EPISODES)
     out = {}
     for n in (1, seeds):
-        keys = jax.random.split(jax.random.PRNGKey(0), n)
+        keys = processes.shard(jax.random.split(jax.random.PRNGKey(0), n), n)  # over the devices (--cpu-devices)
         fn = jax.jit(jax.vmap(lambda k: trainer.train(k)[0]))
         t0 = time.perf_counter()
         compiled = fn.lower(keys).compile()
@@ -167,23 +175,33 @@ def main(argv=None) -> int:
         "--repeats", type=int, default=3, help="timed runs of each compiled call after a warm-up; the best counts"
     )
     parser.add_argument("--out", default="benchmarks/results/rejax")
+    parser.add_argument(
+        "--cpu-devices", type=int, default=1, metavar="N",
+        help="CPU devices to split each side's seeds over (both sides alike; default 1: one device)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     batch = SETTINGS["num_envs"] * SETTINGS["num_steps"]
     if args.steps < batch or args.steps % batch or args.seeds < 2 or args.repeats < 1:
         parser.error(f"--steps must be a positive multiple of the batch ({batch}), --seeds >= 2 and --repeats >= 1")
+    if args.cpu_devices < 1:
+        parser.error(f"--cpu-devices must be >= 1, got {args.cpu_devices}")
+    from obsjax import processes
+
+    processes.set_cpu_devices(str(args.cpu_devices), args.seeds)  # obsjax's side, before any JAX op
     python = ensure_venv(pathlib.Path(args.venv))
     rows = []
     rejax_jax = None
     for env_id in args.envs:  # alternating: each env's rejax run, then obsjax's
         row: dict = {"env": env_id}
         if python is not None:
-            x = rejax_side(python, env_id, args.steps, args.seeds, args.repeats)
+            x = rejax_side(python, env_id, args.steps, args.seeds, args.repeats, args.cpu_devices)
             rejax_jax = x.pop("jax")
             row["rejax"] = x
         row["obsjax"] = obsjax_side(env_id, args.steps, args.seeds, args.repeats)
         rows.append(row)
         print(json.dumps(row), flush=True)
     results = {"machine": summary(), "steps": args.steps, "seeds": args.seeds, "repeats": args.repeats,
+               "cpu_devices": args.cpu_devices,
                "settings": SETTINGS, "rejax_jax": rejax_jax, "rows": rows}  # fmt: skip
     write(pathlib.Path(args.out), "rejax", results, markdown)
     print(markdown(results))

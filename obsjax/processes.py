@@ -240,7 +240,7 @@ def set_cpu_devices(flag: str, batch: int | None) -> None:
                 "run the command as python -m obsjax.train (or obsjax.sweep) to choose them"
             )
         return
-    chosen_outside = jax.config.jax_num_cpu_devices >= 0 or "host_platform_device_count" in os.environ.get(
+    chosen_outside = xla_bridge.num_cpu_devices.value >= 0 or "host_platform_device_count" in os.environ.get(
         "XLA_FLAGS", ""
     )  # $JAX_NUM_CPU_DEVICES or XLA's own flag: the environment's choice stands under auto
     if flag != "auto" or (wanted > 1 and not chosen_outside):

@@ -411,6 +411,15 @@ def read_run_config(run_dir: str | os.PathLike) -> TrainConfig:
         raise RunFolderError(f"{path}: {error}") from None
 
 
+def _devices_recorded(run_dir: pathlib.Path) -> int | None:
+    """How many devices a run folder's config.json says it was trained on (None: not recorded)."""
+    try:
+        devices = read_json(run_dir / CONFIG).get("resolved", {}).get("devices")
+    except (RunFolderError, AttributeError):
+        return None
+    return len(devices) if isinstance(devices, list) else None
+
+
 def load_run(run_dir: str | os.PathLike, config: TrainConfig | None = None):
     """``(config, trainer, state)`` of a run folder, the state restored from its checkpoint.
 
@@ -743,9 +752,16 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
             f"{ckpt_path} holds update {done}, past this config's {config.num_updates} updates "
             f"(total_timesteps {config.total_timesteps}); a resume can only extend a run"
         )
+    devices_before = _devices_recorded(out) if resume else None
     write_config(out, config, trainer)  # on resume too: the budget or evaluation may have changed
     if resume:
         log(f"resumed {out} at update {done}/{config.num_updates}")
+        if devices_before is not None and devices_before != jax.device_count():
+            log(
+                f"warning: {out} was trained on {devices_before} device(s) and goes on on {jax.device_count()}: "
+                "its seeds split otherwise, so it rounds otherwise than an uninterrupted run "
+                f"(--cpu-devices {devices_before} continues it exactly)"
+            )
     writer = MetricsWriter(out / METRICS, keep_until_update=done if resume else None)
     if writer.missing:
         log(f"warning: {writer.path} was missing; a new one starts with update {done + 1}")

@@ -87,7 +87,7 @@ def _rows(path: pathlib.Path) -> list[dict]:
 
 
 @pytest.mark.slow
-def test_two_processes_train_exactly_as_one_process_with_two_devices(tmp_path):
+def test_two_processes_train_exactly_as_one_process_with_two_devices(tmp_path, capsys):
     """Each process holds one device, each device one seed: the same program as one process with
     two devices, so metrics, evaluation and checkpoint agree to the last bit; only process 0 writes.
     And both equal the plain single-device run, but for the last bits: one device compiles a batch-2
@@ -116,6 +116,10 @@ def test_two_processes_train_exactly_as_one_process_with_two_devices(tmp_path):
     assert "2 CPU devices" in asked.stdout and "2 CPU devices" in one.stdout
     assert _rows(tmp_path / "asked" / "metrics.csv") == _rows(a / "metrics.csv")
     assert (tmp_path / "asked" / "checkpoint.msgpack").read_bytes() == (a / "checkpoint.msgpack").read_bytes()
+    # resumed on one device (this process), it goes on, and says it will not round as before
+    assert train_cli.main(["--resume", str(tmp_path / "asked"), "--total-timesteps", "192"]) == 0
+    assert "was trained on 2 device(s) and goes on on 1" in capsys.readouterr().out
+    assert len(_rows(tmp_path / "asked" / "metrics.csv")) == 6
     assert json.loads((a / "eval.json").read_text()) == json.loads((b / "eval.json").read_text())
     assert (a / "checkpoint.msgpack").read_bytes() == (b / "checkpoint.msgpack").read_bytes()
     resolved = json.loads((b / "config.json").read_text())["resolved"]
