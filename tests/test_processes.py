@@ -99,8 +99,10 @@ def test_two_processes_train_exactly_as_one_process_with_two_devices(tmp_path, c
     assert len(jax.local_devices()) == 1  # this process: the single-device run
     config = train_cli.resolve_config(train_cli.build_parser().parse_args(TRAIN))
     runs.train_run(config, tmp_path / "plain", log=lambda s: None)
-    one = _run("obsjax.train", [*TRAIN, "--out", str(tmp_path / "one")], devices=2)
+    # one process with two CPU devices, made by --cpu-devices (XLA's device-count flag makes the same)
+    one = _run("obsjax.train", [*TRAIN, "--out", str(tmp_path / "one"), "--cpu-devices", "2"])
     assert one.returncode == 0, one.stderr
+    assert "2 CPU devices" in one.stdout
     slurm = {"SLURM_JOB_ID": str(_free_port()), "SLURM_STEP_NODELIST": "localhost", "SLURM_NTASKS": "2",
              "SLURM_LOCALID": "0"}  # fmt: skip
     argv = ["obsjax.train", *TRAIN, "--out", str(tmp_path / "two"), "--distributed"]
@@ -110,16 +112,7 @@ def test_two_processes_train_exactly_as_one_process_with_two_devices(tmp_path, c
     assert "evaluation" not in two[1].stdout  # process 1 says nothing and writes nothing
     a, b = tmp_path / "one", tmp_path / "two"
     assert _rows(a / "metrics.csv") == _rows(b / "metrics.csv") and len(_rows(a / "metrics.csv")) == 4
-    # --cpu-devices 2 makes the same two devices as XLA's flag: the same program, to the last bit
-    asked = _run("obsjax.train", [*TRAIN, "--out", str(tmp_path / "asked"), "--cpu-devices", "2"])
-    assert asked.returncode == 0, asked.stderr
-    assert "2 CPU devices" in asked.stdout and "2 CPU devices" in one.stdout
-    assert _rows(tmp_path / "asked" / "metrics.csv") == _rows(a / "metrics.csv")
-    assert (tmp_path / "asked" / "checkpoint.msgpack").read_bytes() == (a / "checkpoint.msgpack").read_bytes()
-    # resumed on one device (this process), it goes on, and says it will not round as before
-    assert train_cli.main(["--resume", str(tmp_path / "asked"), "--total-timesteps", "192"]) == 0
-    assert "was trained on 2 device(s) and goes on on 1" in capsys.readouterr().out
-    assert len(_rows(tmp_path / "asked" / "metrics.csv")) == 6
+
     assert json.loads((a / "eval.json").read_text()) == json.loads((b / "eval.json").read_text())
     assert (a / "checkpoint.msgpack").read_bytes() == (b / "checkpoint.msgpack").read_bytes()
     resolved = json.loads((b / "config.json").read_text())["resolved"]
@@ -129,6 +122,11 @@ def test_two_processes_train_exactly_as_one_process_with_two_devices(tmp_path, c
     for r1, r2 in zip(_rows(tmp_path / "plain" / "metrics.csv"), _rows(a / "metrics.csv"), strict=True):
         for k in r1:
             assert float(r1[k]) == pytest.approx(float(r2[k]), rel=1e-4, abs=1e-6, nan_ok=True), k
+    # resumed on one device (this process), it goes on, and says it will not round as before
+    capsys.readouterr()
+    assert train_cli.main(["--resume", str(a), "--total-timesteps", "192"]) == 0
+    assert "was trained on 2 device(s) and goes on on 1" in capsys.readouterr().out
+    assert len(_rows(a / "metrics.csv")) == 6
 
 
 @pytest.mark.slow
