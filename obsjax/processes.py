@@ -79,7 +79,19 @@ def add_process_flags(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="start jax.distributed from the cluster's environment (SLURM, Open MPI, ...) without the flags above",
     )
+    add_cpu_devices_flag(group)
     group.add_argument(
+        "--init-timeout",
+        type=int,
+        default=DEFAULT_TIMEOUT_S,
+        metavar="S",
+        help=f"seconds to wait for every process to meet before giving up (default {DEFAULT_TIMEOUT_S})",
+    )
+
+
+def add_cpu_devices_flag(parser: Any) -> None:
+    """``--cpu-devices N|auto`` (train, sweep, reproduce): the CPU devices to split the seeds over."""
+    parser.add_argument(
         "--cpu-devices",
         default="auto",
         metavar="N|auto",
@@ -88,13 +100,17 @@ def add_process_flags(parser: argparse.ArgumentParser) -> None:
         "here). auto: the most, up to the cores, that divide the batch (one for one seed: the default "
         "run is as before); 1: one device. One process only (default auto)",
     )
-    group.add_argument(
-        "--init-timeout",
-        type=int,
-        default=DEFAULT_TIMEOUT_S,
-        metavar="S",
-        help=f"seconds to wait for every process to meet before giving up (default {DEFAULT_TIMEOUT_S})",
-    )
+
+
+def check_cpu_devices(value: str) -> str | None:
+    """What is wrong with a ``--cpu-devices`` value, or None."""
+    if value == "auto":
+        return None
+    try:
+        devices = int(value)
+    except ValueError:
+        devices = 0
+    return None if devices >= 1 else f"--cpu-devices must be auto or a whole number >= 1, got {value!r}"
 
 
 def check_process_flags(args: argparse.Namespace) -> str | None:
@@ -106,15 +122,11 @@ def check_process_flags(args: argparse.Namespace) -> str | None:
         return "--distributed detects the cluster itself: give it, or --coordinator/--num-processes/--process-id"
     if args.init_timeout < 1:
         return f"--init-timeout must be >= 1 second, got {args.init_timeout}"
-    if args.cpu_devices != "auto":
-        try:
-            devices = int(args.cpu_devices)
-        except ValueError:
-            devices = 0
-        if devices < 1:
-            return f"--cpu-devices must be auto or a whole number >= 1, got {args.cpu_devices!r}"
-        if devices > 1 and (args.distributed or any(explicit)):
-            return "--cpu-devices above 1 is for one process; with several, each process has its own devices"
+    problem = check_cpu_devices(args.cpu_devices)
+    if problem:
+        return problem
+    if args.cpu_devices != "auto" and int(args.cpu_devices) > 1 and (args.distributed or any(explicit)):
+        return "--cpu-devices above 1 is for one process; with several, each process has its own devices"
     if all(explicit):
         if args.num_processes < 1:
             return f"--num-processes must be >= 1, got {args.num_processes}"

@@ -10,6 +10,7 @@ import argparse
 import pathlib
 import sys
 
+from obsjax import processes
 from obsjax.agents.policy import HEADS
 from obsjax.envs.random_bits import unroll_jax_threefry_on_cpu
 from obsjax.paper import BUDGET
@@ -55,9 +56,17 @@ def main(argv=None) -> int:
         + " (default: all; none: give the flag alone)",
     )
     add_compilation_cache_flag(parser)
+    processes.add_cpu_devices_flag(parser)
     args = parser.parse_args(argv)
     base = QUICK if args.quick else FULL
     seeds = args.seeds if args.seeds is not None else base["seeds"]
+    problem = processes.check_cpu_devices(args.cpu_devices)
+    if problem:
+        parser.error(problem)
+    try:  # before anything starts JAX's backend: every cell's seeds split over the devices
+        processes.set_cpu_devices(args.cpu_devices, seeds)
+    except RuntimeError as error:
+        parser.error(str(error))
     episodes = args.episodes if args.episodes is not None else base["episodes"]
     steps = args.total_timesteps if args.total_timesteps is not None else base.get("total_timesteps")
     try:
@@ -70,6 +79,8 @@ def main(argv=None) -> int:
                     cell_config(*c, seeds, BUDGET[c[0]] if steps is None else steps, episodes, args.seed, head, preset)
     except ValueError as error:
         parser.error(str(error))
+    if processes.note():
+        print(f"each cell's seeds split over{processes.note().removeprefix(',')} (--cpu-devices)", flush=True)
     enable_compilation_cache(args.compilation_cache, programs=True)  # a command: the code is what is on disk
     unroll_jax_threefry_on_cpu()  # a command: jax.random's hash unrolled (envs.random_bits)
     try:

@@ -122,6 +122,19 @@ def test_reproduce_rejects_unknown_cells_before_writing(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.parametrize("value, message", [("0", "whole number >= 1"), ("9", "already started")])
+def test_reproduce_refuses_cpu_devices_it_cannot_have_before_writing(tmp_path, capsys, value, message):
+    """``--cpu-devices``: a bad value, or (in this process, whose JAX backend has started) a count it
+    does not have, stops the command before anything is written."""
+    import jax
+
+    assert jax.local_device_count() == 1  # the backend started, with one device
+    with pytest.raises(SystemExit):
+        reproduce.main(["--out", str(tmp_path / "x"), "--quick", "--cpu-devices", value])
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
 @pytest.mark.slow
 def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
     out = tmp_path / "sweep"
