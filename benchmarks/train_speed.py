@@ -117,6 +117,9 @@ def main(argv=None):
         help="CPU devices to split the seeds over, as the commands' --cpu-devices (default 1: one device)",
     )  # fmt: skip
     args = parser.parse_args(argv)
+    problem = processes.check_cpu_devices(args.cpu_devices)
+    if problem:
+        parser.error(problem)
     processes.set_cpu_devices(args.cpu_devices, 16)  # before any JAX op: the 16-seed rows divide over them
     machine = describe()
     print(machine, flush=True)

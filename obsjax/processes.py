@@ -224,18 +224,21 @@ def cores() -> int:
         return os.cpu_count() or 1
 
 
-def cpu_devices_for(flag: str, batch: int | None, available: int | None = None) -> int:
-    """The CPU devices ``--cpu-devices`` asks for: a number as given, or for ``auto`` the largest
-    count up to ``available`` cores that divides ``batch`` (1 for a batch of one, or unknown)."""
+def cpu_devices_for(flag: str, batch: int | None, available: int | None = None, recorded: int | None = None) -> int:
+    """The CPU devices ``--cpu-devices`` asks for: a number as given; for ``auto`` the count a
+    resumed run was trained on (``recorded``), so that it continues exactly, else the largest count
+    up to ``available`` cores that divides ``batch`` (1 for a batch of one, or unknown)."""
     if flag != "auto":
         return int(flag)
+    if recorded is not None:
+        return recorded
     available = cores() if available is None else available
     if not batch or batch < 2:
         return 1
     return max(d for d in range(1, max(1, available) + 1) if batch % d == 0)
 
 
-def set_cpu_devices(flag: str, batch: int | None) -> None:
+def set_cpu_devices(flag: str, batch: int | None, recorded: int | None = None) -> None:
     """Give JAX's CPU backend the devices ``--cpu-devices`` asks for, before the backend starts (its
     device count is fixed then). A backend already started (a test calling a command's ``main``, a
     program that used JAX first) keeps its devices under ``auto``; a number it cannot have is an
@@ -243,7 +246,7 @@ def set_cpu_devices(flag: str, batch: int | None) -> None:
     processes' devices; with one device, or a batch they do not divide, nothing changes."""
     from jax._src import xla_bridge
 
-    wanted = cpu_devices_for(flag, batch)
+    wanted = cpu_devices_for(flag, batch, recorded=recorded)
     if xla_bridge.backends_are_initialized():
         have = jax.local_device_count("cpu") if "cpu" in xla_bridge.backends() else 1
         if flag != "auto" and wanted != have:
@@ -259,16 +262,19 @@ def set_cpu_devices(flag: str, batch: int | None) -> None:
         jax.config.update("jax_num_cpu_devices", wanted)
 
 
-def start(parser: argparse.ArgumentParser, args: argparse.Namespace, batch: int | None = None) -> int | None:
+def start(
+    parser: argparse.ArgumentParser, args: argparse.Namespace, batch: int | None = None, recorded: int | None = None
+) -> int | None:
     """A command's start: the process flags checked (``parser.error`` says what is wrong), the CPU
-    devices set for a batch of ``batch`` seeds (``--cpu-devices``, one process only) and
+    devices set for a batch of ``batch`` seeds, or as a resumed run had them (``recorded``;
+    ``--cpu-devices``, one process only) and
     ``jax.distributed`` started; the exit status 2, after the message, if the processes did not meet."""
     problem = check_process_flags(args)
     if problem:
         parser.error(problem)
     if not wants_processes(args):
         try:
-            set_cpu_devices(args.cpu_devices, batch)
+            set_cpu_devices(args.cpu_devices, batch, recorded)
         except RuntimeError as error:
             parser.error(str(error))
     try:

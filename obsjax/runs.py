@@ -411,12 +411,11 @@ def read_run_config(run_dir: str | os.PathLike) -> TrainConfig:
         raise RunFolderError(f"{path}: {error}") from None
 
 
-def _devices_recorded(run_dir: pathlib.Path) -> int | None:
-    """How many devices a run folder's config.json says it was trained on (None: not recorded)."""
-    try:
-        devices = read_json(run_dir / CONFIG).get("resolved", {}).get("devices")
-    except (RunFolderError, AttributeError):
-        return None
+def devices_recorded(saved: Any) -> int | None:
+    """How many devices a run's config.json (``saved``, as read) says it was trained on; None where
+    it does not say."""
+    resolved = saved.get("resolved") if isinstance(saved, dict) else None
+    devices = resolved.get("devices") if isinstance(resolved, dict) else None
     return len(devices) if isinstance(devices, list) else None
 
 
@@ -752,7 +751,7 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
             f"{ckpt_path} holds update {done}, past this config's {config.num_updates} updates "
             f"(total_timesteps {config.total_timesteps}); a resume can only extend a run"
         )
-    devices_before = _devices_recorded(out) if resume else None
+    devices_before = devices_recorded(read_json(out / CONFIG)) if resume else None
     write_config(out, config, trainer)  # on resume too: the budget or evaluation may have changed
     if resume:
         log(f"resumed {out} at update {done}/{config.num_updates}")

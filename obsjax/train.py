@@ -41,6 +41,7 @@ from obsjax.runs import (
     add_compilation_cache_flag,
     check_folder_path,
     check_tensorboard,
+    devices_recorded,
     enable_compilation_cache,
     is_run,
     read_run_config,
@@ -191,21 +192,25 @@ def resume_config(args: argparse.Namespace) -> tuple[pathlib.Path, TrainConfig]:
     return out, config.replace(**given).validate() if given else config
 
 
-def _seeds_asked(args: argparse.Namespace) -> int | None:
-    """The seeds a command line asks for, read before JAX starts (``--cpu-devices auto`` divides them):
-    ``--seeds``, else the resumed run's or the ``--config`` file's, else None (the default, one)."""
-    if args.seeds is not None:
-        return args.seeds
-    for path in ([pathlib.Path(args.resume) / "config.json"] if args.resume else []) + (
-        [pathlib.Path(args.config)] if args.config else []
-    ):
+def _asked_before_jax(args: argparse.Namespace) -> tuple[int | None, int | None]:
+    """``(seeds, devices)`` a command line asks for, read before JAX starts, for ``--cpu-devices``:
+    the seeds from ``--seeds``, else the resumed run's or the ``--config`` file's (None: the
+    default, one); the devices a resumed run recorded (None: not a resume, or not recorded)."""
+    saved = {}
+    if args.resume:
         try:
-            seeds = json.loads(path.read_text()).get("seeds")
+            saved = json.loads((pathlib.Path(args.resume) / "config.json").read_text())
+        except (OSError, ValueError):
+            pass  # the command's own checks report an unreadable folder
+    seeds = args.seeds
+    if seeds is None and not args.resume and args.config:
+        try:
+            seeds = json.loads(pathlib.Path(args.config).read_text()).get("seeds")
         except (OSError, ValueError, AttributeError):
-            continue  # the command's own checks report an unreadable file
-        if isinstance(seeds, int):
-            return seeds
-    return None
+            pass  # the command's own checks report an unreadable file
+    if seeds is None and isinstance(saved, dict):
+        seeds = saved.get("seeds")
+    return (seeds if isinstance(seeds, int) else None), devices_recorded(saved)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -213,7 +218,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if processes.wants_processes(args) and not (args.out or args.resume):
         parser.error("with several processes give --out (or --resume): every process must name the same run folder")
-    failed = processes.start(parser, args, batch=_seeds_asked(args))  # before JAX's backend starts; nothing written
+    seeds, devices = _asked_before_jax(args)
+    failed = processes.start(parser, args, seeds, devices)  # before JAX's backend starts; nothing written yet
     if failed is not None:
         return failed
     try:

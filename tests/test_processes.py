@@ -244,6 +244,26 @@ def test_cpu_devices_auto_takes_the_most_devices_up_to_the_cores_that_divide_the
     assert processes.cpu_devices_for("auto", 16, 2) == 2 and processes.cpu_devices_for("auto", 3, 2) == 1
     assert processes.cpu_devices_for("auto", 24, 16) == 12 and processes.cpu_devices_for("auto", 7, 16) == 7
     assert processes.cpu_devices_for("auto", 16, 1) == 1 and processes.cpu_devices_for("3", 16, 2) == 3
+    # a resumed run under auto goes on with the devices it was trained on, to continue exactly
+    assert processes.cpu_devices_for("auto", 16, 2, recorded=1) == 1
+    assert processes.cpu_devices_for("auto", 3, 2, recorded=2) == 2
+    assert processes.cpu_devices_for("1", 16, 2, recorded=2) == 1
+
+
+def test_a_resume_is_asked_for_the_seeds_and_devices_its_run_recorded(tmp_path):
+    """Read before JAX starts: ``--seeds``, else the resumed run's (or ``--config`` file's) seeds,
+    and the device count the resumed run's config.json recorded."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"seeds": 16, "resolved": {"devices": ["cpu:0"]}}))
+    parse = train_cli.build_parser().parse_args
+    assert train_cli._asked_before_jax(parse(["--resume", str(run)])) == (16, 1)
+    assert train_cli._asked_before_jax(parse(["--seeds", "4"])) == (4, None)
+    assert train_cli._asked_before_jax(parse([])) == (None, None)
+    (tmp_path / "c.json").write_text(json.dumps({"seeds": 6}))
+    assert train_cli._asked_before_jax(parse(["--config", str(tmp_path / "c.json")])) == (6, None)
+    (run / "config.json").write_text("{not json")
+    assert train_cli._asked_before_jax(parse(["--resume", str(run)])) == (None, None)
 
 
 @pytest.mark.parametrize("cli", [train_cli, sweep_cli], ids=["train", "sweep"])
