@@ -128,8 +128,9 @@ def packed_uniform(key: jax.Array, shape: tuple[int, ...], minval: float = 0.0, 
     serves twice, so the numbers are independent, each uniform on the 2^23 values ``uniform``'s
     (and ``jax.random.uniform``'s) are. For k < 4 this is ``uniform``, number for number. The
     batched stepping draws its numbers so (``obsjax.envs.batched``): CartPole's four reset numbers
-    and Scenario A's four noise numbers in three words, a quarter of its threefry work saved, which
-    made CartPole A and levels 4-10% faster at 8192 and 65536 envs (docs/benchmarks.md)."""
+    and Scenario A's four noise numbers in three words, a quarter of its threefry work saved (side
+    by side at 8192 / 65536 envs: CartPole A 1.05x / 1.19x, levels 1.12x / 0.95x, B 1.18x / 1.09x;
+    docs/benchmarks.md)."""
     shape = tuple(int(d) for d in shape)
     if not shape:
         raise ValueError("packed_uniform needs a leading axis to pack along, got shape ()")
