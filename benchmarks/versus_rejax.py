@@ -2,7 +2,7 @@
 
     python benchmarks/versus_rejax.py [--venv benchmarks/.venv-rejax] [--envs CartPole-v1 Pendulum-v1]
                                       [--steps 131072] [--seeds 16] [--out benchmarks/results/rejax]
-                                      [--cpu-devices 1]
+                                      [--cpu-devices 1] [--obsjax-update rejax|sb3]
 
 rejax 0.1.3 unpacks gymnax's old five-value ``step`` and breaks on the gymnax 1.0 obsjax is built
 on, so it runs in a virtual environment of its own (``--venv``: made on first use with
@@ -16,10 +16,17 @@ timed runs after a warm-up, on both sides) for 1 seed and for ``--seeds`` seeds 
 call, and the final return: each library's own evaluation of its trained policy, 128 episodes
 with sampled actions (rejax's ``evaluate``; obsjax's ``make_evaluate``).
 
-Where the algorithms differ at these settings (their own choices, kept): rejax clips the value
-loss and steps actor and critic with two optimisers; obsjax (stable-baselines3's PPO) does neither
-and uses Adam's eps 1e-5. obsjax trains through its costly-observation wrapper in scenario
-``none`` (every observation taken, free), rejax the bare gymnax env.
+rejax's update differs from stable-baselines3's, obsjax's default, in two ways: its
+``max_grad_norm`` clips each gradient component (``optax.clip``), not the norm over both networks,
+and it clips the value loss (PPO2's form, with a factor 1/2). With ``--obsjax-update rejax`` (the
+default) obsjax's side takes the same update through its own settings (``grad_clip="elementwise"``,
+``vf_clip`` = the clip range, ``vf_coef`` halved), so the two compute the same losses; with ``sb3``
+it keeps its defaults (one norm over both networks, no value clip), under which the critic's
+gradient, unnormalised Pendulum returns in the hundreds, holds the actor back. What still differs:
+rejax's networks take flax's default initialisation (obsjax stable-baselines3's orthogonal one,
+the policy's output at 0.01), its Adam eps is 1e-8 (obsjax 1e-5), and obsjax trains through its
+costly-observation wrapper in scenario ``none`` (every observation taken, free), rejax the bare
+gymnax env.
 Writes ``rejax.json`` and ``rejax.md`` into ``--out``.
 """
 
@@ -44,6 +51,12 @@ ENVS = ("CartPole-v1", "Pendulum-v1")
 SETTINGS: dict[str, Any] = {"num_envs": 16, "num_steps": 128, "epochs": 10, "minibatches": 8, "lr": 3e-4, "gamma": 0.99,
             "lam": 0.95, "clip": 0.2, "ent": 0.0, "vf": 0.5, "max_grad_norm": 0.5, "hidden": (64, 64)}  # fmt: skip
 EVAL_EPISODES = 128
+# obsjax's PPO settings for each --obsjax-update: rejax's update (elementwise gradient clip; value loss
+# clipped PPO2's way, 0.5 * mean max(...), so vf_coef halved), or stable-baselines3's (obsjax's defaults)
+UPDATES: dict[str, dict[str, Any]] = {
+    "rejax": {"grad_clip": "elementwise", "vf_clip": SETTINGS["clip"], "vf_coef": SETTINGS["vf"] / 2},
+    "sb3": {},
+}
 
 REJAX_SIDE = r"""
 import json, sys, time
@@ -104,7 +117,7 @@ def rejax_side(python: pathlib.Path, env_id: str, steps: int, seeds: int, repeat
     return json.loads(lines[-1].removeprefix("RESULT "))
 
 
-def obsjax_side(env_id: str, steps: int, seeds: int, repeats: int) -> dict:
+def obsjax_side(env_id: str, steps: int, seeds: int, repeats: int, update: str = "rejax") -> dict:
     import numpy as np
 
     from obsjax import processes
@@ -118,7 +131,8 @@ def obsjax_side(env_id: str, steps: int, seeds: int, repeats: int) -> dict:
                                 timesteps_per_batch=batch, total_timesteps=steps, epochs=s["epochs"],
                                 minibatch=batch // s["minibatches"], lr=s["lr"], gamma=s["gamma"], lam=s["lam"],
                                 clip_eps=s["clip"], ent_coef=s["ent"], vf_coef=s["vf"],
-                                max_grad_norm=s["max_grad_norm"], hidden=s["hidden"]).validate()  # fmt: skip
+                                max_grad_norm=s["max_grad_norm"], hidden=s["hidden"])  # fmt: skip
+    config = config.replace(**UPDATES[update]).validate()
     trainer = build_trainer(config)
     evaluate = make_evaluate(trainer.env, trainer.policy, EVAL_EPISODES)
     out = {}
@@ -145,7 +159,9 @@ def obsjax_side(env_id: str, steps: int, seeds: int, repeats: int) -> dict:
 
 def markdown(results: dict) -> str:
     n = results["seeds"]
-    lines = [f"PPO at identical settings ({results['settings']}), {results['steps']:,} env-steps a seed; "
+    update = results.get("obsjax_update", "sb3")
+    lines = [f"PPO at identical settings ({results['settings']}; obsjax's update: {update}'s "
+             f"{UPDATES[update]}), {results['steps']:,} env-steps a seed; "
              f"machine: {results['machine']}; rejax {results.get('rejax_jax', '?')} JAX.", "",
              f"| env | library | compile s | env-steps/s, 1 seed | env-steps/s, {n} seeds | final return, 1 seed | "
              f"final return, {n} seeds (mean) |", "|---|---|---|---|---|---|---|"]  # fmt: skip
@@ -179,6 +195,11 @@ def main(argv=None) -> int:
         "--cpu-devices", type=int, default=1, metavar="N",
         help="CPU devices to split each side's seeds over (both sides alike; default 1: one device)",
     )  # fmt: skip
+    parser.add_argument(
+        "--obsjax-update", choices=sorted(UPDATES), default="rejax",
+        help="obsjax's PPO update: rejax's (elementwise gradient clip, clipped value loss; default) or "
+        "stable-baselines3's (obsjax's own defaults)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     batch = SETTINGS["num_envs"] * SETTINGS["num_steps"]
     if args.steps < batch or args.steps % batch or args.seeds < 2 or args.repeats < 1:
@@ -197,11 +218,11 @@ def main(argv=None) -> int:
             x = rejax_side(python, env_id, args.steps, args.seeds, args.repeats, args.cpu_devices)
             rejax_jax = x.pop("jax")
             row["rejax"] = x
-        row["obsjax"] = obsjax_side(env_id, args.steps, args.seeds, args.repeats)
+        row["obsjax"] = obsjax_side(env_id, args.steps, args.seeds, args.repeats, args.obsjax_update)
         rows.append(row)
         print(json.dumps(row), flush=True)
     results = {"machine": summary(), "steps": args.steps, "seeds": args.seeds, "repeats": args.repeats,
-               "cpu_devices": args.cpu_devices,
+               "cpu_devices": args.cpu_devices, "obsjax_update": args.obsjax_update,
                "settings": SETTINGS, "rejax_jax": rejax_jax, "rows": rows}  # fmt: skip
     write(pathlib.Path(args.out), "rejax", results, markdown)
     print(markdown(results))
