@@ -2,31 +2,31 @@
 
     python benchmarks/versus_rejax.py [--venv benchmarks/.venv-rejax] [--envs CartPole-v1 Pendulum-v1]
                                       [--steps 131072] [--seeds 16] [--out benchmarks/results/rejax]
-                                      [--cpu-devices 1] [--obsjax-update rejax|sb3]
+                                      [--cpu-devices 1] [--obsjax-choices rejax|sb3]
 
 rejax 0.1.3 unpacks gymnax's old five-value ``step`` and breaks on the gymnax 1.0 obsjax is built
 on, so it runs in a virtual environment of its own (``--venv``: made on first use with
 ``pip install rejax==0.1.3 gymnax==0.0.9`` and this process's JAX version; if that cannot be made,
 the comparison is skipped with a message). Both sides train each env's original task, with the
 same settings: 16 envs x 128 steps per update, 10 epochs of 8 minibatches, Adam at 3e-4, gamma
-0.99, GAE lambda 0.95, clip 0.2, no entropy term, value coefficient 0.5, gradient norm clipped
+0.99, GAE lambda 0.95, clip 0.2, no entropy term, value coefficient 0.5, gradients clipped
 at 0.5, 64x64 tanh actor and critic, no observation or reward normalisation, and the same
 env-step budget. For each: compile time, env-steps/s (compile excluded; the best of ``--repeats``
 timed runs after a warm-up, on both sides) for 1 seed and for ``--seeds`` seeds vmapped in one
 call, and the final return: each library's own evaluation of its trained policy, 128 episodes
 with sampled actions (rejax's ``evaluate``; obsjax's ``make_evaluate``).
 
-rejax's update differs from stable-baselines3's, obsjax's default, in two ways: its
-``max_grad_norm`` clips each gradient component (``optax.clip``), not the norm over both networks,
-and it clips the value loss (PPO2's form, with a factor 1/2). With ``--obsjax-update rejax`` (the
-default) obsjax's side takes the same update through its own settings (``grad_clip="elementwise"``,
-``vf_clip`` = the clip range, ``vf_coef`` halved), so the two compute the same losses; with ``sb3``
-it keeps its defaults (one norm over both networks, no value clip), under which the critic's
-gradient, unnormalised Pendulum returns in the hundreds, holds the actor back. What still differs:
-rejax's networks take flax's default initialisation (obsjax stable-baselines3's orthogonal one,
-the policy's output at 0.01), its Adam eps is 1e-8 (obsjax 1e-5), and obsjax trains through its
-costly-observation wrapper in scenario ``none`` (every observation taken, free), rejax the bare
-gymnax env.
+rejax's PPO makes three choices stable-baselines3's, obsjax's default, does not: its
+``max_grad_norm`` clips each gradient component (``optax.clip``), not one norm over both networks;
+it clips the value loss (PPO2's form, with a factor 1/2); and its networks start from flax's
+default kernels (lecun_normal; stable-baselines3's are orthogonal, the policy's output at 0.01).
+With ``--obsjax-choices rejax`` (the default) obsjax's side makes the same three through its own
+settings (``grad_clip="elementwise"``, ``vf_clip`` = the clip range with ``vf_coef`` halved,
+``weight_init="lecun"``), so the two compute the same update; with ``sb3`` it keeps its defaults,
+under which the critic's gradient (unnormalised Pendulum returns in the hundreds) holds the
+actor's back under the joint norm. What still differs: rejax's Adam eps is 1e-8 (obsjax 1e-5),
+and obsjax trains through its costly-observation wrapper in scenario ``none`` (every observation
+taken, free), rejax the bare gymnax env.
 Writes ``rejax.json`` and ``rejax.md`` into ``--out``.
 """
 
@@ -51,10 +51,16 @@ ENVS = ("CartPole-v1", "Pendulum-v1")
 SETTINGS: dict[str, Any] = {"num_envs": 16, "num_steps": 128, "epochs": 10, "minibatches": 8, "lr": 3e-4, "gamma": 0.99,
             "lam": 0.95, "clip": 0.2, "ent": 0.0, "vf": 0.5, "max_grad_norm": 0.5, "hidden": (64, 64)}  # fmt: skip
 EVAL_EPISODES = 128
-# obsjax's PPO settings for each --obsjax-update: rejax's update (elementwise gradient clip; value loss
-# clipped PPO2's way, 0.5 * mean max(...), so vf_coef halved), or stable-baselines3's (obsjax's defaults)
-UPDATES: dict[str, dict[str, Any]] = {
-    "rejax": {"grad_clip": "elementwise", "vf_clip": SETTINGS["clip"], "vf_coef": SETTINGS["vf"] / 2},
+# obsjax's settings for each --obsjax-choices: rejax's (elementwise gradient clip; value loss clipped
+# PPO2's way, 0.5 * mean max(...), so vf_coef halved; flax's default kernels), or stable-baselines3's
+# (obsjax's defaults)
+CHOICES: dict[str, dict[str, Any]] = {
+    "rejax": {
+        "grad_clip": "elementwise",
+        "vf_clip": SETTINGS["clip"],
+        "vf_coef": SETTINGS["vf"] / 2,
+        "weight_init": "lecun",
+    },  # fmt: skip
     "sb3": {},
 }
 
@@ -117,7 +123,7 @@ def rejax_side(python: pathlib.Path, env_id: str, steps: int, seeds: int, repeat
     return json.loads(lines[-1].removeprefix("RESULT "))
 
 
-def obsjax_side(env_id: str, steps: int, seeds: int, repeats: int, update: str = "rejax") -> dict:
+def obsjax_side(env_id: str, steps: int, seeds: int, repeats: int, choices: str = "rejax") -> dict:
     import numpy as np
 
     from obsjax import processes
@@ -132,7 +138,7 @@ def obsjax_side(env_id: str, steps: int, seeds: int, repeats: int, update: str =
                                 minibatch=batch // s["minibatches"], lr=s["lr"], gamma=s["gamma"], lam=s["lam"],
                                 clip_eps=s["clip"], ent_coef=s["ent"], vf_coef=s["vf"],
                                 max_grad_norm=s["max_grad_norm"], hidden=s["hidden"])  # fmt: skip
-    config = config.replace(**UPDATES[update]).validate()
+    config = config.replace(**CHOICES[choices]).validate()
     trainer = build_trainer(config)
     evaluate = make_evaluate(trainer.env, trainer.policy, EVAL_EPISODES)
     out = {}
@@ -159,9 +165,9 @@ def obsjax_side(env_id: str, steps: int, seeds: int, repeats: int, update: str =
 
 def markdown(results: dict) -> str:
     n = results["seeds"]
-    update = results.get("obsjax_update", "sb3")
-    lines = [f"PPO at identical settings ({results['settings']}; obsjax's update: {update}'s "
-             f"{UPDATES[update]}), {results['steps']:,} env-steps a seed; "
+    choices = results.get("obsjax_choices", "sb3")
+    lines = [f"PPO at identical settings ({results['settings']}; obsjax's choices: {choices}'s "
+             f"{CHOICES[choices]}), {results['steps']:,} env-steps a seed; "
              f"machine: {results['machine']}; rejax {results.get('rejax_jax', '?')} JAX.", "",
              f"| env | library | compile s | env-steps/s, 1 seed | env-steps/s, {n} seeds | final return, 1 seed | "
              f"final return, {n} seeds (mean) |", "|---|---|---|---|---|---|---|"]  # fmt: skip
@@ -196,9 +202,9 @@ def main(argv=None) -> int:
         help="CPU devices to split each side's seeds over (both sides alike; default 1: one device)",
     )  # fmt: skip
     parser.add_argument(
-        "--obsjax-update", choices=sorted(UPDATES), default="rejax",
-        help="obsjax's PPO update: rejax's (elementwise gradient clip, clipped value loss; default) or "
-        "stable-baselines3's (obsjax's own defaults)",
+        "--obsjax-choices", choices=sorted(CHOICES), default="rejax",
+        help="obsjax's PPO choices: rejax's (elementwise gradient clip, clipped value loss, flax's default "
+        "kernels; the default) or stable-baselines3's (obsjax's own defaults)",
     )  # fmt: skip
     args = parser.parse_args(argv)
     batch = SETTINGS["num_envs"] * SETTINGS["num_steps"]
@@ -218,11 +224,11 @@ def main(argv=None) -> int:
             x = rejax_side(python, env_id, args.steps, args.seeds, args.repeats, args.cpu_devices)
             rejax_jax = x.pop("jax")
             row["rejax"] = x
-        row["obsjax"] = obsjax_side(env_id, args.steps, args.seeds, args.repeats, args.obsjax_update)
+        row["obsjax"] = obsjax_side(env_id, args.steps, args.seeds, args.repeats, args.obsjax_choices)
         rows.append(row)
         print(json.dumps(row), flush=True)
     results = {"machine": summary(), "steps": args.steps, "seeds": args.seeds, "repeats": args.repeats,
-               "cpu_devices": args.cpu_devices, "obsjax_update": args.obsjax_update,
+               "cpu_devices": args.cpu_devices, "obsjax_choices": args.obsjax_choices,
                "settings": SETTINGS, "rejax_jax": rejax_jax, "rows": rows}  # fmt: skip
     write(pathlib.Path(args.out), "rejax", results, markdown)
     print(markdown(results))

@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 import obsjax
+from obsjax.agents import TrainConfig
 from obsjax.agents.networks import orthogonal
 from obsjax.agents.policy import make_policy
+from obsjax.experiment import build_trainer
 
 
 @pytest.mark.parametrize("shape", [(4, 64), (64, 64), (64, 6), (64, 1)])
@@ -27,6 +29,31 @@ def test_vmapped_policy_init_uses_no_lapack_qr():
     p = jax.vmap(policy.init)(jax.random.split(jax.random.PRNGKey(0), 2))
     k = p["actor"]["net"]["params"]["Dense_1"]["kernel"]
     assert float(abs(k[0] - k[1]).max()) > 0.1  # seeds differ
+
+
+@pytest.mark.parametrize("network", ["mlp", "gru"])
+def test_lecun_weight_init_is_flaxs_default_and_orthogonal_stays_the_default(network):
+    env, params = obsjax.make("Pendulum-v1", "none")
+    key = jax.random.PRNGKey(0)
+    default = make_policy(env, params, (64, 64), network=network).init(key)
+    orth = make_policy(env, params, (64, 64), network=network, weight_init="orthogonal").init(key)
+    lecun = make_policy(env, params, (64, 64), network=network, weight_init="lecun").init(key)
+    for a, b in zip(jax.tree.leaves(default), jax.tree.leaves(orth)):
+        np.testing.assert_array_equal(a, b)  # the default is the orthogonal init, bit for bit
+    assert jax.tree.structure(lecun) == jax.tree.structure(orth)  # the same parameters, started otherwise
+    w_orth = np.asarray(orth["actor"]["net"]["params"]["Dense_2"]["kernel"])  # the actor's output layer
+    w_lecun = np.asarray(lecun["actor"]["net"]["params"]["Dense_2"]["kernel"])
+    assert np.linalg.norm(w_orth) == pytest.approx(0.01, rel=1e-3)  # orthogonal at 0.01: one column of norm 0.01
+    assert np.std(w_lecun) == pytest.approx(1 / 8, rel=0.3)  # lecun_normal: std 1/sqrt(fan_in 64)
+    config = TrainConfig.create(env="Pendulum-v1", scenario="none", policy=network, weight_init="lecun")
+    trained = build_trainer(config.replace(num_envs=2, timesteps_per_batch=256, total_timesteps=256)).init(key)
+    assert (
+        np.std(np.asarray(trained.params["actor"]["net"]["params"]["Dense_2"]["kernel"])) > 0.05
+    )  # it reaches the trainer
+    with pytest.raises(ValueError, match="unknown weight_init 'xavier'; valid: orthogonal, lecun"):
+        make_policy(env, params, weight_init="xavier")
+    with pytest.raises(ValueError, match="valid: orthogonal, lecun"):
+        TrainConfig.create(weight_init="xavier").validate()
 
 
 def test_bounds_input_scaling_maps_finite_bounds_to_unit_range():

@@ -32,6 +32,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from obsjax.agents.algorithm import check_settings, setting, traced
+from obsjax.agents.networks import WEIGHT_INITS
 from obsjax.agents.policy import HEADS, INPUT_SCALINGS, NETWORKS, check_ar1_parts, check_exploration
 from obsjax.agents.registry import ALGORITHMS, ALGOS, SETTING_OWNER, get_algorithm
 from obsjax.envs import ENV_IDS
@@ -109,6 +110,11 @@ class TrainConfig:
         "paper",
         "action distribution: paper (one Box Gaussian with discrete parts rounded, or MultiDiscrete, as the "
         "paper's stable-baselines agent) or factored (Bernoulli skip bit, categorical level, Gaussian beta)",
+    )
+    weight_init: str = setting(
+        "orthogonal",
+        "how the networks' kernels start: orthogonal (stable-baselines', the paper's) or lecun (flax's default "
+        "lecun_normal, as rejax's networks; beyond the paper)",
     )
     input_scaling: str = setting(
         "raw",
@@ -212,6 +218,8 @@ class TrainConfig:
         if self.policy_head not in HEADS:
             raise ValueError(f"unknown policy_head {self.policy_head!r}; valid: {', '.join(HEADS)}")
         check_stepping(self.stepping)
+        if self.weight_init not in WEIGHT_INITS:
+            raise ValueError(f"unknown weight_init {self.weight_init!r}; valid: {', '.join(WEIGHT_INITS)}")
         if self.input_scaling not in INPUT_SCALINGS:
             raise ValueError(f"unknown input_scaling {self.input_scaling!r}; valid: {', '.join(INPUT_SCALINGS)}")
         check_settings(self)

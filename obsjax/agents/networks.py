@@ -77,6 +77,19 @@ def reverse_mode_dot_general(lhs, rhs, dimension_numbers, precision=None, prefer
     return jax.lax.dot_general(lhs, rhs, dimension_numbers, precision, preferred_element_type)
 
 
+# how the networks' kernels start: "orthogonal" (stable-baselines', the paper's: hidden layers at
+# sqrt(2), the policy's output at 0.01, the value's at 1) or "lecun" (flax's default, lecun_normal
+# for every kernel, as rejax's and other flax code's networks; beyond the paper). Biases start at 0.
+WEIGHT_INITS = ("orthogonal", "lecun")
+
+
+def kernel_init(weight_init: str, scale: float):
+    """A kernel initialiser: ``orthogonal(scale)``, or flax's ``lecun_normal`` (``scale`` unused)."""
+    if weight_init not in WEIGHT_INITS:
+        raise ValueError(f"unknown weight_init {weight_init!r}; valid: {', '.join(WEIGHT_INITS)}")
+    return orthogonal(scale) if weight_init == "orthogonal" else nn.initializers.lecun_normal()
+
+
 class MLP(nn.Module):
     """tanh hidden layers and a linear output; with ``features`` the output and the last hidden
     layer's activations (gSDE's latent features), from the same parameters. ``reverse_mode_only``
@@ -89,16 +102,19 @@ class MLP(nn.Module):
     out_scale: float
     features: bool = False
     reverse_mode_only: bool = False
+    weight_init: str = "orthogonal"
 
     @nn.compact
     def __call__(self, x: jax.Array):
         dot = reverse_mode_dot_general if self.reverse_mode_only else None
+        hidden_init, out_init = (
+            kernel_init(self.weight_init, np.sqrt(2.0)),
+            kernel_init(self.weight_init, self.out_scale),
+        )
         for h in self.hidden:
-            x = nn.Dense(h, kernel_init=orthogonal(np.sqrt(2.0)), bias_init=nn.initializers.zeros, dot_general=dot)(x)
+            x = nn.Dense(h, kernel_init=hidden_init, bias_init=nn.initializers.zeros, dot_general=dot)(x)
             x = jnp.tanh(x)
-        out = nn.Dense(
-            self.out_dim, kernel_init=orthogonal(self.out_scale), bias_init=nn.initializers.zeros, dot_general=dot
-        )(x)
+        out = nn.Dense(self.out_dim, kernel_init=out_init, bias_init=nn.initializers.zeros, dot_general=dot)(x)
         return (out, x) if self.features else out
 
 
@@ -107,20 +123,29 @@ class RecurrentMLP(nn.Module):
     ``hidden[1:]`` and a linear output; ``(h, x) -> (h', y)``, over any leading batch dims.
 
     Every kernel is orthogonal (``orthogonal``, no LAPACK QR): the embedding and hidden layers at
-    sqrt(2), the GRU's input and recurrent kernels at 1, the output at ``out_scale``."""
+    sqrt(2), the GRU's input and recurrent kernels at 1, the output at ``out_scale``. With
+    ``weight_init="lecun"`` the dense kernels are ``lecun_normal`` and the GRU cell takes flax's
+    defaults (lecun_normal input, orthogonal recurrent kernels)."""
 
     hidden: Sequence[int]
     gru: int
     out_dim: int
     out_scale: float
+    weight_init: str = "orthogonal"
 
     @nn.compact
     def __call__(self, h: jax.Array, x: jax.Array) -> tuple[jax.Array, jax.Array]:
-        x = jnp.tanh(nn.Dense(self.hidden[0], kernel_init=orthogonal(np.sqrt(2.0)), bias_init=nn.initializers.zeros)(x))
-        h, y = nn.GRUCell(self.gru, kernel_init=orthogonal(1.0), recurrent_kernel_init=orthogonal(1.0))(h, x)
+        dense = kernel_init(self.weight_init, np.sqrt(2.0))
+        x = jnp.tanh(nn.Dense(self.hidden[0], kernel_init=dense, bias_init=nn.initializers.zeros)(x))
+        if self.weight_init == "orthogonal":
+            cell = nn.GRUCell(self.gru, kernel_init=orthogonal(1.0), recurrent_kernel_init=orthogonal(1.0))
+        else:
+            cell = nn.GRUCell(self.gru)
+        h, y = cell(h, x)
         for size in self.hidden[1:]:
-            y = jnp.tanh(nn.Dense(size, kernel_init=orthogonal(np.sqrt(2.0)), bias_init=nn.initializers.zeros)(y))
-        out = nn.Dense(self.out_dim, kernel_init=orthogonal(self.out_scale), bias_init=nn.initializers.zeros)(y)
+            y = jnp.tanh(nn.Dense(size, kernel_init=dense, bias_init=nn.initializers.zeros)(y))
+        out_init = kernel_init(self.weight_init, self.out_scale)
+        out = nn.Dense(self.out_dim, kernel_init=out_init, bias_init=nn.initializers.zeros)(y)
         return h, out
 
 

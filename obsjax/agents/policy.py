@@ -47,7 +47,7 @@ import jax
 import jax.numpy as jnp
 
 from obsjax.agents.distributions import ActionDist, categorical, categoricals, diag_gaussian, empty, part_for_space
-from obsjax.agents.networks import MLP, RecurrentMLP, recurrent_mlp_sequence
+from obsjax.agents.networks import MLP, WEIGHT_INITS, RecurrentMLP, recurrent_mlp_sequence
 
 HEADS = ("paper", "factored")
 NETWORKS = ("mlp", "gru")
@@ -184,6 +184,7 @@ def make_policy(
     ar1_rho: float = 0.0,
     ar1_parts: str = "control",
     reverse_mode_only: bool = False,
+    weight_init: str = "orthogonal",
 ) -> Policy:
     """The policy for any env with a Tuple (control, decision) action space (``CostlyObservation``).
 
@@ -198,9 +199,12 @@ def make_policy(
     ``"ar1"`` (MLP only) with noise correlated in time (``_ar1_policy``, correlation ``ar1_rho``).
     ``reverse_mode_only`` (for an algorithm that never takes ``jax.jvp`` of the networks, PPO) gives
     the MLP networks a faster backward pass (``networks.MLP``); the parameters are the same.
+    ``weight_init`` picks how the kernels start (``networks.WEIGHT_INITS``).
     """
     if network not in NETWORKS:
         raise ValueError(f"unknown network {network!r}; valid: {', '.join(NETWORKS)}")
+    if weight_init not in WEIGHT_INITS:
+        raise ValueError(f"unknown weight_init {weight_init!r}; valid: {', '.join(WEIGHT_INITS)}")
     check_exploration(exploration, network)
     control_space, decision_space = env.action_space(env_params).spaces
     family = decision_family if decision_family is not None else getattr(env, "decision_family", None)
@@ -209,8 +213,8 @@ def make_policy(
     obs_dim = int(obs_space.shape[0])
     scale = input_scaler(obs_space, input_scaling)
     if network == "gru":
-        return _gru_policy(dist, to_env, obs_dim, tuple(hidden), int(gru_size), scale)
-    mlp = _mlp_policy(dist, to_env, obs_dim, tuple(hidden), scale, reverse_mode_only)
+        return _gru_policy(dist, to_env, obs_dim, tuple(hidden), int(gru_size), scale, weight_init)
+    mlp = _mlp_policy(dist, to_env, obs_dim, tuple(hidden), scale, reverse_mode_only, weight_init)
     if exploration == "gsde":
         return _gsde_policy(mlp, tuple(hidden), scale, int(sde_sample_freq), float(sde_log_std_init))
     if exploration == "ar1":
@@ -219,11 +223,14 @@ def make_policy(
 
 
 def _mlp_policy(
-    dist: ActionDist, to_env, obs_dim: int, hidden: tuple[int, ...], scale, reverse_mode_only: bool = False
-) -> Policy:
+    dist: ActionDist, to_env, obs_dim: int, hidden: tuple[int, ...], scale, reverse_mode_only: bool = False,
+    weight_init: str = "orthogonal",
+) -> Policy:  # fmt: skip
     """The ``"mlp"`` network (the paper's): separate tanh MLPs, a state-independent log std."""
-    actor_net = MLP(hidden, max(dist.num_outputs, 1), 0.01, reverse_mode_only=reverse_mode_only)
-    critic_net = MLP(hidden, 1, 1.0, reverse_mode_only=reverse_mode_only)
+    actor_net = MLP(
+        hidden, max(dist.num_outputs, 1), 0.01, reverse_mode_only=reverse_mode_only, weight_init=weight_init
+    )
+    critic_net = MLP(hidden, 1, 1.0, reverse_mode_only=reverse_mode_only, weight_init=weight_init)
 
     def init(key):
         ka, kc = jax.random.split(key)
@@ -253,13 +260,14 @@ def _mlp_policy(
 
 
 def _gru_policy(
-    dist: ActionDist, to_env, obs_dim: int, hidden: tuple[int, ...], gru_size: int, scale=lambda obs: obs
-) -> Policy:
+    dist: ActionDist, to_env, obs_dim: int, hidden: tuple[int, ...], gru_size: int, scale=lambda obs: obs,
+    weight_init: str = "orthogonal",
+) -> Policy:  # fmt: skip
     """The ``"gru"`` network (see the module docs): a recurrent actor, a critic reading its state."""
     if gru_size < 1:
         raise ValueError(f"gru_size must be >= 1, got {gru_size}")
-    actor_net = RecurrentMLP(hidden, gru_size, max(dist.num_outputs, 1), 0.01)
-    critic_net = MLP(hidden, 1, 1.0)
+    actor_net = RecurrentMLP(hidden, gru_size, max(dist.num_outputs, 1), 0.01, weight_init=weight_init)
+    critic_net = MLP(hidden, 1, 1.0, weight_init=weight_init)
 
     def initial_carry(n):
         return jnp.zeros((n, gru_size), jnp.float32)
