@@ -97,8 +97,9 @@ def add_cpu_devices_flag(parser: Any) -> None:
         metavar="N|auto",
         help="CPU devices to split the batch of seeds over, one per core at most (XLA's CPU backend runs "
         "a program's many small ops on one core, so 16 seeds on two devices train about twice as fast "
-        "here). auto: the most, up to the cores, that divide the batch (one for one seed: the default "
-        "run is as before); 1: one device. One process only (default auto)",
+        "here). auto: the most, up to the cores, that divide the batch; a batch no count divides (one "
+        "seed) gets two for an update that splits (TRPO's: each value fit runs beside the next rollout, "
+        "pipelined) and one otherwise; 1: one device. One process only (default auto)",
     )
 
 
@@ -224,29 +225,34 @@ def cores() -> int:
         return os.cpu_count() or 1
 
 
-def cpu_devices_for(flag: str, batch: int | None, available: int | None = None, recorded: int | None = None) -> int:
+def cpu_devices_for(
+    flag: str, batch: int | None, available: int | None = None, recorded: int | None = None, pipelines: bool = False
+) -> int:
     """The CPU devices ``--cpu-devices`` asks for: a number as given; for ``auto`` the count a
     resumed run was trained on (``recorded``), so that it continues exactly, else the largest count
-    up to ``available`` cores that divides ``batch`` (1 for a batch of one, or unknown)."""
+    up to ``available`` cores that divides ``batch`` (the batch of seeds, None: one). Where only 1
+    does (one seed), 2 when ``pipelines`` (the algorithm's update splits, so that a run's value
+    fits go beside its rollouts: ``Trainer.run_pipelined``) and there are two cores, else 1."""
     if flag != "auto":
         return int(flag)
     if recorded is not None:
         return recorded
     available = cores() if available is None else available
-    if not batch or batch < 2:
-        return 1
-    return max(d for d in range(1, max(1, available) + 1) if batch % d == 0)
+    batch = batch or 1
+    best = max(d for d in range(1, max(1, available) + 1) if batch % d == 0)
+    return 2 if best == 1 and pipelines and available >= 2 else best
 
 
-def set_cpu_devices(flag: str, batch: int | None, recorded: int | None = None) -> None:
+def set_cpu_devices(flag: str, batch: int | None, recorded: int | None = None, pipelines: bool = False) -> None:
     """Give JAX's CPU backend the devices ``--cpu-devices`` asks for, before the backend starts (its
     device count is fixed then). A backend already started (a test calling a command's ``main``, a
     program that used JAX first) keeps its devices under ``auto``; a number it cannot have is an
     error. The batch of seeds is then sharded over the devices (``sharding``), as over several
-    processes' devices; with one device, or a batch they do not divide, nothing changes."""
+    processes' devices; with one device nothing changes, and a batch they do not divide is pipelined
+    over two of them where the update splits (``pipelines``; ``runs.pipeline_mesh``)."""
     from jax._src import xla_bridge
 
-    wanted = cpu_devices_for(flag, batch, recorded=recorded)
+    wanted = cpu_devices_for(flag, batch, recorded=recorded, pipelines=pipelines)
     if xla_bridge.backends_are_initialized():
         have = jax.local_device_count("cpu") if "cpu" in xla_bridge.backends() else 1
         if flag != "auto" and wanted != have:
@@ -263,18 +269,22 @@ def set_cpu_devices(flag: str, batch: int | None, recorded: int | None = None) -
 
 
 def start(
-    parser: argparse.ArgumentParser, args: argparse.Namespace, batch: int | None = None, recorded: int | None = None
+    parser: argparse.ArgumentParser,
+    args: argparse.Namespace,
+    batch: int | None = None,
+    recorded: int | None = None,
+    pipelines: bool = False,
 ) -> int | None:
     """A command's start: the process flags checked (``parser.error`` says what is wrong), the CPU
-    devices set for a batch of ``batch`` seeds, or as a resumed run had them (``recorded``;
-    ``--cpu-devices``, one process only) and
+    devices set for a batch of ``batch`` seeds (``pipelines``: the algorithm's update splits), or
+    as a resumed run had them (``recorded``; ``--cpu-devices``, one process only) and
     ``jax.distributed`` started; the exit status 2, after the message, if the processes did not meet."""
     problem = check_process_flags(args)
     if problem:
         parser.error(problem)
     if not wants_processes(args):
         try:
-            set_cpu_devices(args.cpu_devices, batch, recorded)
+            set_cpu_devices(args.cpu_devices, batch, recorded, pipelines)
         except RuntimeError as error:
             parser.error(str(error))
     try:

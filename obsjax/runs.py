@@ -610,6 +610,45 @@ class Chunk(NamedTuple):
     seconds: float  # its run time, compile excluded
 
 
+PIPELINE_AXIS = "pipeline"  # the mesh axis of a pipelined run's two devices (``Trainer.run_pipelined``)
+
+
+def pipeline_mesh(trainer: Trainer, batch: int) -> jax.sharding.Mesh | None:
+    """Two of this process's devices to pipeline a batch of ``batch`` over, or None: where the
+    algorithm's update splits (``Algorithm.split``, TRPO's), there is one process with two devices
+    or more, and the batch does not divide over them (one seed), each update's value fit runs on
+    the second device beside the next rollout on the first (``Trainer.run_pipelined``): one seed
+    of the paper's TRPO 1.3-1.6x as fast on this project's 2-core machine, where seeds that divide
+    go faster split over the devices (``processes.shard``)."""
+    algorithm = ALGORITHMS.get(trainer.config.algo)
+    devices = jax.local_devices()
+    if algorithm is None or algorithm.split is None or trainer.run_pipelined is None:
+        return None
+    if processes.count() > 1 or len(devices) < 2 or batch % len(devices) == 0:
+        return None
+    return jax.sharding.Mesh(np.array(devices[:2]), (PIPELINE_AXIS,))
+
+
+def chunk_run(trainer: Trainer, hyper_axis: int | None, mesh: jax.sharding.Mesh | None = None):
+    """``run(state, hyper, num_updates, active)``: ``trainer.run_masked`` vmapped over the batch
+    (``hyper`` batched along ``hyper_axis``, or shared: None), or with ``mesh`` (``pipeline_mesh``)
+    ``trainer.run_pipelined`` on its two devices, the state replicated on both."""
+    if mesh is None:
+        return jax.vmap(trainer.run_masked, in_axes=(0, hyper_axis, None, None))
+    spec = jax.sharding.PartitionSpec()
+
+    def run(state, hyper, num_updates: int, active):
+        def one(s, h, a):
+            return trainer.run_pipelined(s, h, num_updates, a, PIPELINE_AXIS)
+
+        batched = jax.vmap(one, in_axes=(0, hyper_axis, None))
+        return jax.shard_map(batched, mesh=mesh, in_specs=(spec, spec, spec), out_specs=(spec, spec), check_vma=False)(
+            state, hyper, active
+        )
+
+    return run
+
+
 def run_in_chunks(
     run,
     state,
@@ -621,6 +660,7 @@ def run_in_chunks(
     on_compile: Callable[[int, float, bool], None] | None = None,
     shard_required: bool = True,
     program: dict[str, Any] | None = None,
+    mesh: jax.sharding.Mesh | None = None,
 ) -> Iterator[Chunk]:
     """Run a vmapped ``Trainer.run_masked`` from ``state``'s update count to ``total`` updates, ``chunk`` per call.
 
@@ -631,7 +671,8 @@ def run_in_chunks(
     program cache when it is on; None compiles it. Yields a ``Chunk`` after each call, so the caller can save and report
     between chunks. If any parameter became non-finite, raises ``TrainingDiverged`` (naming the
     ``members`` of the batch and the updates) instead, so the caller's last checkpoint at
-    ``ckpt_path`` is never overwritten with it.
+    ``ckpt_path`` is never overwritten with it. ``mesh``: ``run`` is pipelined over its devices
+    (``chunk_run``), which then hold the state and ``hyper`` whole, each of them.
     """
     updates = processes.to_host(state.update)  # (batch,)
     done = int(updates[0])
@@ -639,8 +680,12 @@ def run_in_chunks(
     # the batch over every device of every process (``processes.shard``; a batch they do not divide
     # is refused across processes, or, not ``shard_required``, run whole by each); ``hyper`` as host
     # values, the same on every process
-    state = processes.shard(state, len(updates), members, shard_required)
-    hyper = processes.to_host(hyper) if processes.count() > 1 else hyper
+    if mesh is not None:
+        replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+        state, hyper = jax.device_put(state, replicated), jax.device_put(hyper, replicated)
+    else:
+        state = processes.shard(state, len(updates), members, shard_required)
+        hyper = processes.to_host(hyper) if processes.count() > 1 else hyper
     compiled = None
     while done < total:
         n = min(length, total - done)
@@ -655,6 +700,8 @@ def run_in_chunks(
                 compiled, loaded = lower().compile(), False
             else:
                 settings = {**program, "length": length, "members": members}
+                if mesh is not None:
+                    settings["pipelined"] = [str(d) for d in mesh.devices.flat]
                 compiled, loaded = program_cache.compiled(lower, "chunk", settings, args)
             if on_compile is not None:
                 on_compile(length, time.perf_counter() - t0, loaded)
@@ -769,18 +816,24 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
         steps_done = done * config.timesteps_per_batch
         board = TensorBoardWriter(out / TENSORBOARD, resume_after_steps=steps_done if resume else None)
 
-    run = jax.vmap(trainer.run_masked, in_axes=(0, None, None, None))
+    mesh = pipeline_mesh(trainer, config.seeds)
+    run = chunk_run(trainer, None, mesh)
     batch = config.timesteps_per_batch * config.seeds
     t_start = time.perf_counter()
 
     def on_compile(n, s, loaded):
         how = "loaded the compiled chunk" if loaded else "compiled a chunk"
-        log(f"{how} of {n} updates x {config.seeds} seed(s) in {s:.1f} s" + (" (program cache)" if loaded else ""))
+        pipelined = ", each value fit beside the next rollout on a second CPU device" if mesh is not None else ""
+        log(
+            f"{how} of {n} updates x {config.seeds} seed(s){pipelined} in {s:.1f} s"
+            + (" (program cache)" if loaded else "")
+        )
 
     first, run_seconds = done, 0.0
     chunks = run_in_chunks(
-        run, state, hyper, config.num_updates, config.chunk_updates, ckpt_path, "seeds", on_compile, program=program
-    )
+        run, state, hyper, config.num_updates, config.chunk_updates, ckpt_path, "seeds", on_compile, program=program,
+        mesh=mesh,
+    )  # fmt: skip
     for c in chunks:
         state, done, n, dt = c.state, c.done, c.n, c.seconds
         metrics = c.metrics  # on the host (run_in_chunks gathers it), for the rows and the line

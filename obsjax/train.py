@@ -196,25 +196,32 @@ def resume_config(args: argparse.Namespace) -> tuple[pathlib.Path, TrainConfig]:
     return out, config.replace(**given).validate() if given else config
 
 
-def _asked_before_jax(args: argparse.Namespace) -> tuple[int | None, int | None]:
-    """``(seeds, devices)`` a command line asks for, read before JAX starts, for ``--cpu-devices``:
-    the seeds from ``--seeds``, else the resumed run's or the ``--config`` file's (None: the
-    default, one); the devices a resumed run recorded (None: not a resume, or not recorded)."""
+def _asked_before_jax(args: argparse.Namespace) -> tuple[int | None, int | None, bool]:
+    """``(seeds, devices, pipelines)`` a command line asks for, read before JAX starts, for
+    ``--cpu-devices``: the seeds from ``--seeds``, else the resumed run's or the ``--config``
+    file's (None: the default, one); the devices a resumed run recorded (None: not a resume, or
+    not recorded); whether its algorithm's update splits (``Algorithm.split``: a batch the devices
+    do not divide is pipelined over two, ``runs.pipeline_mesh``)."""
     saved = {}
     if args.resume:
         try:
             saved = json.loads((pathlib.Path(args.resume) / "config.json").read_text())
         except (OSError, ValueError):
             pass  # the command's own checks report an unreadable folder
-    seeds = args.seeds
-    if seeds is None and not args.resume and args.config:
+    seeds, algo = args.seeds, args.algo
+    if not args.resume and args.config:
         try:
-            seeds = json.loads(pathlib.Path(args.config).read_text()).get("seeds")
+            written = json.loads(pathlib.Path(args.config).read_text())
+            seeds = written.get("seeds") if seeds is None else seeds
+            algo = written.get("algo") if algo is None else algo
         except (OSError, ValueError, AttributeError):
             pass  # the command's own checks report an unreadable file
-    if seeds is None and isinstance(saved, dict):
-        seeds = saved.get("seeds")
-    return (seeds if isinstance(seeds, int) else None), devices_recorded(saved)
+    if isinstance(saved, dict):
+        seeds = saved.get("seeds") if seeds is None else seeds
+        algo = saved.get("algo") if args.resume else algo
+    algorithm = ALGORITHMS.get(algo if isinstance(algo, str) else TrainConfig.algo)
+    pipelines = algorithm is not None and algorithm.split is not None
+    return (seeds if isinstance(seeds, int) else None), devices_recorded(saved), pipelines
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -222,8 +229,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if processes.wants_processes(args) and not (args.out or args.resume):
         parser.error("with several processes give --out (or --resume): every process must name the same run folder")
-    seeds, devices = _asked_before_jax(args)
-    failed = processes.start(parser, args, seeds, devices)  # before JAX's backend starts; nothing written yet
+    seeds, devices, pipelines = _asked_before_jax(args)
+    failed = processes.start(parser, args, seeds, devices, pipelines)  # before JAX's backend starts; nothing written
     if failed is not None:
         return failed
     try:

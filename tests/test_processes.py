@@ -238,8 +238,8 @@ def test_process_flags_after_jax_has_started_say_how_to_run_them(tmp_path, capsy
 
 
 def test_cpu_devices_auto_takes_the_most_devices_up_to_the_cores_that_divide_the_batch():
-    """``--cpu-devices auto``: one device for one seed (the default run as before) or a batch the
-    cores do not divide; otherwise the largest count up to the cores that divides it."""
+    """``--cpu-devices auto``: the largest count up to the cores that divides the batch; where only
+    one does (one seed), two for an algorithm whose update splits (pipelined), else one."""
     assert processes.cpu_devices_for("auto", None, 2) == 1 and processes.cpu_devices_for("auto", 1, 2) == 1
     assert processes.cpu_devices_for("auto", 16, 2) == 2 and processes.cpu_devices_for("auto", 3, 2) == 1
     assert processes.cpu_devices_for("auto", 24, 16) == 12 and processes.cpu_devices_for("auto", 7, 16) == 7
@@ -248,6 +248,12 @@ def test_cpu_devices_auto_takes_the_most_devices_up_to_the_cores_that_divide_the
     assert processes.cpu_devices_for("auto", 16, 2, recorded=1) == 1
     assert processes.cpu_devices_for("auto", 3, 2, recorded=2) == 2
     assert processes.cpu_devices_for("1", 16, 2, recorded=2) == 1
+    # a batch no count divides, for an update that splits (TRPO's): two devices, pipelined
+    assert processes.cpu_devices_for("auto", 1, 2, pipelines=True) == 2
+    assert processes.cpu_devices_for("auto", None, 2, pipelines=True) == 2
+    assert processes.cpu_devices_for("auto", 3, 4, pipelines=True) == 3  # seeds that divide split instead
+    assert processes.cpu_devices_for("auto", 1, 1, pipelines=True) == 1  # one core
+    assert processes.cpu_devices_for("auto", 1, 2, recorded=1, pipelines=True) == 1
 
 
 def test_a_resume_is_asked_for_the_seeds_and_devices_its_run_recorded(tmp_path):
@@ -257,13 +263,17 @@ def test_a_resume_is_asked_for_the_seeds_and_devices_its_run_recorded(tmp_path):
     run.mkdir()
     (run / "config.json").write_text(json.dumps({"seeds": 16, "resolved": {"devices": ["cpu:0"]}}))
     parse = train_cli.build_parser().parse_args
-    assert train_cli._asked_before_jax(parse(["--resume", str(run)])) == (16, 1)
-    assert train_cli._asked_before_jax(parse(["--seeds", "4"])) == (4, None)
-    assert train_cli._asked_before_jax(parse([])) == (None, None)
-    (tmp_path / "c.json").write_text(json.dumps({"seeds": 6}))
-    assert train_cli._asked_before_jax(parse(["--config", str(tmp_path / "c.json")])) == (6, None)
+    assert train_cli._asked_before_jax(parse(["--resume", str(run)])) == (16, 1, True)  # TRPO: its update splits
+    assert train_cli._asked_before_jax(parse(["--seeds", "4"])) == (4, None, True)
+    assert train_cli._asked_before_jax(parse([])) == (None, None, True)
+    assert train_cli._asked_before_jax(parse(["--algo", "ppo"])) == (None, None, False)  # a joint update
+    (tmp_path / "c.json").write_text(json.dumps({"seeds": 6, "algo": "ppo"}))
+    assert train_cli._asked_before_jax(parse(["--config", str(tmp_path / "c.json")])) == (6, None, False)
+    assert train_cli._asked_before_jax(parse(["--config", str(tmp_path / "c.json"), "--algo", "trpo"]))[2]
+    (run / "config.json").write_text(json.dumps({"seeds": 1, "algo": "ppo", "resolved": {"devices": ["cpu:0"]}}))
+    assert train_cli._asked_before_jax(parse(["--resume", str(run)])) == (1, 1, False)
     (run / "config.json").write_text("{not json")
-    assert train_cli._asked_before_jax(parse(["--resume", str(run)])) == (None, None)
+    assert train_cli._asked_before_jax(parse(["--resume", str(run)])) == (None, None, True)
 
 
 @pytest.mark.parametrize("cli", [train_cli, sweep_cli], ids=["train", "sweep"])

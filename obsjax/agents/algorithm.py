@@ -221,6 +221,21 @@ class UpdateStats(NamedTuple):
     accepted: jax.Array  # TRPO: the line search took a step; PPO: always
 
 
+class Split(NamedTuple):
+    """An update that is a policy step and then a value fit which the next rollout does not wait for
+    (TRPO's): ``actor_update(policy, actor_params, batch, config) -> out`` (``actor(out)`` the new
+    actor parameters; no random numbers), ``critic_update(policy, critic_params, opt_state, batch,
+    key, config) -> (critic_params, opt_state, value_loss)``, and ``stats(out, value_loss) ->
+    UpdateStats``. The update must be the policy step then the value fit with the update's key, so
+    that the trainer's pipelined run (``Trainer.run_pipelined``: the value fit of one update beside
+    the next rollout, on another device) is the same training."""
+
+    actor: Callable[[Any], Any]
+    actor_update: Callable[..., Any]
+    critic_update: Callable[..., tuple[Any, Any, Any]]
+    stats: Callable[[Any, Any], UpdateStats]
+
+
 class Algorithm(NamedTuple):
     name: str
     Config: type  # its config dataclass; ``Config()`` are the defaults
@@ -231,6 +246,8 @@ class Algorithm(NamedTuple):
     # True for an algorithm that differentiates its networks in reverse mode only (never ``jax.jvp``):
     # their layers then get ``networks.reverse_mode_dot_general``'s faster backward pass
     reverse_mode_only: bool = False
+    # an update that splits into a policy step and a value fit (``Split``), or None (PPO's joint update)
+    split: Split | None = None
 
 
 PERMUTATION_TIE_BOUND = 2.0**-20  # at most this chance that some pair is tied in every round (below)

@@ -77,6 +77,9 @@ class Trainer(NamedTuple):
     train: Any
     run_masked: Any  # (state, hyper, num_updates, active) -> only the first ``active`` updates take effect
     make_batch: Any = None  # (params, trajectory, hyper) -> the Batch an update trains on (GAE done)
+    # (state, hyper, num_updates, active, axis_name) -> run_masked's result, on two devices (inside
+    # jax.shard_map), the value fits beside the next rollouts; for an algorithm whose update splits
+    run_pipelined: Any = None
 
 
 def _ring_insert(buffer, count, values, done):
@@ -199,15 +202,13 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
         steps = update.astype(jnp.float32) * (num_envs * num_steps)
         return env_params.replace(kappa=env_params.kappa * jnp.minimum(1.0, steps / config.kappa_warmup))
 
-    def update(state: TrainState, hyper: Hyper | None = None):
-        hyper = default_hyper if hyper is None else hyper
-        key, k_collect, k_update = jax.random.split(state.key, 3)
-        env_params = collect_params(hyper.env_params, state.update)
-        runner, traj = collect(
-            policy, env, state.params["actor"], state.runner, k_collect, env_params, num_steps, config.stepping
-        )
-        batch = make_batch(state.params, traj, hyper)
-        params, opt_state, stats = algorithm.update(policy, state.params, state.opt_state, batch, k_update, hyper.algo)
+    def collect_for(state: TrainState, actor_params, runner, k_collect, hyper: Hyper, update_index):
+        env_params = collect_params(hyper.env_params, update_index)
+        return collect(policy, env, actor_params, runner, k_collect, env_params, num_steps, config.stepping)
+
+    def finish(state: TrainState, key, runner, traj, params, opt_state, stats):
+        """The state after an update that collected ``traj`` (leaving ``runner``) and trained to
+        ``params``/``opt_state``, and the update's metrics."""
         done = traj.terminated | traj.truncated
         count = state.episodes
         recent_task = _ring_insert(state.recent_task_return, count, traj.ep_task_return, done)
@@ -243,6 +244,14 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
         )
         return new_state, metrics
 
+    def update(state: TrainState, hyper: Hyper | None = None):
+        hyper = default_hyper if hyper is None else hyper
+        key, k_collect, k_update = jax.random.split(state.key, 3)
+        runner, traj = collect_for(state, state.params["actor"], state.runner, k_collect, hyper, state.update)
+        batch = make_batch(state.params, traj, hyper)
+        params, opt_state, stats = algorithm.update(policy, state.params, state.opt_state, batch, k_update, hyper.algo)
+        return finish(state, key, runner, traj, params, opt_state, stats)
+
     def run(state: TrainState, hyper: Hyper | None = None, num_updates: int = 1):
         return jax.lax.scan(lambda s, _: update(s, hyper), state, None, length=num_updates)
 
@@ -258,10 +267,63 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
 
         return jax.lax.scan(body, state, jnp.arange(num_updates))
 
+    def run_pipelined(state: TrainState, hyper: Hyper | None, num_updates: int, active, axis_name: str):
+        """``run_masked`` as two devices run it, for an algorithm whose update splits (``Split``):
+        the value fit of each update beside the next rollout, which needs only the new actor.
+
+        To be called inside ``jax.shard_map`` over an axis ``axis_name`` of two devices, the state
+        replicated: both compute the batch and the policy step; then the first device collects the
+        next batch while the second fits the value function (``lax.switch`` on the device's index,
+        so each runs its own half), and each takes the other's result (``all_gather``). The keys,
+        the batches and every update are those of ``run_masked``; the state after each update is
+        the same ``TrainState``. One rollout comes first, and the last update's rollout is of the
+        update after the chunk, done in the value fit's shadow and dropped."""
+        hyper = default_hyper if hyper is None else hyper
+        split = algorithm.split
+        if split is None:
+            raise ValueError(f"{algorithm.name}'s update does not split into a policy step and a value fit")
+        side = jax.lax.axis_index(axis_name)
+
+        def from_device(x, device: int):
+            return jax.lax.all_gather(x, axis_name)[device]
+
+        _, k_collect, _ = jax.random.split(state.key, 3)
+        pending = collect_for(state, state.params["actor"], state.runner, k_collect, hyper, state.update)
+
+        def body(carry, i):
+            s, (runner, traj) = carry
+            key, _, k_update = jax.random.split(s.key, 3)
+            batch = make_batch(s.params, traj, hyper)
+            out = split.actor_update(policy, s.params["actor"], batch, hyper.algo)
+            actor = split.actor(out)
+            _, k_next, _ = jax.random.split(key, 3)  # the next update's collect key, as ``update`` draws it
+            nothing_collected = jax.tree.map(jnp.zeros_like, (runner, traj))
+            critic, opt_state = s.params["critic"], s.opt_state
+            nothing_fitted = jax.tree.map(jnp.zeros_like, (critic, opt_state, jnp.zeros((), jnp.float32)))
+
+            def collect_next():
+                return collect_for(s, actor, runner, k_next, hyper, s.update + 1), nothing_fitted
+
+            def fit():
+                fitted = split.critic_update(policy, critic, opt_state, batch, k_update, hyper.algo)
+                return nothing_collected, jax.tree.map(lambda x, z: x.astype(z.dtype), fitted, nothing_fitted)
+
+            collected, fitted = jax.lax.switch(side, [collect_next, fit])
+            collected = jax.tree.map(lambda x: from_device(x, 0), collected)
+            critic, opt_state, v_loss = jax.tree.map(lambda x: from_device(x, 1), fitted)
+            stats = split.stats(out, v_loss)
+            new, metrics = finish(s, key, runner, traj, {"actor": actor, "critic": critic}, opt_state, stats)
+            keep = i < active
+            carry = jax.tree.map(lambda a, b: jnp.where(keep, a, b), (new, collected), (s, (runner, traj)))
+            return carry, metrics
+
+        (state, _), metrics = jax.lax.scan(body, (state, pending), jnp.arange(num_updates))
+        return state, metrics
+
     def train(key, hyper: Hyper | None = None):
         return run(init(key, hyper), hyper, config.num_updates)
 
-    return Trainer(config, env, policy, default_hyper, init, update, run, train, run_masked, make_batch)
+    return Trainer(config, env, policy, default_hyper, init, update, run, train, run_masked, make_batch, run_pipelined)
 
 
 def make_train(config: TrainConfig, env, env_params, decision_family: str | None = None):

@@ -38,7 +38,7 @@ import optax
 from flax import struct
 from jax.flatten_util import ravel_pytree
 
-from obsjax.agents.algorithm import Algorithm, UpdateStats, batch_dist_params, setting, shuffled_minibatches
+from obsjax.agents.algorithm import Algorithm, Split, UpdateStats, batch_dist_params, setting, shuffled_minibatches
 
 
 @struct.dataclass
@@ -332,11 +332,12 @@ def init(params, config: Config):
     return init_value_optimizer(params["critic"])
 
 
-def update(policy, params, opt_state, batch, key, config: Config):
-    """One TRPO update: the policy step, then the value fit. Returns ``(params, opt_state, UpdateStats)``."""
-    actor, ls, entropy = policy_step(
+def actor_update(policy, actor_params, batch, config: Config):
+    """TRPO's policy step alone: ``(actor_params, LineSearchResult, entropy)``. It draws no random
+    numbers, and the next rollout needs nothing else of the update."""
+    return policy_step(
         policy,
-        params["actor"],
+        actor_params,
         batch,
         config,
         cg_iters=config.cg_iters,
@@ -345,9 +346,14 @@ def update(policy, params, opt_state, batch, key, config: Config):
         early_exit=config.linesearch_early_exit,
         fisher=config.fisher,
     )
-    critic, opt_state, v_loss = value_step(
+
+
+def critic_update(policy, critic_params, opt_state, batch, key, config: Config):
+    """TRPO's value fit alone: ``(critic_params, opt_state, value_loss)``; independent of the policy
+    step, so it can run beside the next rollout (``Algorithm.split``)."""
+    return value_step(
         policy,
-        params["critic"],
+        critic_params,
         opt_state,
         batch,
         key,
@@ -355,7 +361,18 @@ def update(policy, params, opt_state, batch, key, config: Config):
         epochs=config.vf_iters,
         minibatch=config.vf_minibatch,
     )
+
+
+def update(policy, params, opt_state, batch, key, config: Config):
+    """One TRPO update: the policy step, then the value fit. Returns ``(params, opt_state, UpdateStats)``."""
+    actor, ls, entropy = actor_update(policy, params["actor"], batch, config)
+    critic, opt_state, v_loss = critic_update(policy, params["critic"], opt_state, batch, key, config)
     return {"actor": actor, "critic": critic}, opt_state, UpdateStats(ls.kl, entropy, v_loss, ls.accepted)
+
+
+def _split_stats(actor_out, v_loss) -> UpdateStats:
+    _, ls, entropy = actor_out
+    return UpdateStats(ls.kl, entropy, v_loss, ls.accepted)
 
 
 def check(config: Config, batch_size: int) -> None:
@@ -367,4 +384,6 @@ def check(config: Config, batch_size: int) -> None:
         )
 
 
-ALGORITHM = Algorithm("trpo", Config, init, update, check)
+ALGORITHM = Algorithm(
+    "trpo", Config, init, update, check, split=Split(lambda out: out[0], actor_update, critic_update, _split_stats)
+)
