@@ -21,11 +21,12 @@ import time
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 from benchmarks.machine import describe  # noqa: E402
-from obsjax import processes  # noqa: E402
+from obsjax import processes, runs  # noqa: E402
 from obsjax.agents import TrainConfig, apply_preset  # noqa: E402
 from obsjax.experiment import build_trainer  # noqa: E402
 
@@ -83,14 +84,22 @@ def measure(env: str, algo: str, layout: str, seeds: int, updates: int) -> dict:
     config = apply_preset(TrainConfig(env=env, scenario="A", algo=algo, seeds=seeds, total_timesteps=10**9), layout)
     trainer = build_trainer(config)
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
-    state = processes.shard(jax.jit(jax.vmap(trainer.init))(keys), seeds)  # over the devices (--cpu-devices)
-    run = jax.jit(jax.vmap(trainer.run, in_axes=(0, None, None)), static_argnums=2)
+    state = jax.jit(jax.vmap(trainer.init))(keys)
+    # as the commands run it (runs.train_run): the seeds split over the devices (--cpu-devices), or
+    # one seed of TRPO pipelined over two (each value fit beside the next rollout)
+    mesh = runs.pipeline_mesh(trainer, seeds)
+    if mesh is None:
+        state = processes.shard(state, seeds)
+    else:
+        state = jax.device_put(state, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
+    run = jax.jit(runs.chunk_run(trainer, None, mesh), static_argnums=2)
+    active = np.int32(updates)
     t0 = time.perf_counter()
-    compiled = run.lower(state, None, updates).compile()
+    compiled = run.lower(state, trainer.hyper, updates, active).compile()
     compile_s = time.perf_counter() - t0
-    state, _ = jax.block_until_ready(compiled(state, None))  # warm-up
+    state, _ = jax.block_until_ready(compiled(state, trainer.hyper, active))  # warm-up
     t0 = time.perf_counter()
-    jax.block_until_ready(compiled(state, None))
+    jax.block_until_ready(compiled(state, trainer.hyper, active))
     run_s = time.perf_counter() - t0
     steps = config.timesteps_per_batch * updates * seeds
     flops = flops_per_env_step(config, trainer) * steps
@@ -99,6 +108,7 @@ def measure(env: str, algo: str, layout: str, seeds: int, updates: int) -> dict:
         "algo": algo,
         "layout": layout,
         "seeds": seeds,
+        "pipelined": mesh is not None,
         "updates": updates,
         "compile_s": compile_s,
         "run_s": run_s,
@@ -120,7 +130,8 @@ def main(argv=None):
     problem = processes.check_cpu_devices(args.cpu_devices)
     if problem:
         parser.error(problem)
-    processes.set_cpu_devices(args.cpu_devices, 16)  # before any JAX op: the 16-seed rows divide over them
+    # before any JAX op: the 16-seed rows divide over the devices, and a 1-seed TRPO row is pipelined over two
+    processes.set_cpu_devices(args.cpu_devices, 16)
     machine = describe()
     print(machine, flush=True)
     limit = matmul_gflops()
@@ -136,7 +147,8 @@ def main(argv=None):
                 r["fraction_of_matmul_limit"] = r["achieved_gflops"] / limit["16384x64@64x64"]
                 rows.append(r)
                 print(
-                    f"{env:26s} {algo:4s} {layout:11s} seeds={seeds:2d}: {r['env_steps_per_s']:10,.0f} env-steps/s "
+                    f"{env:26s} {algo:4s} {layout:11s} seeds={seeds:2d}{' pipelined' if r['pipelined'] else ''}: "
+                    f"{r['env_steps_per_s']:10,.0f} env-steps/s "
                     f"(compile {r['compile_s']:.1f} s; {r['flops_per_env_step'] / 1e3:.0f} kFLOP/step, "
                     f"{r['achieved_gflops']:.1f} GFLOP/s = {r['fraction_of_matmul_limit']:.0%} of the 16384x64 "
                     "matmul rate)",
@@ -153,12 +165,14 @@ def main(argv=None):
         + ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in limit.items())
         + ".",
         "",
-        "| env | algo | batch | seeds | env-steps/s | compile s | kFLOP/env-step | GFLOP/s | of matmul rate |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| env | algo | batch | seeds | pipelined | env-steps/s | compile s | kFLOP/env-step | GFLOP/s "
+        "| of matmul rate |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['env']} | {r['algo']} | {r['layout']} | {r['seeds']} | {r['env_steps_per_s']:,.0f} | "
+            f"| {r['env']} | {r['algo']} | {r['layout']} | {r['seeds']} | {'yes' if r['pipelined'] else 'no'} | "
+            f"{r['env_steps_per_s']:,.0f} | "
             f"{r['compile_s']:.1f} | "
             f"{r['flops_per_env_step'] / 1e3:.0f} | {r['achieved_gflops']:.1f} | {r['fraction_of_matmul_limit']:.0%} |"
         )

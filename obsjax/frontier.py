@@ -57,9 +57,11 @@ from obsjax.runs import (
     RunFolderError,
     atomic_write,
     checkpoint_update,
+    chunk_run,
     evaluation_key,
     load_checkpoint,
     metrics_rows,
+    pipeline_mesh,
     read_json,
     run_in_chunks,
     save_checkpoint,
@@ -187,14 +189,17 @@ def _train_family_locked(family: Family, folder: pathlib.Path, log, tensorboard:
         )
     sensor_names = list(family.trainer.env.sensors.names)
     t_start = time.perf_counter()
-    run = jax.vmap(family.trainer.run_masked, in_axes=(0, 0, None, None))
+    mesh = pipeline_mesh(family.trainer, family.size)  # agents one process's devices do not divide: pipelined
+    run = chunk_run(family.trainer, 0, mesh)
 
     def on_compile(n, s, loaded):
-        log(f"[{family.name}] compiled {n} updates x {family.size} agents in {s:.1f} s")
+        pipelined = ", each value fit beside the next rollout on a second CPU device" if mesh is not None else ""
+        log(f"[{family.name}] compiled {n} updates x {family.size} agents{pipelined} in {s:.1f} s")
 
     chunks = run_in_chunks(  # agents the devices do not divide: every process runs them all
-        run, state, family.hyper, total, config.chunk_updates, ckpt_path, "agents", on_compile, shard_required=False
-    )
+        run, state, family.hyper, total, config.chunk_updates, ckpt_path, "agents", on_compile, shard_required=False,
+        mesh=mesh,
+    )  # fmt: skip
     for c in chunks:
         state, metrics = c.state, c.metrics
         rate = family.size * config.timesteps_per_batch * c.n / c.seconds

@@ -53,7 +53,7 @@ import numpy as np
 
 from obsjax.processes import atomic_write
 
-MAGIC = b"obsjax-program-1\n"
+MAGIC = b"obsjax-program-2\n"  # 2: each entry holds the devices its program runs on
 MAX_ENTRIES = 32
 PACKAGES = ("jax", "jaxlib", "flax", "optax", "chex", "gymnax", "numpy")
 OFF = ("off", "false", "0")
@@ -64,11 +64,12 @@ _fingerprint: str | None = None
 
 def enable(cache_folder: str | os.PathLike) -> pathlib.Path | None:
     """Keep compiled programs in ``cache_folder/programs`` (the compilation cache's folder), unless
-    ``$OBSJAX_PROGRAM_CACHE`` says off or there are several devices (a loaded executable runs on
-    every device, which a program sharded otherwise, or not at all, refuses; measured with two CPU
-    devices), which several processes also mean. Returns the folder in use, or None."""
+    ``$OBSJAX_PROGRAM_CACHE`` says off or there are several processes (each would load programs
+    meant for its own devices). With several devices in one process each program is kept with the
+    devices it runs on and loaded onto them (``deserialize_and_load`` would otherwise put it on
+    every device, which a one-device program refuses). Returns the folder in use, or None."""
     global _folder
-    if os.environ.get("OBSJAX_PROGRAM_CACHE", "").lower() in OFF or jax.device_count() > 1:
+    if os.environ.get("OBSJAX_PROGRAM_CACHE", "").lower() in OFF or jax.process_count() > 1:
         _folder = None
         return None
     _folder = pathlib.Path(cache_folder) / "programs"
@@ -179,8 +180,10 @@ def _load(path: pathlib.Path):
     try:
         from jax.experimental import serialize_executable
 
-        serialized, in_tree, out_tree = pickle.loads(payload)
-        compiled = serialize_executable.deserialize_and_load(serialized, in_tree, out_tree)
+        serialized, in_tree, out_tree, device_ids = pickle.loads(payload)
+        by_id = {d.id: d for d in jax.local_devices()}
+        devices = [by_id[i] for i in device_ids]  # the devices it was compiled for (KeyError: not here)
+        compiled = serialize_executable.deserialize_and_load(serialized, in_tree, out_tree, execution_devices=devices)
     except Exception:  # an entry another jax cannot read, or damaged: compiled again
         return None
     try:
@@ -194,7 +197,8 @@ def _store(path: pathlib.Path, compiled) -> None:
     from jax.experimental import serialize_executable
 
     try:
-        payload = pickle.dumps(serialize_executable.serialize(compiled))
+        device_ids = [d.id for d in compiled.runtime_executable().local_devices()]
+        payload = pickle.dumps((*serialize_executable.serialize(compiled), device_ids))
     except Exception:  # a program XLA cannot serialize (e.g. closed-over constants): not kept
         return
     data = MAGIC + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload

@@ -64,7 +64,7 @@ def main(argv=None) -> int:
     if problem:
         parser.error(problem)
     try:  # before anything starts JAX's backend: every cell's seeds split over the devices
-        processes.set_cpu_devices(args.cpu_devices, seeds)
+        processes.set_cpu_devices(args.cpu_devices, seeds, pipelines=True)  # the paper's TRPO: its update splits
     except RuntimeError as error:
         parser.error(str(error))
     episodes = args.episodes if args.episodes is not None else base["episodes"]

@@ -175,8 +175,10 @@ def main(argv=None) -> int:
     )
     seeds = 2 if args.quick and args.seeds == 3 else args.seeds
     # before JAX's backend starts; nothing written yet. The learned family's batch, kappas x seeds,
-    # sets the CPU devices (--cpu-devices auto); a family they do not divide runs on one
-    failed = processes.start(parser, args, batch=len(kappas) * seeds)
+    # sets the CPU devices (--cpu-devices auto); a family they do not divide is pipelined over two
+    # where the update splits (TRPO's: runs.pipeline_mesh), else runs on one
+    pipelines = ALGORITHMS[args.algo].split is not None  # a family the devices do not divide is pipelined
+    failed = processes.start(parser, args, batch=len(kappas) * seeds, pipelines=pipelines)
     if failed is not None:
         return failed
     episodes = 100 if args.quick and args.episodes == 1000 else args.episodes

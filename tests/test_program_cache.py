@@ -108,7 +108,7 @@ def test_off_keeps_nothing_and_the_folder_keeps_the_newest(cache, monkeypatch, t
     assert not _get(settings={"a": 4})[1] and {p.name for p in cache.glob("*.bin")} == kept
     assert runs.enable_compilation_cache("off", programs=True) is None and program_cache.folder() is None
     monkeypatch.setenv("OBSJAX_PROGRAM_CACHE", "")
-    monkeypatch.setattr(jax, "device_count", lambda: 2)  # several devices (or processes): off
+    monkeypatch.setattr(jax, "process_count", lambda: 2)  # several processes: off
     assert program_cache.enable(tmp_path) is None and program_cache.folder() is None
 
 
