@@ -98,8 +98,9 @@ def add_cpu_devices_flag(parser: Any) -> None:
         help="CPU devices to split the batch of seeds over, one per core at most (XLA's CPU backend runs "
         "a program's many small ops on one core, so 16 seeds on two devices train about twice as fast "
         "here). auto: the most, up to the cores, that divide the batch; a batch no count divides (one "
-        "seed) gets two for an update that splits (TRPO's: each value fit runs beside the next rollout, "
-        "pipelined) and one otherwise; 1: one device. One process only (default auto)",
+        "seed) gets two where the update splits and one env steps a seed (TRPO at the paper's batch: "
+        "each value fit runs beside the next rollout, pipelined), else one; 1: one device. One process "
+        "only (default auto)",
     )
 
 
@@ -231,8 +232,8 @@ def cpu_devices_for(
     """The CPU devices ``--cpu-devices`` asks for: a number as given; for ``auto`` the count a
     resumed run was trained on (``recorded``), so that it continues exactly, else the largest count
     up to ``available`` cores that divides ``batch`` (the batch of seeds, None: one). Where only 1
-    does (one seed), 2 when ``pipelines`` (the algorithm's update splits, so that a run's value
-    fits go beside its rollouts: ``Trainer.run_pipelined``) and there are two cores, else 1."""
+    does (one seed), 2 when ``pipelines`` (the run gains from its value fits beside its rollouts:
+    ``runs.splits``, ``Trainer.run_pipelined``) and there are two cores, else 1."""
     if flag != "auto":
         return int(flag)
     if recorded is not None:

@@ -613,16 +613,27 @@ class Chunk(NamedTuple):
 PIPELINE_AXIS = "pipeline"  # the mesh axis of a pipelined run's two devices (``Trainer.run_pipelined``)
 
 
+def splits(algo: str, num_envs: int) -> bool:
+    """Whether a run of ``algo`` with ``num_envs`` envs a seed gains from a pipeline
+    (``pipeline_mesh``): its update splits into a policy step and a value fit
+    (``Algorithm.split``, TRPO's) and it steps one env a seed (the paper's layout), so that its
+    rollout, 1024 sequential steps of a one-row actor, is as long as the value fit. Measured on
+    this project's 2-core machine (2026-12-15, ``python -m obsjax.train`` with ``--cpu-devices 1``
+    and ``2`` one after the other, three times): one env 1.21-1.47x, three seeds of one env
+    1.09-1.57x; but 4 envs 0.89-1.03x and 16 envs 0.83-1.05x (the rollout is 256 or 64 steps
+    then), and the large-batch preset (2048 envs) 0.56x in ``benchmarks/train_speed.py``."""
+    algorithm = ALGORITHMS.get(algo)
+    return algorithm is not None and algorithm.split is not None and num_envs == 1
+
+
 def pipeline_mesh(trainer: Trainer, batch: int) -> jax.sharding.Mesh | None:
-    """Two of this process's devices to pipeline a batch of ``batch`` over, or None: where the
-    algorithm's update splits (``Algorithm.split``, TRPO's), there is one process with two devices
-    or more, and the batch does not divide over them (one seed), each update's value fit runs on
-    the second device beside the next rollout on the first (``Trainer.run_pipelined``): one seed
-    of the paper's TRPO 1.3-1.6x as fast on this project's 2-core machine, where seeds that divide
-    go faster split over the devices (``processes.shard``)."""
-    algorithm = ALGORITHMS.get(trainer.config.algo)
+    """Two of this process's devices to pipeline a batch of ``batch`` over, or None: where the run
+    gains from it (``splits``), there is one process with two devices or more, and the batch does
+    not divide over them (one seed), each update's value fit runs on the second device beside the
+    next rollout on the first (``Trainer.run_pipelined``); seeds that divide go faster split over
+    the devices (``processes.shard``)."""
     devices = jax.local_devices()
-    if algorithm is None or algorithm.split is None or trainer.run_pipelined is None:
+    if not splits(trainer.config.algo, trainer.config.num_envs) or trainer.run_pipelined is None:
         return None
     if processes.count() > 1 or len(devices) < 2 or batch % len(devices) == 0:
         return None

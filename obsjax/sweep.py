@@ -32,6 +32,7 @@ from obsjax.runs import (
     check_folder_path,
     check_tensorboard,
     enable_compilation_cache,
+    splits,
 )
 
 
@@ -167,6 +168,20 @@ def parse_settings(pairs: list[str], config: TrainConfig) -> dict:
     return settings
 
 
+def _num_envs_asked(args: argparse.Namespace) -> int:
+    """The envs a seed the command line asks for, read before JAX starts (``--preset``, then
+    ``--set num_envs=N``; 1 by default, and where unreadable: the checks later say why)."""
+    num_envs = PRESETS[args.preset].get("num_envs", 1) if args.preset in PRESETS else 1
+    for text in args.set:
+        name, _, value = text.partition("=")
+        if name.strip().replace("-", "_") == "num_envs":
+            try:
+                num_envs = int(value)
+            except ValueError:
+                pass
+    return num_envs
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -177,7 +192,7 @@ def main(argv=None) -> int:
     # before JAX's backend starts; nothing written yet. The learned family's batch, kappas x seeds,
     # sets the CPU devices (--cpu-devices auto); a family they do not divide is pipelined over two
     # where the update splits (TRPO's: runs.pipeline_mesh), else runs on one
-    pipelines = ALGORITHMS[args.algo].split is not None  # a family the devices do not divide is pipelined
+    pipelines = splits(args.algo, _num_envs_asked(args))  # a family the devices do not divide may be pipelined
     failed = processes.start(parser, args, batch=len(kappas) * seeds, pipelines=pipelines)
     if failed is not None:
         return failed

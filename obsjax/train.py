@@ -47,6 +47,7 @@ from obsjax.runs import (
     enable_compilation_cache,
     is_run,
     read_run_config,
+    splits,
     train_run,
     unique_folder,
 )
@@ -200,27 +201,36 @@ def _asked_before_jax(args: argparse.Namespace) -> tuple[int | None, int | None,
     """``(seeds, devices, pipelines)`` a command line asks for, read before JAX starts, for
     ``--cpu-devices``: the seeds from ``--seeds``, else the resumed run's or the ``--config``
     file's (None: the default, one); the devices a resumed run recorded (None: not a resume, or
-    not recorded); whether its algorithm's update splits (``Algorithm.split``: a batch the devices
-    do not divide is pipelined over two, ``runs.pipeline_mesh``)."""
-    saved = {}
+    not recorded); whether a batch the devices do not divide would be pipelined over two
+    (``runs.pipelines``: the algorithm's update splits and one env a seed), each setting read as
+    ``resolve_config`` takes it (the file, then the preset, then the flags) or from the resumed run."""
+    saved: Any = {}
     if args.resume:
         try:
             saved = json.loads((pathlib.Path(args.resume) / "config.json").read_text())
         except (OSError, ValueError):
             pass  # the command's own checks report an unreadable folder
-    seeds, algo = args.seeds, args.algo
+    written: Any = {}
     if not args.resume and args.config:
         try:
             written = json.loads(pathlib.Path(args.config).read_text())
-            seeds = written.get("seeds") if seeds is None else seeds
-            algo = written.get("algo") if algo is None else algo
-        except (OSError, ValueError, AttributeError):
+        except (OSError, ValueError):
             pass  # the command's own checks report an unreadable file
-    if isinstance(saved, dict):
-        seeds = saved.get("seeds") if seeds is None else seeds
-        algo = saved.get("algo") if args.resume else algo
-    algorithm = ALGORITHMS.get(algo if isinstance(algo, str) else TrainConfig.algo)
-    pipelines = algorithm is not None and algorithm.split is not None
+    layers = [saved if isinstance(saved, dict) else {}, written if isinstance(written, dict) else {}]
+    if not args.resume and args.preset in PRESETS:
+        layers.append({k: v for k, v in PRESETS[args.preset].items() if k not in ALGORITHMS})
+    layers.append({k: getattr(args, k) for k in ("seeds", "algo", "num_envs") if getattr(args, k, None) is not None})
+
+    def asked(name: str, default: Any) -> Any:
+        for layer in reversed(layers if not args.resume else layers[:1] + layers[-1:]):
+            if layer.get(name) is not None:
+                return layer[name]
+        return default
+
+    seeds, algo, num_envs = asked("seeds", None), asked("algo", TrainConfig.algo), asked("num_envs", 1)
+    if args.resume:  # a resume keeps its run's algorithm and envs; only the RESUMABLE flags count
+        algo, num_envs = saved.get("algo", TrainConfig.algo), saved.get("num_envs", 1)
+    pipelines = isinstance(algo, str) and isinstance(num_envs, int) and splits(algo, num_envs)
     return (seeds if isinstance(seeds, int) else None), devices_recorded(saved), pipelines
 
 

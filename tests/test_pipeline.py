@@ -26,12 +26,14 @@ from obsjax.experiment import build_trainer
 
 assert jax.local_device_count() == 2
 out = {}
-config = TrainConfig.create(env="CartPole-v1", scenario="B", num_envs=4, timesteps_per_batch=64, vf_minibatch=32,
+config = TrainConfig.create(env="CartPole-v1", scenario="B", num_envs=1, timesteps_per_batch=64, vf_minibatch=32,
                             cg_damping=0.1, seeds=1).validate()
 trainer = build_trainer(config)
 mesh = runs.pipeline_mesh(trainer, 1)
 out["mesh"] = None if mesh is None else len(mesh.devices.flat)
 out["mesh_for_2_seeds"] = runs.pipeline_mesh(trainer, 2) is not None  # two seeds split over the devices instead
+# several envs a seed: a short rollout, nothing to gain (runs.splits)
+out["mesh_for_4_envs"] = runs.pipeline_mesh(build_trainer(config.replace(num_envs=4)), 1) is not None
 state = jax.vmap(trainer.init)(jax.random.split(jax.random.PRNGKey(0), 1))
 plain = jax.jit(runs.chunk_run(trainer, None), static_argnums=2)
 piped = jax.jit(runs.chunk_run(trainer, None, mesh), static_argnums=2)
@@ -72,7 +74,7 @@ print("RESULT " + json.dumps(out))
 """
 
 TRAIN = [
-    "--env", "CartPole-v1", "--scenario", "B", "--num-envs", "4", "--timesteps-per-batch", "64",
+    "--env", "CartPole-v1", "--scenario", "B", "--num-envs", "1", "--timesteps-per-batch", "64",
     "--vf-minibatch", "32", "--eval-episodes", "8", "--chunk-updates", "2", "--cg-damping", "0.1",
     "--compilation-cache", "off",
 ]  # fmt: skip
@@ -97,7 +99,7 @@ def test_the_pipelined_run_is_run_masked_on_two_devices():
     out = json.loads(
         next(line for line in proc.stdout.splitlines() if line.startswith("RESULT ")).removeprefix("RESULT ")
     )
-    assert out["mesh"] == 2 and not out["mesh_for_2_seeds"]
+    assert out["mesh"] == 2 and not out["mesh_for_2_seeds"] and not out["mesh_for_4_envs"]
     assert out["one_update_same"] == dict.fromkeys(out["one_update_same"], True), out["one_update_same"]
     assert out["one_update_close"] == dict.fromkeys(out["one_update_close"], True), out["one_update_close"]
     assert out["three_updates_close"] and out["three_updates_counted"], out

@@ -267,11 +267,16 @@ def test_a_resume_is_asked_for_the_seeds_and_devices_its_run_recorded(tmp_path):
     assert train_cli._asked_before_jax(parse(["--seeds", "4"])) == (4, None, True)
     assert train_cli._asked_before_jax(parse([])) == (None, None, True)
     assert train_cli._asked_before_jax(parse(["--algo", "ppo"])) == (None, None, False)  # a joint update
+    assert not train_cli._asked_before_jax(parse(["--num-envs", "4"]))[2]  # a short rollout: nothing to overlap
+    assert not train_cli._asked_before_jax(parse(["--preset", "large-batch"]))[2]
+    assert train_cli._asked_before_jax(parse(["--preset", "large-batch", "--num-envs", "1"]))[2]  # flags last
     (tmp_path / "c.json").write_text(json.dumps({"seeds": 6, "algo": "ppo"}))
     assert train_cli._asked_before_jax(parse(["--config", str(tmp_path / "c.json")])) == (6, None, False)
     assert train_cli._asked_before_jax(parse(["--config", str(tmp_path / "c.json"), "--algo", "trpo"]))[2]
     (run / "config.json").write_text(json.dumps({"seeds": 1, "algo": "ppo", "resolved": {"devices": ["cpu:0"]}}))
     assert train_cli._asked_before_jax(parse(["--resume", str(run)])) == (1, 1, False)
+    (run / "config.json").write_text(json.dumps({"seeds": 1, "algo": "trpo", "num_envs": 8}))
+    assert train_cli._asked_before_jax(parse(["--resume", str(run)])) == (1, None, False)
     (run / "config.json").write_text("{not json")
     assert train_cli._asked_before_jax(parse(["--resume", str(run)])) == (None, None, True)
 
