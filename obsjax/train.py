@@ -216,7 +216,8 @@ def _asked_before_jax(args: argparse.Namespace) -> tuple[int | None, int | None,
             written = json.loads(pathlib.Path(args.config).read_text())
         except (OSError, ValueError):
             pass  # the command's own checks report an unreadable file
-    layers = [saved if isinstance(saved, dict) else {}, written if isinstance(written, dict) else {}]
+    saved = saved if isinstance(saved, dict) else {}  # a malformed file: the command's own checks name it
+    layers = [saved, written if isinstance(written, dict) else {}]
     if not args.resume and args.preset in PRESETS:
         layers.append({k: v for k, v in PRESETS[args.preset].items() if k not in ALGORITHMS})
     layers.append({k: getattr(args, k) for k in ("seeds", "algo", "num_envs") if getattr(args, k, None) is not None})
