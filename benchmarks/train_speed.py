@@ -1,11 +1,13 @@
 """Training throughput of TRPO and PPO: env-steps/s, compile time apart, and distance from the matmul limit.
 
-    python benchmarks/train_speed.py [--quick] [--cpu-devices N]
+    python benchmarks/train_speed.py [--quick] [--cpu-devices N] [--envs ENV ...] [--repeats 3]
 
 Configurations: the paper's 1024-step batch from one env (1 seed, and 16 seeds vmapped in one
 call) and the large-batch preset (2048 envs x 16 steps, 1 seed). Each runs a compiled chunk of
-updates after a warm-up. FLOPs are counted from the network shapes (``flops_per_env_step``; XLA's
-cost analysis counts a loop body once), and the machine's limit comes from jitted matmuls
+updates after a warm-up, the best of ``--repeats`` timed runs, as the commands run it (the seeds
+split over the CPU devices, or one seed of TRPO pipelined over two: ``runs.chunk_run``). FLOPs
+are counted from the network shapes (``flops_per_env_step``; XLA's cost analysis counts a loop
+body once), and the machine's limit comes from jitted matmuls
 measured in the same run. Goals (issue 3), on this 2-core CPU: at the
 paper's batch TRPO >= 50k env-steps/s for one seed and >= 300k with 16 seeds; >= 200k at a large
 batch. Reference: sb3-contrib TRPO with these settings trains at 1.3k-3.3k env-steps/s here.
@@ -29,6 +31,8 @@ from benchmarks.machine import describe  # noqa: E402
 from obsjax import processes, runs  # noqa: E402
 from obsjax.agents import TrainConfig, apply_preset  # noqa: E402
 from obsjax.experiment import build_trainer  # noqa: E402
+
+ENVS = ("CartPole-v1", "Pendulum-v0", "MountainCarContinuous-v0")
 
 
 def matmul_gflops() -> dict:
@@ -80,7 +84,7 @@ def flops_per_env_step(config: TrainConfig, trainer) -> float:
     return total
 
 
-def measure(env: str, algo: str, layout: str, seeds: int, updates: int) -> dict:
+def measure(env: str, algo: str, layout: str, seeds: int, updates: int, repeats: int = 1) -> dict:
     config = apply_preset(TrainConfig(env=env, scenario="A", algo=algo, seeds=seeds, total_timesteps=10**9), layout)
     trainer = build_trainer(config)
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
@@ -98,9 +102,12 @@ def measure(env: str, algo: str, layout: str, seeds: int, updates: int) -> dict:
     compiled = run.lower(state, trainer.hyper, updates, active).compile()
     compile_s = time.perf_counter() - t0
     state, _ = jax.block_until_ready(compiled(state, trainer.hyper, active))  # warm-up
-    t0 = time.perf_counter()
-    jax.block_until_ready(compiled(state, trainer.hyper, active))
-    run_s = time.perf_counter() - t0
+    runs_s = []
+    for _ in range(repeats):  # the best of the timed runs: this host is shared and noisy
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(state, trainer.hyper, active))
+        runs_s.append(time.perf_counter() - t0)
+    run_s = min(runs_s)
     steps = config.timesteps_per_batch * updates * seeds
     flops = flops_per_env_step(config, trainer) * steps
     return {
@@ -112,6 +119,7 @@ def measure(env: str, algo: str, layout: str, seeds: int, updates: int) -> dict:
         "updates": updates,
         "compile_s": compile_s,
         "run_s": run_s,
+        "runs_s": runs_s,
         "env_steps_per_s": steps / run_s,
         "flops_per_env_step": flops / steps,
         "achieved_gflops": flops / run_s / 1e9,
@@ -122,6 +130,10 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--out", default="benchmarks/results")
+    parser.add_argument("--envs", nargs="+", choices=ENVS, help="envs to measure (default: all; --quick: CartPole)")
+    parser.add_argument(
+        "--repeats", type=int, default=3, help="timed runs of each row after a warm-up; the best counts"
+    )
     parser.add_argument(
         "--cpu-devices", default="1", metavar="N|auto",
         help="CPU devices to split the seeds over, as the commands' --cpu-devices (default 1: one device)",
@@ -136,14 +148,16 @@ def main(argv=None):
     print(machine, flush=True)
     limit = matmul_gflops()
     print("matmul GFLOP/s:", {k: round(v, 1) for k, v in limit.items()}, flush=True)
-    envs = ["CartPole-v1"] if args.quick else ["CartPole-v1", "Pendulum-v0", "MountainCarContinuous-v0"]
+    if args.repeats < 1:
+        parser.error(f"--repeats must be >= 1, got {args.repeats}")
+    envs = args.envs or (["CartPole-v1"] if args.quick else list(ENVS))
     rows = []
     for env in envs:
         for algo in ("trpo", "ppo"):
             for layout, seeds, updates in [("paper", 1, 20), ("paper", 16, 5), ("large-batch", 1, 3)]:
                 if args.quick:
                     updates = 2
-                r = measure(env, algo, layout, seeds, updates)
+                r = measure(env, algo, layout, seeds, updates, 1 if args.quick else args.repeats)
                 r["fraction_of_matmul_limit"] = r["achieved_gflops"] / limit["16384x64@64x64"]
                 rows.append(r)
                 print(
