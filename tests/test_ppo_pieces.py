@@ -59,13 +59,14 @@ def test_the_clipped_value_loss_is_ppo2s():
     assert float(grad[0]) == 0.0 and float(grad[2]) == 0.0 and float(grad[1]) == pytest.approx(2 * 2.0 / 4)
 
 
-@pytest.mark.parametrize("choice", [{"grad_clip": "per_network"}, {"grad_clip": "elementwise"}, {"vf_clip": 0.2}])
-def test_each_choice_trains_deterministically_and_changes_the_update(choice):
+def test_each_choice_trains_deterministically_and_changes_the_update():
     base = TrainConfig.create(env="Pendulum-v1", scenario="none", algo="ppo", num_envs=4, timesteps_per_batch=64,
                               total_timesteps=128, epochs=2, minibatch=32).validate()  # fmt: skip
     runs = {}
-    for name, config in (("default", base), ("choice", base.replace(**choice).validate())):
-        trainer = build_trainer(config)
+    choices = {"default": {}, "per_network": {"grad_clip": "per_network"}, "elementwise": {"grad_clip": "elementwise"},
+               "vf_clip": {"vf_clip": 0.2}}  # fmt: skip
+    for name, choice in choices.items():
+        trainer = build_trainer(base.replace(**choice).validate())
         train = jax.jit(trainer.train)
         state, _ = train(jax.random.PRNGKey(0))
         again, _ = train(jax.random.PRNGKey(0))
@@ -74,4 +75,6 @@ def test_each_choice_trains_deterministically_and_changes_the_update(choice):
         for a, b in zip(leaves, jax.tree.leaves(again.params)):
             np.testing.assert_array_equal(a, b)  # same seed, same result
         runs[name] = leaves
-    assert any(not np.array_equal(a, b) for a, b in zip(runs["default"], runs["choice"]))  # it is a different update
+    for name in choices:
+        if name != "default":  # each is a different update
+            assert any(not np.array_equal(a, b) for a, b in zip(runs["default"], runs[name])), name
