@@ -98,7 +98,7 @@ def add_cpu_devices_flag(parser: Any) -> None:
         help="CPU devices to split the batch of seeds over, one per core at most (XLA's CPU backend runs "
         "a program's many small ops on one core, so 16 seeds on two devices train about twice as fast "
         "here). auto: the most, up to the cores, that divide the batch; a batch no count divides (one "
-        "seed) gets two where the update splits and one env steps a seed (TRPO at the paper's batch: "
+        "seed) gets two where the update splits and one env steps a seed (TRPO's MLP at the paper's batch: "
         "each value fit runs beside the next rollout, pipelined), else one; 1: one device. One process "
         "only (default auto)",
     )

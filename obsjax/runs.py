@@ -613,17 +613,19 @@ class Chunk(NamedTuple):
 PIPELINE_AXIS = "pipeline"  # the mesh axis of a pipelined run's two devices (``Trainer.run_pipelined``)
 
 
-def splits(algo: str, num_envs: int) -> bool:
-    """Whether a run of ``algo`` with ``num_envs`` envs a seed gains from a pipeline
-    (``pipeline_mesh``): its update splits into a policy step and a value fit
-    (``Algorithm.split``, TRPO's) and it steps one env a seed (the paper's layout), so that its
-    rollout, 1024 sequential steps of a one-row actor, is as long as the value fit. Measured on
-    this project's 2-core machine (2026-12-15, ``python -m obsjax.train`` with ``--cpu-devices 1``
-    and ``2`` one after the other, three times): one env 1.21-1.47x, three seeds of one env
-    1.09-1.57x; but 4 envs 0.89-1.03x and 16 envs 0.83-1.05x (the rollout is 256 or 64 steps
-    then), and the large-batch preset (2048 envs) 0.56x in ``benchmarks/train_speed.py``."""
+def splits(algo: str, num_envs: int, policy: str = "mlp") -> bool:
+    """Whether a run of ``algo`` with ``num_envs`` envs a seed and the ``policy`` network gains
+    from a pipeline (``pipeline_mesh``): its update splits into a policy step and a value fit
+    (``Algorithm.split``, TRPO's), it steps one env a seed (the paper's layout), so that its
+    rollout, 1024 sequential steps of a one-row actor, is as long as the value fit, and its
+    network is the MLP. Measured on this project's 2-core machine (2026-12-15,
+    ``python -m obsjax.train`` with ``--cpu-devices 1`` and ``2`` one after the other, three
+    times): one env 1.21-1.47x, three seeds of one env 1.09-1.57x; but 4 envs 0.89-1.03x and 16
+    envs 0.83-1.05x (the rollout is 256 or 64 steps then), the large-batch preset (2048 envs) 0.56x
+    in ``benchmarks/train_speed.py``, and the GRU 0.64-0.74x (its policy step, the larger part of
+    its update, runs on both devices, each with one core)."""
     algorithm = ALGORITHMS.get(algo)
-    return algorithm is not None and algorithm.split is not None and num_envs == 1
+    return algorithm is not None and algorithm.split is not None and num_envs == 1 and policy == "mlp"
 
 
 def pipeline_mesh(trainer: Trainer, batch: int) -> jax.sharding.Mesh | None:
@@ -633,7 +635,8 @@ def pipeline_mesh(trainer: Trainer, batch: int) -> jax.sharding.Mesh | None:
     next rollout on the first (``Trainer.run_pipelined``); seeds that divide go faster split over
     the devices (``processes.shard``)."""
     devices = jax.local_devices()
-    if not splits(trainer.config.algo, trainer.config.num_envs) or trainer.run_pipelined is None:
+    config = trainer.config
+    if not splits(config.algo, config.num_envs, config.policy) or trainer.run_pipelined is None:
         return None
     if processes.count() > 1 or len(devices) < 2 or batch % len(devices) == 0:
         return None

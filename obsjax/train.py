@@ -202,7 +202,7 @@ def _asked_before_jax(args: argparse.Namespace) -> tuple[int | None, int | None,
     ``--cpu-devices``: the seeds from ``--seeds``, else the resumed run's or the ``--config``
     file's (None: the default, one); the devices a resumed run recorded (None: not a resume, or
     not recorded); whether a batch the devices do not divide would be pipelined over two
-    (``runs.pipelines``: the algorithm's update splits and one env a seed), each setting read as
+    (``runs.splits``: the algorithm's update splits, one env a seed, the MLP), each setting read as
     ``resolve_config`` takes it (the file, then the preset, then the flags) or from the resumed run."""
     saved: Any = {}
     if args.resume:
@@ -220,7 +220,8 @@ def _asked_before_jax(args: argparse.Namespace) -> tuple[int | None, int | None,
     layers = [saved, written if isinstance(written, dict) else {}]
     if not args.resume and args.preset in PRESETS:
         layers.append({k: v for k, v in PRESETS[args.preset].items() if k not in ALGORITHMS})
-    layers.append({k: getattr(args, k) for k in ("seeds", "algo", "num_envs") if getattr(args, k, None) is not None})
+    named = ("seeds", "algo", "num_envs", "policy")
+    layers.append({k: getattr(args, k) for k in named if getattr(args, k, None) is not None})
 
     def asked(name: str, default: Any) -> Any:
         for layer in reversed(layers if not args.resume else layers[:1] + layers[-1:]):
@@ -229,9 +230,12 @@ def _asked_before_jax(args: argparse.Namespace) -> tuple[int | None, int | None,
         return default
 
     seeds, algo, num_envs = asked("seeds", None), asked("algo", TrainConfig.algo), asked("num_envs", 1)
-    if args.resume:  # a resume keeps its run's algorithm and envs; only the RESUMABLE flags count
+    policy = asked("policy", TrainConfig.policy)
+    if args.resume:  # a resume keeps its run's algorithm, envs and network; only the RESUMABLE flags count
         algo, num_envs = saved.get("algo", TrainConfig.algo), saved.get("num_envs", 1)
-    pipelines = isinstance(algo, str) and isinstance(num_envs, int) and splits(algo, num_envs)
+        policy = saved.get("policy", TrainConfig.policy)
+    known = isinstance(algo, str) and isinstance(num_envs, int) and isinstance(policy, str)
+    pipelines = known and splits(algo, num_envs, policy)
     return (seeds if isinstance(seeds, int) else None), devices_recorded(saved), pipelines
 
 

@@ -34,6 +34,7 @@ out["mesh"] = None if mesh is None else len(mesh.devices.flat)
 out["mesh_for_2_seeds"] = runs.pipeline_mesh(trainer, 2) is not None  # two seeds split over the devices instead
 # several envs a seed: a short rollout, nothing to gain (runs.splits)
 out["mesh_for_4_envs"] = runs.pipeline_mesh(build_trainer(config.replace(num_envs=4)), 1) is not None
+out["mesh_for_gru"] = runs.pipeline_mesh(build_trainer(config.replace(policy="gru")), 1) is not None
 state = jax.vmap(trainer.init)(jax.random.split(jax.random.PRNGKey(0), 1))
 plain = jax.jit(runs.chunk_run(trainer, None), static_argnums=2)
 piped = jax.jit(runs.chunk_run(trainer, None, mesh), static_argnums=2)
@@ -113,7 +114,7 @@ def test_the_pipelined_run_is_run_masked_on_two_devices():
     out = json.loads(
         next(line for line in proc.stdout.splitlines() if line.startswith("RESULT ")).removeprefix("RESULT ")
     )
-    assert out["mesh"] == 2 and not out["mesh_for_2_seeds"] and not out["mesh_for_4_envs"]
+    assert out["mesh"] == 2 and not out["mesh_for_2_seeds"] and not out["mesh_for_4_envs"] and not out["mesh_for_gru"]
     assert out["one_update_same"] == dict.fromkeys(out["one_update_same"], True), out["one_update_same"]
     assert out["one_update_close"] == dict.fromkeys(out["one_update_close"], True), out["one_update_close"]
     assert out["three_updates_close"] and out["three_updates_counted"], out

@@ -268,6 +268,7 @@ def test_a_resume_is_asked_for_the_seeds_and_devices_its_run_recorded(tmp_path):
     assert train_cli._asked_before_jax(parse([])) == (None, None, True)
     assert train_cli._asked_before_jax(parse(["--algo", "ppo"])) == (None, None, False)  # a joint update
     assert not train_cli._asked_before_jax(parse(["--num-envs", "4"]))[2]  # a short rollout: nothing to overlap
+    assert not train_cli._asked_before_jax(parse(["--policy", "gru"]))[2]  # the GRU's policy step dominates
     assert not train_cli._asked_before_jax(parse(["--preset", "large-batch"]))[2]
     assert train_cli._asked_before_jax(parse(["--preset", "large-batch", "--num-envs", "1"]))[2]  # flags last
     (tmp_path / "c.json").write_text(json.dumps({"seeds": 6, "algo": "ppo"}))
