@@ -622,8 +622,9 @@ def splits(algo: str, num_envs: int, policy: str = "mlp") -> bool:
     ``python -m obsjax.train`` with ``--cpu-devices 1`` and ``2`` one after the other, three
     times): one env 1.21-1.47x, three seeds of one env 1.09-1.57x; but 4 envs 0.89-1.03x and 16
     envs 0.83-1.05x (the rollout is 256 or 64 steps then), the large-batch preset (2048 envs) 0.56x
-    in ``benchmarks/train_speed.py``, and the GRU 0.64-0.74x (its policy step, the larger part of
-    its update, runs on both devices, each with one core)."""
+    in ``benchmarks/train_speed.py``, and the GRU 0.64-0.74x (its update is 9-16x the MLP's, so
+    the rollout it would hide is a small part of it; why it loses rather than breaks even is not
+    profiled)."""
     algorithm = ALGORITHMS.get(algo)
     return algorithm is not None and algorithm.split is not None and num_envs == 1 and policy == "mlp"
 

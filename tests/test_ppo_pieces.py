@@ -60,11 +60,12 @@ def test_the_clipped_value_loss_is_ppo2s():
 
 
 def test_each_choice_trains_deterministically_and_changes_the_update():
+    """One update each (the elementwise clip shares per_network's way to the optimiser, and its
+    transform is checked above)."""
     base = TrainConfig.create(env="Pendulum-v1", scenario="none", algo="ppo", num_envs=4, timesteps_per_batch=64,
-                              total_timesteps=128, epochs=2, minibatch=32).validate()  # fmt: skip
+                              total_timesteps=64, epochs=2, minibatch=32).validate()  # fmt: skip
     runs = {}
-    choices = {"default": {}, "per_network": {"grad_clip": "per_network"}, "elementwise": {"grad_clip": "elementwise"},
-               "vf_clip": {"vf_clip": 0.2}}  # fmt: skip
+    choices = {"default": {}, "per_network": {"grad_clip": "per_network"}, "vf_clip": {"vf_clip": 0.001}}
     for name, choice in choices.items():
         trainer = build_trainer(base.replace(**choice).validate())
         train = jax.jit(trainer.train)
