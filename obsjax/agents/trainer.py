@@ -202,7 +202,8 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
         steps = update.astype(jnp.float32) * (num_envs * num_steps)
         return env_params.replace(kappa=env_params.kappa * jnp.minimum(1.0, steps / config.kappa_warmup))
 
-    def collect_for(state: TrainState, actor_params, runner, k_collect, hyper: Hyper, update_index):
+    def collect_for(actor_params, runner, k_collect, hyper: Hyper, update_index):
+        """The rollout of update ``update_index`` (its env params: ``collect_params``)."""
         env_params = collect_params(hyper.env_params, update_index)
         return collect(policy, env, actor_params, runner, k_collect, env_params, num_steps, config.stepping)
 
@@ -247,7 +248,7 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
     def update(state: TrainState, hyper: Hyper | None = None):
         hyper = default_hyper if hyper is None else hyper
         key, k_collect, k_update = jax.random.split(state.key, 3)
-        runner, traj = collect_for(state, state.params["actor"], state.runner, k_collect, hyper, state.update)
+        runner, traj = collect_for(state.params["actor"], state.runner, k_collect, hyper, state.update)
         batch = make_batch(state.params, traj, hyper)
         params, opt_state, stats = algorithm.update(policy, state.params, state.opt_state, batch, k_update, hyper.algo)
         return finish(state, key, runner, traj, params, opt_state, stats)
@@ -288,7 +289,7 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
             return jax.lax.all_gather(x, axis_name)[device]
 
         _, k_collect, _ = jax.random.split(state.key, 3)
-        pending = collect_for(state, state.params["actor"], state.runner, k_collect, hyper, state.update)
+        pending = collect_for(state.params["actor"], state.runner, k_collect, hyper, state.update)
 
         def body(carry, i):
             s, (runner, traj) = carry
@@ -302,7 +303,7 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
             nothing_fitted = jax.tree.map(jnp.zeros_like, (critic, opt_state, jnp.zeros((), jnp.float32)))
 
             def collect_next():
-                return collect_for(s, actor, runner, k_next, hyper, s.update + 1), nothing_fitted
+                return collect_for(actor, runner, k_next, hyper, s.update + 1), nothing_fitted
 
             def fit():
                 fitted = split.critic_update(policy, critic, opt_state, batch, k_update, hyper.algo)
