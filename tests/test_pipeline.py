@@ -49,14 +49,13 @@ def close(a, b):
     pairs = zip(leaves(a), leaves(b), strict=True)
     return all(np.allclose(x, y, rtol=1e-3, atol=1e-5, equal_nan=True) for x, y in pairs)
 
-(s1, m1), (p1, q1) = plain(state, trainer.hyper, 1, np.int32(1)), piped(state, trainer.hyper, 1, np.int32(1))
-# one update: the same keys and counts; the floats agree but for rounding (XLA compiles the same
-# computation otherwise in another program: fused otherwise, on another device)
-out["one_update_same"] = {k: same(getattr(s1, k), getattr(p1, k)) for k in ("key", "update", "episodes")}
-out["one_update_close"] = {"runner": close(s1.runner, p1.runner), "params": close(s1.params, p1.params),
-                           "opt_state": close(s1.opt_state, p1.opt_state), "metrics": close(m1, q1)}
 (s3, m3), (p3, q3) = plain(state, trainer.hyper, 3, np.int32(3)), piped(state, trainer.hyper, 3, np.int32(3))
-out["three_updates_close"] = close(s3.params, p3.params) and close(m3.kl, q3.kl)
+# the same keys and counts; the floats agree but for rounding (XLA compiles the same computation
+# otherwise in another program: fused otherwise, on another device)
+out["same"] = {k: same(getattr(s3, k), getattr(p3, k)) for k in ("key", "update")}
+out["same"]["first_batch_episodes"] = same(m3.episodes[:, 0], q3.episodes[:, 0])
+out["close"] = {"runner": close(s3.runner, p3.runner), "params": close(s3.params, p3.params),
+                "opt_state": close(s3.opt_state, p3.opt_state), "metrics": close(m3, q3)}
 out["three_updates_counted"] = int(p3.update[0]) == 3 and bool(q3.params_finite.all())
 again = piped(state, trainer.hyper, 3, np.int32(3))
 out["deterministic"] = same((p3, q3), again)
@@ -115,26 +114,47 @@ def test_the_pipelined_run_is_run_masked_on_two_devices():
         next(line for line in proc.stdout.splitlines() if line.startswith("RESULT ")).removeprefix("RESULT ")
     )
     assert out["mesh"] == 2 and not out["mesh_for_2_seeds"] and not out["mesh_for_4_envs"] and not out["mesh_for_gru"]
-    assert out["one_update_same"] == dict.fromkeys(out["one_update_same"], True), out["one_update_same"]
-    assert out["one_update_close"] == dict.fromkeys(out["one_update_close"], True), out["one_update_close"]
-    assert out["three_updates_close"] and out["three_updates_counted"], out
+    assert out["same"] == dict.fromkeys(out["same"], True), out["same"]
+    assert out["close"] == dict.fromkeys(out["close"], True), out["close"]
+    assert out["three_updates_counted"], out
     assert out["deterministic"] and out["masked"]
     assert not out["ppo_mesh"] and out["ppo_refused"]  # PPO's update is joint: it does not pipeline
 
 
+CLI_RUNS = r"""
+import contextlib, io, json, sys
+from obsjax import train
+
+out = {}
+for name, argv in json.loads(sys.argv[1]):
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        code = train.main(argv)
+    out[name] = {"code": code, "printed": printed.getvalue()}
+print("RESULT " + json.dumps(out))
+"""
+
+
 def test_cpu_devices_auto_pipelines_one_seed_of_trpo_and_a_resume_continues_exactly(tmp_path):
     """One seed under ``auto``, on a machine of two cores or more: two devices, pipelined. Stopped
-    after 2 updates and resumed to 4, the run is the one trained to 4 straight, to the last byte."""
+    after 2 updates and resumed to 4, the run is the one trained to 4 straight, to the last byte.
+    The three commands run in one process, one after the other (the first starts JAX's backend, as
+    ``python -m obsjax.train`` would; the others keep its devices under ``auto``)."""
     if processes.cores() < 2:
         pytest.skip("one core: auto gives one device")
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
-    a = _python(["-m", "obsjax.train", *TRAIN, "--total-timesteps", "256", "--out", str(straight)])
-    assert a.returncode == 0, a.stderr[-3000:]
-    assert "2 CPU devices" in a.stdout and "each value fit beside the next rollout" in a.stdout
-    b = _python(["-m", "obsjax.train", *TRAIN, "--total-timesteps", "128", "--out", str(resumed)])
-    assert b.returncode == 0, b.stderr[-3000:]
-    c = _python(["-m", "obsjax.train", "--resume", str(resumed), "--total-timesteps", "256"])
-    assert c.returncode == 0, c.stderr[-3000:]
-    assert "goes on on" not in c.stdout  # auto took the two devices the run recorded
+    commands = [
+        ("straight", [*TRAIN, "--total-timesteps", "256", "--out", str(straight)]),
+        ("first", [*TRAIN, "--total-timesteps", "128", "--out", str(resumed)]),
+        ("resume", ["--resume", str(resumed), "--total-timesteps", "256"]),
+    ]
+    proc = _python(["-c", CLI_RUNS, json.dumps(commands)])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    line = next(line for line in proc.stdout.splitlines() if line.startswith("RESULT "))
+    out = json.loads(line.removeprefix("RESULT "))
+    assert [out[name]["code"] for name, _ in commands] == [0, 0, 0], out
+    printed = out["straight"]["printed"]
+    assert "2 CPU devices" in printed and "each value fit beside the next rollout" in printed
+    assert "goes on on" not in out["resume"]["printed"]  # the two devices the run recorded
     assert (straight / "checkpoint.msgpack").read_bytes() == (resumed / "checkpoint.msgpack").read_bytes()
     assert (straight / "eval.json").read_text() == (resumed / "eval.json").read_text()
