@@ -1,6 +1,7 @@
 """How training's cost grows with work: env-steps/s and XLA's peak memory against seeds and envs.
 
     python benchmarks/scaling.py [--seeds 1 4 16 64 256] [--envs 1 4 16 64 256 1024 4096] [--updates 3]
+                                 [--cpu-devices 1]
 
 CartPole-v1 in Scenario B, TRPO and PPO, stepped per env (training's default); against envs also
 with ``--stepping batched`` (``obsjax.envs.batched``). Against seeds: the paper's batch (1024 steps from one
@@ -21,11 +22,13 @@ import sys
 import time
 
 import jax
+import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 from benchmarks.machine import summary  # noqa: E402
 from benchmarks.part import write  # noqa: E402
+from obsjax import processes, runs  # noqa: E402
 from obsjax.agents import TrainConfig  # noqa: E402
 from obsjax.envs.batched import STEPPINGS  # noqa: E402
 from obsjax.experiment import build_trainer  # noqa: E402
@@ -48,20 +51,29 @@ def measure(algo: str, seeds: int, envs: int, updates: int, stepping: str = "per
     trainer = build_trainer(config)
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
     state = jax.jit(jax.vmap(trainer.init))(keys)
-    run = jax.jit(jax.vmap(lambda s: trainer.run(s, None, updates)))
+    # as the commands run it: the seeds split over the devices (--cpu-devices), or one seed of the
+    # paper's TRPO pipelined over two (runs.chunk_run); with one device, Trainer.run_masked vmapped
+    mesh = runs.pipeline_mesh(trainer, seeds)
+    if mesh is None:
+        state = processes.shard(state, seeds)
+    else:
+        state = jax.device_put(state, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
+    chunk = jax.jit(runs.chunk_run(trainer, None, mesh), static_argnums=2)
+    active = np.int32(updates)
     t0 = time.perf_counter()
-    compiled = run.lower(state).compile()
+    compiled = chunk.lower(state, trainer.hyper, updates, active).compile()
     compile_s = time.perf_counter() - t0
     memory = compiled.memory_analysis()
     peak = None
     if memory is not None:
         peak = (memory.argument_size_in_bytes + memory.output_size_in_bytes + memory.temp_size_in_bytes
                 - memory.alias_size_in_bytes)  # fmt: skip
-    jax.block_until_ready(compiled(state))
+    jax.block_until_ready(compiled(state, trainer.hyper, active))
     t0 = time.perf_counter()
-    jax.block_until_ready(compiled(state))
+    jax.block_until_ready(compiled(state, trainer.hyper, active))
     seconds = time.perf_counter() - t0
     return {"algo": algo, "seeds": seeds, "envs": envs, "batch": config.timesteps_per_batch,
+            "pipelined": mesh is not None, "devices": jax.local_device_count(),
             "env_steps_per_s": config.timesteps_per_batch * seeds * updates / seconds,
             "compile_s": compile_s, "peak_bytes": peak, "stepping": stepping}  # fmt: skip
 
@@ -121,7 +133,16 @@ def main(argv=None) -> int:
     parser.add_argument("--steppings", nargs="+", choices=STEPPINGS, default=list(STEPPINGS),
                         help="the envs sweep's stepping paths (the seeds sweep: per-env)")  # fmt: skip
     parser.add_argument("--out", default="benchmarks/results/scaling", help="folder for the JSON, markdown and plot")
+    parser.add_argument(
+        "--cpu-devices", type=int, default=1, metavar="N",
+        help="CPU devices for every point, as --cpu-devices N of the commands: the seeds split over them, one "
+        "seed of TRPO with one env pipelined over two (default 1; `auto` would give a one-seed point of "
+        "several envs one device)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
+    if args.cpu_devices < 1:
+        parser.error(f"--cpu-devices must be >= 1, got {args.cpu_devices}")
+    processes.set_cpu_devices(str(args.cpu_devices), None)  # before any JAX op
     if any(n < 1 for n in [*args.seeds, *args.envs, args.updates]):
         parser.error("--seeds, --envs and --updates must be positive")
     rows = []
