@@ -32,7 +32,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from obsjax.agents.algorithm import check_settings, setting, traced
-from obsjax.agents.networks import WEIGHT_INITS
+from obsjax.agents.networks import check_weight_init
 from obsjax.agents.policy import HEADS, INPUT_SCALINGS, NETWORKS, check_ar1_parts, check_exploration
 from obsjax.agents.registry import ALGORITHMS, ALGOS, SETTING_OWNER, get_algorithm
 from obsjax.envs import ENV_IDS
@@ -218,8 +218,7 @@ class TrainConfig:
         if self.policy_head not in HEADS:
             raise ValueError(f"unknown policy_head {self.policy_head!r}; valid: {', '.join(HEADS)}")
         check_stepping(self.stepping)
-        if self.weight_init not in WEIGHT_INITS:
-            raise ValueError(f"unknown weight_init {self.weight_init!r}; valid: {', '.join(WEIGHT_INITS)}")
+        check_weight_init(self.weight_init)
         if self.input_scaling not in INPUT_SCALINGS:
             raise ValueError(f"unknown input_scaling {self.input_scaling!r}; valid: {', '.join(INPUT_SCALINGS)}")
         check_settings(self)

@@ -83,11 +83,15 @@ def reverse_mode_dot_general(lhs, rhs, dimension_numbers, precision=None, prefer
 WEIGHT_INITS = ("orthogonal", "lecun")
 
 
-def kernel_init(weight_init: str, scale: float):
-    """A kernel initialiser: ``orthogonal(scale)``, or flax's ``lecun_normal`` (``scale`` unused)."""
+def check_weight_init(weight_init: str) -> str:
     if weight_init not in WEIGHT_INITS:
         raise ValueError(f"unknown weight_init {weight_init!r}; valid: {', '.join(WEIGHT_INITS)}")
-    return orthogonal(scale) if weight_init == "orthogonal" else nn.initializers.lecun_normal()
+    return weight_init
+
+
+def kernel_init(weight_init: str, scale: float):
+    """A kernel initialiser: ``orthogonal(scale)``, or flax's ``lecun_normal`` (``scale`` unused)."""
+    return orthogonal(scale) if check_weight_init(weight_init) == "orthogonal" else nn.initializers.lecun_normal()
 
 
 class MLP(nn.Module):

@@ -47,7 +47,7 @@ import jax
 import jax.numpy as jnp
 
 from obsjax.agents.distributions import ActionDist, categorical, categoricals, diag_gaussian, empty, part_for_space
-from obsjax.agents.networks import MLP, WEIGHT_INITS, RecurrentMLP, recurrent_mlp_sequence
+from obsjax.agents.networks import MLP, RecurrentMLP, check_weight_init, recurrent_mlp_sequence
 
 HEADS = ("paper", "factored")
 NETWORKS = ("mlp", "gru")
@@ -203,8 +203,7 @@ def make_policy(
     """
     if network not in NETWORKS:
         raise ValueError(f"unknown network {network!r}; valid: {', '.join(NETWORKS)}")
-    if weight_init not in WEIGHT_INITS:
-        raise ValueError(f"unknown weight_init {weight_init!r}; valid: {', '.join(WEIGHT_INITS)}")
+    check_weight_init(weight_init)
     check_exploration(exploration, network)
     control_space, decision_space = env.action_space(env_params).spaces
     family = decision_family if decision_family is not None else getattr(env, "decision_family", None)

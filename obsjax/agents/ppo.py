@@ -85,11 +85,15 @@ def per_network_clip(max_norm: float) -> optax.GradientTransformation:
     return optax.GradientTransformation(lambda params: optax.EmptyState(), update)
 
 
-def optimizer(max_grad_norm: float, grad_clip: str = "global"):
+def check_grad_clip(grad_clip: str) -> str:
     if grad_clip not in GRAD_CLIPS:
         raise ValueError(f"unknown grad_clip {grad_clip!r}; valid: {', '.join(GRAD_CLIPS)}")
+    return grad_clip
+
+
+def optimizer(max_grad_norm: float, grad_clip: str = "global"):
     clip = {"global": optax.clip_by_global_norm, "per_network": per_network_clip, "elementwise": optax.clip}
-    return optax.chain(clip[grad_clip](max_grad_norm), optax.scale_by_adam(eps=1e-5))
+    return optax.chain(clip[check_grad_clip(grad_clip)](max_grad_norm), optax.scale_by_adam(eps=1e-5))
 
 
 def value_loss(value, targets, advantages, vf_clip: float = 0.0):
@@ -194,8 +198,7 @@ def update(policy, params, opt_state, batch, key, config: Config):
 
 
 def check(config: Config, batch_size: int) -> None:
-    if config.grad_clip not in GRAD_CLIPS:
-        raise ValueError(f"unknown grad_clip {config.grad_clip!r}; valid: {', '.join(GRAD_CLIPS)}")
+    check_grad_clip(config.grad_clip)
     if config.minibatch > batch_size:
         raise ValueError(f"the minibatch ({config.minibatch}) is larger than the batch ({batch_size})")
 
