@@ -202,6 +202,10 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
         steps = update.astype(jnp.float32) * (num_envs * num_steps)
         return env_params.replace(kappa=env_params.kappa * jnp.minimum(1.0, steps / config.kappa_warmup))
 
+    def update_keys(key):
+        """``(next key, rollout key, update key)`` of the update whose state holds ``key``."""
+        return jax.random.split(key, 3)
+
     def collect_for(actor_params, runner, k_collect, hyper: Hyper, update_index):
         """The rollout of update ``update_index`` (its env params: ``collect_params``)."""
         env_params = collect_params(hyper.env_params, update_index)
@@ -247,7 +251,7 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
 
     def update(state: TrainState, hyper: Hyper | None = None):
         hyper = default_hyper if hyper is None else hyper
-        key, k_collect, k_update = jax.random.split(state.key, 3)
+        key, k_collect, k_update = update_keys(state.key)
         runner, traj = collect_for(state.params["actor"], state.runner, k_collect, hyper, state.update)
         batch = make_batch(state.params, traj, hyper)
         params, opt_state, stats = algorithm.update(policy, state.params, state.opt_state, batch, k_update, hyper.algo)
@@ -288,16 +292,16 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
         def from_device(x, device: int):
             return jax.lax.all_gather(x, axis_name)[device]
 
-        _, k_collect, _ = jax.random.split(state.key, 3)
+        _, k_collect, _ = update_keys(state.key)
         pending = collect_for(state.params["actor"], state.runner, k_collect, hyper, state.update)
 
         def body(carry, i):
             s, (runner, traj) = carry
-            key, _, k_update = jax.random.split(s.key, 3)
+            key, _, k_update = update_keys(s.key)
             batch = make_batch(s.params, traj, hyper)
             out = split.actor_update(policy, s.params["actor"], batch, hyper.algo)
             actor = split.actor(out)
-            _, k_next, _ = jax.random.split(key, 3)  # the next update's collect key, as ``update`` draws it
+            _, k_next, _ = update_keys(key)  # the next update's rollout key
             nothing_collected = jax.tree.map(jnp.zeros_like, (runner, traj))
             critic, opt_state = s.params["critic"], s.opt_state
             nothing_fitted = jax.tree.map(jnp.zeros_like, (critic, opt_state, jnp.zeros((), jnp.float32)))

@@ -363,16 +363,16 @@ def critic_update(policy, critic_params, opt_state, batch, key, config: Config):
     )
 
 
-def update(policy, params, opt_state, batch, key, config: Config):
-    """One TRPO update: the policy step, then the value fit. Returns ``(params, opt_state, UpdateStats)``."""
-    actor, ls, entropy = actor_update(policy, params["actor"], batch, config)
-    critic, opt_state, v_loss = critic_update(policy, params["critic"], opt_state, batch, key, config)
-    return {"actor": actor, "critic": critic}, opt_state, UpdateStats(ls.kl, entropy, v_loss, ls.accepted)
-
-
 def _split_stats(actor_out, v_loss) -> UpdateStats:
     _, ls, entropy = actor_out
     return UpdateStats(ls.kl, entropy, v_loss, ls.accepted)
+
+
+def update(policy, params, opt_state, batch, key, config: Config):
+    """One TRPO update: the policy step, then the value fit. Returns ``(params, opt_state, UpdateStats)``."""
+    out = actor_update(policy, params["actor"], batch, config)
+    critic, opt_state, v_loss = critic_update(policy, params["critic"], opt_state, batch, key, config)
+    return {"actor": out[0], "critic": critic}, opt_state, _split_stats(out, v_loss)
 
 
 def check(config: Config, batch_size: int) -> None:
