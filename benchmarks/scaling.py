@@ -54,10 +54,7 @@ def measure(algo: str, seeds: int, envs: int, updates: int, stepping: str = "per
     # as the commands run it: the seeds split over the devices (--cpu-devices), or one seed of the
     # paper's TRPO pipelined over two (runs.chunk_run); with one device, Trainer.run_masked vmapped
     mesh = runs.pipeline_mesh(trainer, seeds)
-    if mesh is None:
-        state = processes.shard(state, seeds)
-    else:
-        state = jax.device_put(state, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
+    state = runs.placed(state, seeds, mesh)
     chunk = jax.jit(runs.chunk_run(trainer, None, mesh), static_argnums=2)
     active = np.int32(updates)
     t0 = time.perf_counter()

@@ -92,10 +92,7 @@ def measure(env: str, algo: str, layout: str, seeds: int, updates: int, repeats:
     # as the commands run it (runs.train_run): the seeds split over the devices (--cpu-devices), or
     # one seed of TRPO pipelined over two (each value fit beside the next rollout)
     mesh = runs.pipeline_mesh(trainer, seeds)
-    if mesh is None:
-        state = processes.shard(state, seeds)
-    else:
-        state = jax.device_put(state, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
+    state = runs.placed(state, seeds, mesh)
     run = jax.jit(runs.chunk_run(trainer, None, mesh), static_argnums=2)
     active = np.int32(updates)
     t0 = time.perf_counter()

@@ -62,6 +62,7 @@ from obsjax.runs import (
     load_checkpoint,
     metrics_rows,
     pipeline_mesh,
+    pipelined_note,
     read_json,
     run_in_chunks,
     save_checkpoint,
@@ -193,8 +194,7 @@ def _train_family_locked(family: Family, folder: pathlib.Path, log, tensorboard:
     run = chunk_run(family.trainer, 0, mesh)
 
     def on_compile(n, s, loaded):
-        pipelined = ", each value fit beside the next rollout on a second CPU device" if mesh is not None else ""
-        log(f"[{family.name}] compiled {n} updates x {family.size} agents{pipelined} in {s:.1f} s")
+        log(f"[{family.name}] compiled {n} updates x {family.size} agents{pipelined_note(mesh)} in {s:.1f} s")
 
     chunks = run_in_chunks(  # agents the devices do not divide: every process runs them all
         run, state, family.hyper, total, config.chunk_updates, ckpt_path, "agents", on_compile, shard_required=False,

@@ -664,6 +664,19 @@ def chunk_run(trainer: Trainer, hyper_axis: int | None, mesh: jax.sharding.Mesh 
     return run
 
 
+def placed(tree: Any, batch: int, mesh: jax.sharding.Mesh | None = None, what: str = "seeds", required: bool = True):
+    """``tree`` where ``chunk_run``'s program takes it: whole on each of ``mesh``'s devices (a
+    pipelined run), else its leading axis of ``batch`` split over the devices (``processes.shard``)."""
+    if mesh is not None:
+        return jax.device_put(tree, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
+    return processes.shard(tree, batch, what, required)
+
+
+def pipelined_note(mesh: jax.sharding.Mesh | None) -> str:
+    """What a compile line adds for a pipelined program (``mesh`` from ``pipeline_mesh``)."""
+    return ", each value fit beside the next rollout on a second CPU device" if mesh is not None else ""
+
+
 def run_in_chunks(
     run,
     state,
@@ -693,14 +706,14 @@ def run_in_chunks(
     done = int(updates[0])
     length = min(chunk, max(total - done, 1))
     # the batch over every device of every process (``processes.shard``; a batch they do not divide
-    # is refused across processes, or, not ``shard_required``, run whole by each); ``hyper`` as host
+    # is refused across processes, or, not ``shard_required``, run whole by each), or, pipelined,
+    # whole on each of the mesh's two devices with ``hyper``; across processes ``hyper`` as host
     # values, the same on every process
+    state = placed(state, len(updates), mesh, members, shard_required)
     if mesh is not None:
-        replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
-        state, hyper = jax.device_put(state, replicated), jax.device_put(hyper, replicated)
-    else:
-        state = processes.shard(state, len(updates), members, shard_required)
-        hyper = processes.to_host(hyper) if processes.count() > 1 else hyper
+        hyper = placed(hyper, len(updates), mesh)
+    elif processes.count() > 1:
+        hyper = processes.to_host(hyper)
     compiled = None
     while done < total:
         n = min(length, total - done)
@@ -838,9 +851,8 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
 
     def on_compile(n, s, loaded):
         how = "loaded the compiled chunk" if loaded else "compiled a chunk"
-        pipelined = ", each value fit beside the next rollout on a second CPU device" if mesh is not None else ""
         log(
-            f"{how} of {n} updates x {config.seeds} seed(s){pipelined} in {s:.1f} s"
+            f"{how} of {n} updates x {config.seeds} seed(s){pipelined_note(mesh)} in {s:.1f} s"
             + (" (program cache)" if loaded else "")
         )
 
