@@ -191,9 +191,8 @@ def main(argv=None) -> int:
     seeds = 2 if args.quick and args.seeds == 3 else args.seeds
     # before JAX's backend starts; nothing written yet. The learned family's batch, kappas x seeds,
     # sets the CPU devices (--cpu-devices auto); a family they do not divide is pipelined over two
-    # where the update splits (TRPO's: runs.pipeline_mesh), else runs on one
-    # a family the devices do not divide may be pipelined (runs.splits)
-    pipelines = splits(args.algo, _num_envs_asked(args))  # the learned family's network: the MLP
+    # where the run gains from it (runs.splits; the learned family's network is the MLP), else runs on one
+    pipelines = splits(args.algo, _num_envs_asked(args))
     failed = processes.start(parser, args, batch=len(kappas) * seeds, pipelines=pipelines)
     if failed is not None:
         return failed

@@ -217,23 +217,20 @@ def _asked_before_jax(args: argparse.Namespace) -> tuple[int | None, int | None,
         except (OSError, ValueError):
             pass  # the command's own checks report an unreadable file
     saved = saved if isinstance(saved, dict) else {}  # a malformed file: the command's own checks name it
-    layers = [saved, written if isinstance(written, dict) else {}]
-    if not args.resume and args.preset in PRESETS:
-        layers.append({k: v for k, v in PRESETS[args.preset].items() if k not in ALGORITHMS})
-    named = ("seeds", "algo", "num_envs", "policy")
-    layers.append({k: getattr(args, k) for k in named if getattr(args, k, None) is not None})
+    if args.resume:  # the run's own settings; of the flags only --seeds (the checks after refuse the rest)
+        layers = [saved, {"seeds": args.seeds}]
+    else:  # as resolve_config takes them: the file, then the preset, then the flags
+        preset = {k: v for k, v in PRESETS.get(args.preset or "", {}).items() if k not in ALGORITHMS}
+        flags = {k: getattr(args, k) for k in ("seeds", "algo", "num_envs", "policy")}
+        layers = [written if isinstance(written, dict) else {}, preset, flags]
 
     def asked(name: str, default: Any) -> Any:
-        for layer in reversed(layers if not args.resume else layers[:1] + layers[-1:]):
-            if layer.get(name) is not None:
-                return layer[name]
-        return default
+        """The last layer's value of ``name`` that is given, else ``default``."""
+        given = [layer[name] for layer in layers if layer.get(name) is not None]
+        return given[-1] if given else default
 
     seeds, algo, num_envs = asked("seeds", None), asked("algo", TrainConfig.algo), asked("num_envs", 1)
     policy = asked("policy", TrainConfig.policy)
-    if args.resume:  # a resume keeps its run's algorithm, envs and network; only the RESUMABLE flags count
-        algo, num_envs = saved.get("algo", TrainConfig.algo), saved.get("num_envs", 1)
-        policy = saved.get("policy", TrainConfig.policy)
     known = isinstance(algo, str) and isinstance(num_envs, int) and isinstance(policy, str)
     pipelines = known and splits(algo, num_envs, policy)
     return (seeds if isinstance(seeds, int) else None), devices_recorded(saved), pipelines
