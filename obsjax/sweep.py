@@ -74,13 +74,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="also train an agent with these memory features (beyond the paper) over the same kappas; the "
         "baselines then get them too (default: none, the paper's memoryless agent only)",
     )
+    defaults = TrainConfig()
+    parser.add_argument(
+        "--age-max",
+        type=int,
+        default=defaults.age_max,
+        help="that agent's age feature: the steps at which the scaled age reads 1, min(age, K) / K (default "
+        f"{defaults.age_max}; with K steps or more between samples, it cannot tell how long it has waited)",
+    )
     parser.add_argument(
         "--policy",
         choices=NETWORKS,
         default="mlp",
         help="the network of that agent with memory: gru adds a recurrent one (default mlp: the paper's)",
     )
-    defaults = TrainConfig()
     parser.add_argument(
         "--gru-size", type=int, default=defaults.gru_size, help=f"units of its GRU cell (default {defaults.gru_size})"
     )
@@ -143,8 +150,8 @@ def build_parser() -> argparse.ArgumentParser:
 OWN_FLAGS = {"env": "--env", "scenario": "--scenario", "algo": "--algo", "seeds": "--seeds", "seed": "--seed",
              "total_timesteps": "--total-timesteps", "eval_episodes": "--episodes", "kappa": "--kappas",
              "chunk_updates": "--chunk-updates", "timer_max": "--timer-max", "features": "--features",
-             "policy": "--policy", "gru_size": "--gru-size", "fill": "--fill", "sensor_preset": "--sensor-preset",
-             "schedule": "--baselines"}  # fmt: skip
+             "age_max": "--age-max", "policy": "--policy", "gru_size": "--gru-size", "fill": "--fill",
+             "sensor_preset": "--sensor-preset", "schedule": "--baselines"}  # fmt: skip
 
 
 def parse_settings(pairs: list[str], config: TrainConfig) -> dict:
@@ -224,6 +231,14 @@ def main(argv=None) -> int:
         )
         config = config if args.preset is None else apply_preset(config, args.preset)
         config = check_buildable(config.replace(**parse_settings(args.set, config)).validate())
+        memory = {
+            "features": tuple(args.features),
+            "age_max": args.age_max,
+            "policy": args.policy,
+            "gru_size": args.gru_size,
+            "fill": args.fill,
+        }
+        check_buildable(config.replace(**memory).validate())  # the agent with memory's settings, checked now
     except ValueError as error:
         parser.error(str(error))
     try:
@@ -247,12 +262,7 @@ def main(argv=None) -> int:
             episodes,
             args.mode,
             log=processes.say,
-            memory={
-                "features": tuple(args.features),
-                "policy": args.policy,
-                "gru_size": args.gru_size,
-                "fill": args.fill,
-            },
+            memory=memory,
             tensorboard=args.tensorboard,
         )
     except KeyboardInterrupt:

@@ -156,6 +156,8 @@ def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
         "random-skip",
         "--features",
         "age",
+        "--age-max",
+        "7",
         "--preset",
         "sparse-reward",
         "--set",
@@ -171,8 +173,10 @@ def test_sweep_trains_grid_and_baselines_and_plots_frontier(tmp_path, capsys):
     families = [p["family"] for p in points]
     assert families.count("learned") == families.count("learned+age") == 4  # 2 kappas x 2 seeds, one call each
     assert set(families) == {"learned", "learned+age", "random-skip+age"}  # the baseline sees the same age
-    assert json.loads((out / "random-skip+age" / "grid.json").read_text())["config"]["features"] == ["age"]
-    assert json.loads((out / "learned" / "grid.json").read_text())["config"]["features"] == []
+    told = {"random-skip+age": (["age"], 7), "learned+age": (["age"], 7), "learned": ([], 10)}  # --age-max: memory's
+    for family, (features, age_max) in told.items():
+        trained = json.loads((out / family / "grid.json").read_text())["config"]
+        assert (trained["features"], trained["age_max"]) == (features, age_max)
     for family in ("learned", "learned+age", "random-skip+age"):  # --preset: every family trains with it
         trained = json.loads((out / family / "grid.json").read_text())["config"]
         assert (trained["input_scaling"], trained["gamma"], trained["entcoeff"]) == ("bounds", 0.999, 0.03)
@@ -287,7 +291,9 @@ def test_a_family_folder_written_before_a_setting_existed_reads_it_as_its_defaul
 
 def test_sweep_rejects_bad_input_before_writing(tmp_path):
     bad_inputs = (["--baselines", "fixed-beta"], ["--kappas", "-1"], ["--scenario", "levels"], ["--features", "clock"])
-    for bad in (*bad_inputs, ["--policy", "lstm"], ["--fill", "kalmann"]):
+    memory = (["--policy", "lstm"], ["--fill", "kalmann"], ["--features", "age", "--age-max", "0"])
+    memory += (["--set", "age_max=3"],)  # the sweep's own flag sets it
+    for bad in (*bad_inputs, *memory):
         with pytest.raises(SystemExit):
             sweep.main(["--out", str(tmp_path / "x"), *bad])
     assert not (tmp_path / "x").exists()
