@@ -21,7 +21,7 @@ from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
 from obsjax.envs.random_bits import unroll_jax_threefry_on_cpu
 from obsjax.experiment import check_buildable
-from obsjax.frontier import KAPPA_MULTIPLES, QUICK_KAPPA_MULTIPLES, default_kappas, sweep
+from obsjax.frontier import KAPPA_MULTIPLES, MEMORY_SETTINGS, QUICK_KAPPA_MULTIPLES, default_kappas, sweep
 from obsjax.observation.memory import FEATURES
 from obsjax.observation.scenarios import SWEEPABLE, get_scenario
 from obsjax.observation.wrapper import FILLS
@@ -231,13 +231,8 @@ def main(argv=None) -> int:
         )
         config = config if args.preset is None else apply_preset(config, args.preset)
         config = check_buildable(config.replace(**parse_settings(args.set, config)).validate())
-        memory = {
-            "features": tuple(args.features),
-            "age_max": args.age_max,
-            "policy": args.policy,
-            "gru_size": args.gru_size,
-            "fill": args.fill,
-        }
+        # the agent with memory: every setting the sweep's memory takes, each from its flag
+        memory = {name: getattr(args, name) for name in MEMORY_SETTINGS} | {"features": tuple(args.features)}
         check_buildable(config.replace(**memory).validate())  # the agent with memory's settings, checked now
     except ValueError as error:
         parser.error(str(error))

@@ -75,22 +75,8 @@ print("RESULT " + json.dumps(out))
 
 # JAX's compilation cache stays on (the session's, $OBSJAX_COMPILATION_CACHE): the three runs share programs
 TRAIN = [
-    "--env",
-    "CartPole-v1",
-    "--scenario",
-    "B",
-    "--num-envs",
-    "1",
-    "--timesteps-per-batch",
-    "64",
-    "--vf-minibatch",
-    "32",
-    "--eval-episodes",
-    "8",
-    "--chunk-updates",
-    "2",
-    "--cg-damping",
-    "0.1",
+    "--env", "CartPole-v1", "--scenario", "B", "--num-envs", "1", "--timesteps-per-batch", "64",
+    "--vf-minibatch", "32", "--eval-episodes", "8", "--chunk-updates", "2", "--cg-damping", "0.1",
 ]  # fmt: skip
 
 
