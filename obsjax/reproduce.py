@@ -50,9 +50,9 @@ def main(argv=None) -> int:
         choices=list(BEYOND_PAPER),
         default=list(BEYOND_PAPER),
         metavar="PRESET",
-        help="named presets beyond the paper, each also trained in the cells of its envs and reported beside the "
+        help="named presets beyond the paper, each also trained in the cells it names and reported beside the "
         "paper's settings: "
-        + "; ".join(f"{p} ({', '.join(envs)})" for p, envs in BEYOND_PAPER.items())
+        + "; ".join(f"{p} ({', '.join(cells)})" for p, cells in BEYOND_PAPER.items())
         + " (default: all; none: give the flag alone)",
     )
     add_compilation_cache_flag(parser)

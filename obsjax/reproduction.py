@@ -57,12 +57,16 @@ from obsjax.runs import (
 )
 
 QUICK = {"seeds": 2, "total_timesteps": 30_000, "episodes": 100}
-# named settings beyond the paper (``agents.config.PRESETS``) and the envs whose cells train them too,
-# reported beside the paper's settings: Mountain Car's (README, "Mountain Car")
+# named settings beyond the paper (``agents.config.PRESETS``) and the cells that train them too, each
+# an env (all its cells) or ``env:scenario``, reported beside the paper's settings: Mountain Car's
+# (README, "Mountain Car"); CartPole's agents beyond the paper, which reach its A and B numbers
+# (docs/reproduction.md, "CartPole A and B"); the filter in Pendulum A
 BEYOND_PAPER: dict[str, tuple[str, ...]] = {
     "sparse-reward": ("MountainCarContinuous-v0", "MountainCarContinuousVertical-v0"),
     "sparse-reward-warmup": ("MountainCarContinuous-v0", "MountainCarContinuousVertical-v0"),
     "ar1-exploration": ("MountainCarContinuous-v0", "MountainCarContinuousVertical-v0"),
+    "memory": ("CartPole-v1:B",),
+    "kalman-fill": ("CartPole-v1:A", "Pendulum-v0:A"),
 }
 PAPER_SETTINGS = "paper"  # the name of Table 3's settings, with no preset
 FULL = {"seeds": 8, "episodes": 1000}  # seeds vmap: eight cost little more than one on a busy CPU
@@ -79,6 +83,11 @@ def check_presets(presets) -> tuple[str, ...]:
     if unknown:
         raise ValueError(f"unknown beyond-the-paper presets {unknown}; valid: {', '.join(BEYOND_PAPER)}")
     return tuple(dict.fromkeys(presets))
+
+
+def preset_trains(preset: str, env: str, scenario: str) -> bool:
+    """Whether the beyond-the-paper ``preset`` trains the cell (env, scenario) (``BEYOND_PAPER``)."""
+    return any(spec in (env, f"{env}:{scenario}") for spec in BEYOND_PAPER[preset])
 
 
 def parse_cells(specs: list[str] | None) -> list[tuple[str, str]]:
@@ -140,10 +149,10 @@ def plan_runs(
 ) -> list[tuple[tuple[str, str], str, str]]:
     """Every (cell, policy head, settings) to train, in order: each cell with the first head and the
     paper's settings; each further head that differs for the cell; each beyond-the-paper preset in
-    the cells of its envs (``BEYOND_PAPER``), with the first head."""
+    the cells it names (``BEYOND_PAPER``), with the first head."""
     runs = [(c, heads[0], PAPER_SETTINGS) for c in cells]
     runs += [(c, h, PAPER_SETTINGS) for c in cells for h in heads_differ(*c, heads)]
-    runs += [(c, heads[0], p) for p in check_presets(presets) for c in cells if c[0] in BEYOND_PAPER[p]]
+    runs += [(c, heads[0], p) for p in check_presets(presets) for c in cells if preset_trains(p, *c)]
     return runs
 
 
@@ -409,7 +418,7 @@ def reproduce(
 
     Each cell trains with the first of ``heads`` and the paper's settings (Table 1 and the figures
     show it), again with each further head whose action distribution differs for that cell, and
-    again with each of ``presets`` (``BEYOND_PAPER``) whose envs include the cell's; the per-cell
+    again with each of ``presets`` (``BEYOND_PAPER``) that names the cell or its env; the per-cell
     table lists every run."""
     presets = check_presets(presets)
     with FolderLock(out):
@@ -468,7 +477,7 @@ def _reproduce_locked(
 
         if runs:
             records = check_findings(runs, preset_folder)
-            findings_beyond[preset] = [r for r in records if r["cell"].split()[0] in BEYOND_PAPER[preset]]
+            findings_beyond[preset] = [r for r in records if preset_trains(preset, *r["cell"].split())]
     meta = {
         "seeds": seeds,
         "episodes": episodes,

@@ -38,6 +38,7 @@ def test_reproduce_quick_writes_table_figures_json_and_resumes(tmp_path, capsys)
         "6",
         "--seed",
         "3",
+        "--beyond-paper",  # none: the memory preset trains CartPole B too; its plan has a test of its own
     ]
     assert reproduce.main(args) == 0
     result = json.loads((out / "results.json").read_text())
@@ -114,6 +115,28 @@ def test_reproduction_trains_beyond_paper_presets_only_in_their_envs_cells():
     )
     with pytest.raises(ValueError, match="valid: sparse-reward"):
         plan_runs(cells, ("paper",), ("normalised",))
+
+
+def test_a_beyond_paper_preset_that_names_cells_trains_only_those_cells():
+    """``memory`` names CartPole B and ``kalman-fill`` CartPole A and Pendulum A: not their envs' other cells."""
+    from obsjax.reproduction import cell_config, plan_runs, preset_trains
+
+    cells = [("CartPole-v1", s) for s in ("none", "A", "B")] + [("Pendulum-v0", s) for s in ("A", "B")]
+    runs = plan_runs(cells, ("paper",), ("memory", "kalman-fill"))
+    assert runs[len(cells) :] == [
+        (("CartPole-v1", "B"), "paper", "memory"),
+        (("CartPole-v1", "A"), "paper", "kalman-fill"),
+        (("Pendulum-v0", "A"), "paper", "kalman-fill"),
+    ]
+    assert preset_trains("sparse-reward", "MountainCarContinuous-v0", "B")  # an env names all its cells
+    assert not preset_trains("memory", "CartPole-v1", "A")
+    paper = cell_config("CartPole-v1", "B", 2, 2048, 5)
+    assert cell_config("CartPole-v1", "B", 2, 2048, 5, preset="memory") == paper.replace(
+        features=("age", "flag", "last-action"), entcoeff=0.0, gamma=0.999
+    )  # and nothing else
+    assert cell_config("CartPole-v1", "A", 2, 2048, 5, preset="kalman-fill") == cell_config(
+        "CartPole-v1", "A", 2, 2048, 5
+    ).replace(fill="kalman")
 
 
 def test_reproduce_rejects_unknown_cells_before_writing(tmp_path):

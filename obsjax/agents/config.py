@@ -346,6 +346,16 @@ PRESETS: dict[str, dict[str, Any]] = {
     # reaches the goal while its pushes, drawn afresh each step, cancel out; noise that keeps pushing
     # one way for ~20 steps pumps the car by chance. The decision's draws stay white.
     "ar1-exploration": {"exploration": "ar1", "ar1_rho": 0.95, "ar1_parts": "control"},
+    # An agent that knows how old its reading is, for Scenario B (beyond the paper; issue 11,
+    # docs/reproduction.md, "CartPole A and B"): the memory features age, fresh/held flag and the
+    # previous action, no entropy term and a longer horizon, gamma 0.999 (Table 3: 0.01118, 0.99),
+    # since a skip's cost is paid now and the pole it drops falls tens of steps later. On CartPole B
+    # it passes the paper's 472 on every seed, with a third of the paper agent's samples or fewer.
+    "memory": {"features": ("age", "flag", "last-action"), "entcoeff": 0.0, "gamma": 0.999},
+    # An agent that filters its noisy readings, for Scenario A (beyond the paper; issue 11): shown
+    # an extended Kalman filter's estimate on the env's known dynamics, each reading weighed by its
+    # noise level, instead of the last reading alone. Table 3 otherwise.
+    "kalman-fill": {"fill": "kalman"},
 }
 
 
