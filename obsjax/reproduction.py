@@ -384,6 +384,8 @@ def markdown(
             *findings_markdown(findings),
         ]
     for preset, records in (findings_beyond or {}).items():
+        if not records:  # no finding of the paper is about the cells this preset trains (CartPole's)
+            continue
         lines += [
             "",
             f"The same findings on the runs with the `{preset}` preset (beyond the paper), in the cells it trains:",

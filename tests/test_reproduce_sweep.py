@@ -400,3 +400,19 @@ def test_table1_has_a_row_per_beyond_paper_preset():
     (beyond_row,) = [r for r in rows if r.startswith(f"| {mc} (sparse-reward, beyond the paper) |")]
     assert "median 2.0" in paper_row and "median 93.5" in beyond_row and "median 5.0" not in "".join(rows)
     assert beyond_row.split(" | ")[1] == "-"  # its original cell was not trained with the preset
+
+
+def test_results_md_lists_a_presets_findings_only_where_a_finding_is_about_its_cells():
+    from obsjax.reproduction import markdown
+
+    record = {
+        "cell": "Pendulum-v0 A",
+        "claim": "Pendulum A wants low angle noise near upright",
+        "holds": True,
+        "why": "-",
+    }
+    meta = {"seeds": 2, "episodes": 5, "budget": {}, "machine": "m", "wall_s": 1.0, "policy_mode": "stochastic"}
+    md = markdown({}, {}, meta,
+                  findings_beyond={"memory": [], "kalman-fill": [record]})  # fmt: skip
+    assert "runs with the `kalman-fill` preset" in md
+    assert "runs with the `memory` preset" not in md  # no finding of the paper is about CartPole B
