@@ -28,7 +28,9 @@ import; ``OBSJAX_PROGRAM_CACHE=off`` keeps it off (the test suite sets it), and
 XLA compiled for the first run, so results are bit for bit the same with it or without (tested).
 
 The entries are files ``FOLDER/programs/<key>.bin``: a header with the payload's checksum, then
-the pickled executable and its trees. They are written atomically; an entry whose checksum does
+the pickled executable, its trees, its devices and whether it calls jaxlib's LAPACK kernels
+(which a process registers only when it lowers such a program, so a loading process registers them
+first: ``_cpu_kernels_ready``). They are written atomically; an entry whose checksum does
 not match, or that fails to load, is compiled again and replaced; the ``MAX_ENTRIES`` most
 recently used are kept. Loading an entry runs what it holds: it is your own cache folder, as
 trusted as JAX's own cache, which stores executables the same way.
@@ -53,7 +55,8 @@ import numpy as np
 
 from obsjax.processes import atomic_write
 
-MAGIC = b"obsjax-program-2\n"  # 2: each entry holds the devices its program runs on
+# 2: each entry holds the devices its program runs on; 3: and whether it calls LAPACK kernels
+MAGIC = b"obsjax-program-3\n"
 MAX_ENTRIES = 32
 PACKAGES = ("jax", "jaxlib", "flax", "optax", "chex", "gymnax", "numpy")
 OFF = ("off", "false", "0")
@@ -180,7 +183,9 @@ def _load(path: pathlib.Path):
     try:
         from jax.experimental import serialize_executable
 
-        serialized, in_tree, out_tree, device_ids = pickle.loads(payload)
+        serialized, in_tree, out_tree, device_ids, calls_lapack = pickle.loads(payload)
+        if calls_lapack and not _cpu_kernels_ready():
+            return None  # it would call LAPACK kernels this process has not registered: compiled again
         by_id = {d.id: d for d in jax.local_devices()}
         devices = [by_id[i] for i in device_ids]  # the devices it was compiled for (KeyError: not here)
         compiled = serialize_executable.deserialize_and_load(serialized, in_tree, out_tree, execution_devices=devices)
@@ -193,12 +198,31 @@ def _load(path: pathlib.Path):
     return compiled
 
 
+def _cpu_kernels_ready() -> bool:
+    """Register jaxlib's CPU LAPACK kernels (solve, Cholesky, ...: the Kalman fill's) in this process.
+
+    JAX registers them lazily, while it lowers a program that calls one. A program loaded from
+    here was never lowered in this process, so without this its first LAPACK call jumps to a kernel
+    that is not there and the process dies with a segmentation fault (measured: a second
+    ``train --fill kalman``). ``jax.export`` registers them the same way before it runs a
+    deserialized program. False when this jax has no such hook: then a program that calls LAPACK is
+    compiled again rather than loaded."""
+    try:
+        from jax._src.lax import linalg
+
+        linalg.initialize_lapack()
+    except Exception:
+        return False
+    return True
+
+
 def _store(path: pathlib.Path, compiled) -> None:
     from jax.experimental import serialize_executable
 
     try:
         device_ids = [d.id for d in compiled.runtime_executable().local_devices()]
-        payload = pickle.dumps((*serialize_executable.serialize(compiled), device_ids))
+        calls_lapack = 'custom_call_target="lapack_' in compiled.as_text()
+        payload = pickle.dumps((*serialize_executable.serialize(compiled), device_ids, calls_lapack))
     except Exception:  # a program XLA cannot serialize (e.g. closed-over constants): not kept
         return
     data = MAGIC + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload

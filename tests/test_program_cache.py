@@ -163,3 +163,42 @@ def test_initial_states_are_the_old_eager_keys_traced_and_what_the_key_leaves_ou
     assert program["threefry_unrolled"] is True  # as in the commands (conftest)
     monkeypatch.setattr(random_bits, "_unrolled", False)
     assert runs.program_settings(base) != program
+
+
+_SOLVE = """
+import sys, jax, jax.numpy as jnp, numpy as np
+from obsjax import program_cache
+program_cache.enable(sys.argv[1])
+a = jnp.array([[4.0, 1.0], [1.0, 3.0]]); b = jnp.array([1.0, 2.0])
+run, loaded = program_cache.compiled(lambda: jax.jit(jnp.linalg.solve).lower(a, b), "solve", {}, (a, b))
+print("loaded" if loaded else "compiled", np.asarray(run(a, b)).tolist())
+"""
+
+
+def test_a_program_that_calls_lapack_runs_when_a_fresh_process_loads_it(tmp_path):
+    """A linear solve (the Kalman fill's) calls a LAPACK kernel that JAX registers only while it
+    lowers one; a fresh process that loads the program instead died with a segmentation fault."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "OBSJAX_PROGRAM_CACHE": ""}
+    runs_ = [
+        subprocess.run([sys.executable, "-c", _SOLVE, str(tmp_path)], env=env, capture_output=True, text=True)
+        for _ in range(2)
+    ]
+    assert [r.returncode for r in runs_] == [0, 0], runs_[1].stderr[-500:]
+    first, second = (r.stdout.split(maxsplit=1) for r in runs_)
+    assert first[0] == "compiled" and second[0] == "loaded" and first[1] == second[1]
+
+
+def test_without_jaxs_lapack_hook_only_a_program_that_calls_lapack_is_compiled_again(cache, monkeypatch):
+    a, b = jnp.array([[4.0, 1.0], [1.0, 3.0]]), jnp.array([1.0, 2.0])
+
+    def solve():
+        return program_cache.compiled(lambda: jax.jit(jnp.linalg.solve).lower(a, b), "solve", {}, (a, b))
+
+    assert not solve()[1] and not _get()[1]  # both compiled and kept
+    monkeypatch.setattr(program_cache, "_cpu_kernels_ready", lambda: False)
+    assert not solve()[1]  # not loaded: it would call an unregistered kernel
+    assert _get()[1]  # a program without LAPACK calls still loads
