@@ -154,6 +154,27 @@ OWN_FLAGS = {"env": "--env", "scenario": "--scenario", "algo": "--algo", "seeds"
              "sensor_preset": "--sensor-preset", "schedule": "--baselines"}  # fmt: skip
 
 
+def check_sweep_preset(name: str) -> str:
+    """``name``, or ``ValueError`` for a preset that sets what the sweep's own flags set (``memory``
+    sets the features, ``kalman-fill`` the fill): applied to every family, it would give the paper's
+    memoryless agent and the baselines the memory too, under the memoryless families' names."""
+    preset = PRESETS[name]
+    own = [f for f in preset if f in OWN_FLAGS]
+    if own:
+
+        def flag(field: str, value) -> str:
+            words = " ".join(map(str, value)) if isinstance(value, tuple) else str(value)
+            return f"{OWN_FLAGS[field]} {words}" if field in OWN_FLAGS else f"--set {field}={words}"
+
+        instead = " ".join(flag(f, v) for f, v in preset.items())
+        valid = ", ".join(p for p in PRESETS if not any(f in OWN_FLAGS for f in PRESETS[p]))
+        raise ValueError(
+            f"--preset {name} sets what the sweep's {', '.join(OWN_FLAGS[f] for f in own)} sets, which the sweep "
+            f"gives only its agent with memory: use {instead}; presets for every family: {valid}"
+        )
+    return name
+
+
 def parse_settings(pairs: list[str], config: TrainConfig) -> dict:
     """``--set FIELD=VALUE`` words as typed settings of ``config`` (a TrainConfig field or its
     algorithm's); a tuple's elements separated by commas. ``ValueError`` naming what is wrong."""
@@ -229,7 +250,8 @@ def main(argv=None) -> int:
             timer_max=args.timer_max,
             sensor_preset=args.sensor_preset,
         )
-        config = config if args.preset is None else apply_preset(config, args.preset)
+        if args.preset is not None:
+            config = apply_preset(config, check_sweep_preset(args.preset))
         config = check_buildable(config.replace(**parse_settings(args.set, config)).validate())
         # the agent with memory: every setting the sweep's memory takes, each from its flag
         memory = {name: getattr(args, name) for name in MEMORY_SETTINGS} | {"features": tuple(args.features)}
