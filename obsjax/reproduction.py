@@ -86,8 +86,9 @@ def check_presets(presets) -> tuple[str, ...]:
 
 
 def preset_trains(preset: str, env: str, scenario: str) -> bool:
-    """Whether the beyond-the-paper ``preset`` trains the cell (env, scenario) (``BEYOND_PAPER``)."""
-    return any(spec in (env, f"{env}:{scenario}") for spec in BEYOND_PAPER[preset])
+    """Whether the beyond-the-paper ``preset`` trains the cell (env, scenario): its ``BEYOND_PAPER``
+    entries are read as ``--cells`` reads its words (``parse_cells``)."""
+    return (env, scenario) in parse_cells(list(BEYOND_PAPER[preset]))
 
 
 def parse_cells(specs: list[str] | None) -> list[tuple[str, str]]:
