@@ -30,7 +30,14 @@ import pytest  # noqa: E402
 
 from obsjax.envs.random_bits import unroll_jax_threefry_on_cpu  # noqa: E402
 
-_CACHE = tempfile.mkdtemp(prefix="obsjax-test-xla-cache-")
+# one folder for the whole session: pytest-xdist's controller loads this file before it starts its
+# workers, which inherit the folder through the environment, so a program compiled by one worker
+# is loaded by the others (identical tiny programs recur across test files, which worksteal spreads
+# over the workers); the controller, which made it, removes it
+_OWNER = "OBSJAX_TEST_XLA_CACHE" not in os.environ
+if _OWNER:
+    os.environ["OBSJAX_TEST_XLA_CACHE"] = tempfile.mkdtemp(prefix="obsjax-test-xla-cache-")
+_CACHE = os.environ["OBSJAX_TEST_XLA_CACHE"]
 os.environ["OBSJAX_COMPILATION_CACHE"] = _CACHE  # the commands' cache, in tests and their subprocesses
 # no program cache (obsjax.program_cache): its key sees the code on disk, and tests patch code at run
 # time; the tests of the program cache turn it on themselves
@@ -43,7 +50,7 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
-@pytest.fixture(scope="session", autouse=True)
-def _remove_compilation_cache():
-    yield
-    shutil.rmtree(_CACHE, ignore_errors=True)
+def pytest_unconfigure(config):
+    if _OWNER:  # the controller under xdist, or the one process of -n 0
+        shutil.rmtree(_CACHE, ignore_errors=True)
+
