@@ -26,7 +26,6 @@ FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters
 os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + FAST_COMPILE).strip()
 
 import jax  # noqa: E402
-import pytest  # noqa: E402
 
 from obsjax.envs.random_bits import unroll_jax_threefry_on_cpu  # noqa: E402
 
@@ -54,3 +53,10 @@ def pytest_unconfigure(config):
     if _OWNER:  # the controller under xdist, or the one process of -n 0
         shutil.rmtree(_CACHE, ignore_errors=True)
 
+
+def pytest_collection_modifyitems(config, items):
+    """The slow tests first (a stable sort: the rest keep their order). pytest-xdist's worksteal
+    hands each worker a contiguous share and lets an idle one steal from the end of another's:
+    so the long end-to-end runs start at once and the session ends on short tests, not on one
+    worker finishing a 45 s run while the other waits."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)

@@ -269,6 +269,7 @@ def test_reset_pool_and_stepping_names_are_checked():
         TrainConfig.create(stepping="fast").validate()
 
 
+@pytest.mark.slow
 def test_training_with_batched_stepping_is_deterministic_and_differs_only_in_its_draws():
     """Same seed, same run; and per-env and batched runs of one seed are different draws of the same training."""
     base = TrainConfig.create(env="CartPole-v1", scenario="B", total_timesteps=512, num_envs=8, timesteps_per_batch=256)

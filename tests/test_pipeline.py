@@ -93,6 +93,7 @@ def _python(args: list[str], devices: int | None = None, timeout: int = 240) -> 
     return subprocess.run([sys.executable, *args], env=env, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
 
 
+@pytest.mark.slow
 def test_the_pipelined_run_is_run_masked_on_two_devices():
     proc = _python(["-c", SIDE_BY_SIDE], devices=2)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -121,6 +122,7 @@ print("RESULT " + json.dumps(out))
 """
 
 
+@pytest.mark.slow
 def test_cpu_devices_auto_pipelines_one_seed_of_trpo_and_a_resume_continues_exactly(tmp_path):
     """One seed under ``auto``, on a machine of two cores or more: two devices, pipelined. Stopped
     after 2 updates and resumed to 4, the run is the one trained to 4 straight, to the last byte.

@@ -59,6 +59,7 @@ def test_the_clipped_value_loss_is_ppo2s():
     assert float(grad[0]) == 0.0 and float(grad[2]) == 0.0 and float(grad[1]) == pytest.approx(2 * 2.0 / 4)
 
 
+@pytest.mark.slow
 def test_each_choice_trains_deterministically_and_changes_the_update():
     """One update each (the elementwise clip shares per_network's way to the optimiser, and its
     transform is checked above)."""

@@ -66,6 +66,7 @@ def _replay_losses(policy, obs, starts, weights):
     return replay, stepwise
 
 
+@pytest.mark.slow
 def test_the_replays_derivatives_equal_those_of_the_actor_stepped():
     """``networks.gru_states`` has its derivative written out (so that reverse mode does not add a
     weight cotangent every step): the gradient, the Hessian-vector product TRPO's Fisher takes

@@ -267,6 +267,7 @@ def _copy_of(trained, tmp_path):
     return config, family, points
 
 
+@pytest.mark.slow
 def test_a_family_evaluated_otherwise_is_evaluated_again_not_relabelled(tmp_path, _trained_family):
     _, family, first = _copy_of(_trained_family, tmp_path)
     lines: list[str] = []

@@ -93,6 +93,7 @@ def test_an_invalid_delay_samples_now_at_full_cost_and_bad_settings_are_refused(
     assert build_env(config)[0].decision_space().n == 4
 
 
+@pytest.mark.slow
 def test_unread_decisions_are_reported_and_training_ignores_them():
     from obsjax.agents.acting import collect
     from obsjax.agents.trainer import make_trainer

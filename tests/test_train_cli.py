@@ -274,6 +274,7 @@ def test_kappa_grid_times_seeds_in_one_compiled_call_equals_separate_runs():
     assert not np.allclose(np.asarray(grid.value_loss[0, 0]), np.asarray(grid.value_loss[2, 0]))
 
 
+@pytest.mark.slow
 def test_a_masked_chunk_equals_the_plain_run_and_a_shorter_one():
     """One compiled chunk length serves a shorter last chunk: the masked updates change nothing."""
     config = TrainConfig.create(env="CartPole-v1", scenario="B", num_envs=4, timesteps_per_batch=64,
@@ -292,6 +293,7 @@ def test_a_masked_chunk_equals_the_plain_run_and_a_shorter_one():
     np.testing.assert_array_equal(np.asarray(m_plain.value_loss), np.asarray(m_masked.value_loss))
 
 
+@pytest.mark.slow
 def test_kappa_warmup_ramps_the_rollouts_kappa_from_zero():
     """kappa_warmup = 2 batches: the updates collect at kappa 0, kappa / 2, then kappa, exactly as
     a run whose kappa is set so by hand; the paper's constant kappa trains otherwise."""

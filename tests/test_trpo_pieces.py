@@ -205,6 +205,7 @@ def test_distribution_parts_against_monte_carlo(part, params, other):
     assert float(part.kl(params, other)) == pytest.approx(float((lp - lq).mean()), abs=0.02)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "env_id, scenario, network, mask",
     [("Pendulum-v0", "B", "mlp", False), ("CartPole-v1", "B", "gru", False), ("CartPole-v1", "timer", "mlp", True)],
