@@ -76,9 +76,11 @@ def batch_sample(space, key: jax.Array, n: int) -> Any:
         return uniform_ints(key, (n,), int(space.n), space.dtype)
     if isinstance(space, MultiBinary):
         return uniform_ints(key, (n, *space.shape), 2, space.dtype)
-    if isinstance(space, spaces.Box):  # drawn (d, n), moved to (n, d): faster at 8192 envs here, slower at 65536
-        drawn = random_bits.packed_uniform(key, (*space.shape, n))
-        unit = jnp.moveaxis(drawn, -1, 0)
+    if isinstance(space, spaces.Box):
+        # drawn (n, ...) and packed along the last axis: no transpose of a (d, n) draw, which at
+        # 65536 envs cost CartPole A a quarter of its rate (benchmarks/results/stepping/policy_layout.md)
+        shape = (n, *space.shape)
+        unit = random_bits.packed_uniform(key, shape, axis=-1) if space.shape else random_bits.uniform(key, shape)
         return (space.low + unit * (jnp.asarray(space.high) - space.low)).astype(space.dtype)
     return jax.vmap(space.sample)(jax.random.split(key, n))
 

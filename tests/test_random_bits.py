@@ -70,6 +70,18 @@ def test_packed_uniforms_take_every_bit_once_and_are_independent_and_uniform():
                                       random_bits.uniform(key, shape, -1.0, 1.0))  # fmt: skip
     with pytest.raises(ValueError, match="leading axis"):
         random_bits.packed_uniform(key, ())
+    # packed along another axis: the same formula on that axis's slices of bits(key, ...) drawn so
+    across = np.asarray(random_bits.packed_uniform(key, (n, 6), axis=-1))
+    words = np.asarray(random_bits.bits(key, (n, 5))).T
+    low = ((words[0] & 0x1FF) << 14) | ((words[1] & 0x1FF) << 5) | (words[2] & 0x1F)
+    mantissas = np.stack([words[0] >> 9, words[1] >> 9, words[2] >> 9, low, words[3] >> 9, words[4] >> 9], axis=-1)
+    np.testing.assert_array_equal(across, (mantissas | 0x3F800000).view(np.float32) - np.float32(1.0))
+    assert stats.kstest(across[:, 3], stats.uniform(0, 1).cdf).pvalue > 1e-3
+    np.testing.assert_array_equal(
+        random_bits.packed_uniform(key, (5, 6), axis=0), random_bits.packed_uniform(key, (5, 6))
+    )
+    with pytest.raises(ValueError, match="axis 2 is not an axis of shape"):
+        random_bits.packed_uniform(key, (4, 4), axis=2)
 
 
 def test_keys_that_are_not_threefry_are_refused():

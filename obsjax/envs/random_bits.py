@@ -117,10 +117,14 @@ def uniform(key: jax.Array, shape: tuple[int, ...], minval: float = 0.0, maxval:
     return _from_mantissas(lax.shift_right_logical(bits(key, shape), np.uint32(9)), minval, maxval)
 
 
-def packed_uniform(key: jax.Array, shape: tuple[int, ...], minval: float = 0.0, maxval: float = 1.0) -> jax.Array:
+def packed_uniform(
+    key: jax.Array, shape: tuple[int, ...], minval: float = 0.0, maxval: float = 1.0, axis: int = 0
+) -> jax.Array:
     """float32 numbers uniform on [minval, maxval) of ``shape`` = (k, ...), each from 23 random bits
     as ``uniform`` makes it, but four numbers from every three words along the first axis, where
-    ``uniform`` spends a word a number and drops its low 9 bits.
+    ``uniform`` spends a word a number and drops its low 9 bits. ``axis``: pack along that axis of
+    ``shape`` instead (k its length; what follows reads "rows" as its slices): -1 draws (n, k)
+    numbers for n envs without a transpose of (k, n) (the random policy's Box actions).
 
     With k = 4 q + r, the words are ``bits(key, (3 q + r, ...))``. In group g < q, rows 4g, 4g + 1
     and 4g + 2 are the top 23 bits of words 3g, 3g + 1 and 3g + 2, and row 4g + 3 is their low bits,
@@ -134,22 +138,29 @@ def packed_uniform(key: jax.Array, shape: tuple[int, ...], minval: float = 0.0, 
     shape = tuple(int(d) for d in shape)
     if not shape:
         raise ValueError("packed_uniform needs a leading axis to pack along, got shape ()")
-    q, r = divmod(shape[0], 4)
+    if not -len(shape) <= axis < len(shape):
+        raise ValueError(f"axis {axis} is not an axis of shape {shape}")
+    axis %= len(shape)
+    q, r = divmod(shape[axis], 4)
     if q == 0:
         return uniform(key, shape, minval, maxval)
-    words = bits(key, (3 * q + r, *shape[1:]))
+    words = bits(key, (*shape[:axis], 3 * q + r, *shape[axis + 1 :]))
     top = lax.shift_right_logical(words, np.uint32(9))
+
+    def row(x: jax.Array, i: int) -> jax.Array:
+        return lax.index_in_dim(x, i, axis, keepdims=False)
+
     rows = []
     for g in range(q):
-        w0, w1, w2 = words[3 * g], words[3 * g + 1], words[3 * g + 2]
+        w0, w1, w2 = row(words, 3 * g), row(words, 3 * g + 1), row(words, 3 * g + 2)
         low = (
             lax.shift_left(w0 & np.uint32(0x1FF), np.uint32(14))
             | lax.shift_left(w1 & np.uint32(0x1FF), np.uint32(5))
             | (w2 & np.uint32(0x1F))
         )
-        rows += [top[3 * g], top[3 * g + 1], top[3 * g + 2], low]
-    rows += [top[3 * q + i] for i in range(r)]
-    return _from_mantissas(jnp.stack(rows), minval, maxval)
+        rows += [row(top, 3 * g), row(top, 3 * g + 1), row(top, 3 * g + 2), low]
+    rows += [row(top, 3 * q + i) for i in range(r)]
+    return _from_mantissas(jnp.stack(rows, axis=axis), minval, maxval)
 
 
 UNROLLED_UP_TO = 512  # blocks a hash: the draws of a step of a few envs (x seeds); larger ones loop
