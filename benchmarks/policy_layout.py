@@ -26,16 +26,13 @@ from obsjax.envs import random_bits  # noqa: E402
 LAYOUTS = ("(d, n) moved", "(n, d) packed")
 
 
-def _sampler(layout: str):
+def _moved(plain):
+    """``batch_sample`` with a Box drawn (d, n) and moved to (n, d), as before; every other space
+    (and a Tuple's parts, which ``batch_sample`` draws through the module's name, so through this) as ``plain``."""
     from gymnax.environments import spaces
 
-    plain = random_policy.batch_sample
-
     def sample(space, key, n):
-        if isinstance(space, spaces.Tuple):
-            keys = jax.random.split(key, len(space.spaces))
-            return tuple(sample(s, k, n) for s, k in zip(space.spaces, keys))
-        if isinstance(space, spaces.Box) and space.shape and layout == LAYOUTS[0]:
+        if isinstance(space, spaces.Box) and space.shape:
             unit = jnp.moveaxis(random_bits.packed_uniform(key, (*space.shape, n)), -1, 0)
             return (space.low + unit * (jnp.asarray(space.high) - space.low)).astype(space.dtype)
         return plain(space, key, n)
@@ -46,7 +43,8 @@ def _sampler(layout: str):
 def rate(env_id: str, mode: str, n: int, layout: str, steps: int) -> float:
     env, params = obsjax.make(env_id, mode)
     plain = random_policy.batch_sample
-    random_policy.batch_sample = _sampler(layout)  # read while tracing: compiling inside is enough
+    if layout == LAYOUTS[0]:
+        random_policy.batch_sample = _moved(plain)  # read while tracing: compiling inside is enough
     try:
         fn = random_policy.make_random_rollout(env, params, n, steps)
         _, _, run_s = random_policy.timed(fn, jax.random.PRNGKey(0), repeats=3)
