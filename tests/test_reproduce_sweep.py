@@ -151,7 +151,9 @@ def test_reproduce_refuses_cpu_devices_it_cannot_have_before_writing(tmp_path, c
     does not have, stops the command before anything is written."""
     import jax
 
-    assert jax.local_device_count() == 1  # the backend started, with one device
+    # the backend started (here, or by a test before in this process: with one device, or two if
+    # that test asked for them), with a count other than 9
+    assert jax.local_device_count() < 9
     with pytest.raises(SystemExit):
         reproduce.main(["--out", str(tmp_path / "x"), "--quick", "--cpu-devices", value])
     assert message in capsys.readouterr().err
