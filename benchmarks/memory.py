@@ -4,6 +4,7 @@
     python benchmarks/memory.py frontier --env CartPole-v1 [--seeds 5] [--total-timesteps N] [--features ...]
         [any flag of python -m obsjax.sweep: --kappas ..., --baselines periodic, --set entcoeff=0, ...]
     python benchmarks/memory.py goals SWEEP_FOLDER [--env ENV]   (default: the sweep's own env)
+    python benchmarks/memory.py goals RUN_FOLDER RUN_FOLDER ... [--out FILE.md]   (python -m obsjax.train runs)
     python benchmarks/memory.py modes SWEEP_FOLDER [--modes stochastic deterministic-control ...] --out FILE.md
 
 ``speed``: env-steps/s of TRPO and PPO at the paper's batch (1024 steps from one env, 1 seed and
@@ -18,7 +19,10 @@ episodes each; then the goals of issue 11 checked on the points (``goals.md``): 
 their observation fractions, and whether each learned family beats the periodic schedule at every
 fraction (each periodic point dominated by a learned one). ``goals`` checks a finished sweep, of
 Scenario B or, for Pendulum-v0, of Scenario A with a filter: the paper's return or better at a
-higher mean beta than the paper's agent reaches anywhere in the same sweep. ``modes`` evaluates
+higher mean beta than the paper's agent reaches anywhere in the same sweep; or the same goals on
+finished ``python -m obsjax.train`` runs, each run one setting of a family named as the sweep
+names it (``learned+age+flag+last-action`` for a B or timer run with those features,
+``periodic+...`` for a periodic one), with a table of the runs. ``modes`` evaluates
 every family of a finished sweep again from its checkpoints in each policy mode (the clock on the
 schedules it was trained on), and writes one table, ``FILE.md``, and its points, ``FILE.json``.
 """
@@ -185,6 +189,53 @@ def goals(points: list[dict], env: str) -> list[str]:
     return lines
 
 
+def run_points(folders: list[pathlib.Path]) -> list[dict]:
+    """A sweep's points from finished ``python -m obsjax.train`` runs: one per seed of each run's
+    evaluation, the run's scenario its family (B and timer: ``learned``; periodic: ``periodic``,
+    its kappa 0), as ``family_name`` names it with the run's memory."""
+    from obsjax import runs
+    from obsjax.frontier import family_name
+
+    points = []
+    for folder in folders:
+        config = runs.read_run_config(folder)
+        if config.scenario not in ("B", "timer", "periodic"):
+            raise SystemExit(f"{folder}: a {config.scenario} run; the goals of runs take B, timer and periodic ones")
+        result = runs.read_json(folder / "eval.json")
+        base = "periodic" if config.scenario == "periodic" else "learned"
+        for seed in result["seeds"]:
+            points.append({
+                "family": family_name(base, config), "kappa": config.kappa if base == "learned" else 0.0,
+                "schedule": config.schedule if base == "periodic" else None, "env": config.env,
+                "scenario": config.scenario, "task_return_mean": seed["task_return_mean"],
+                "observation_fraction": seed["observation_fraction"], "run": str(folder),
+            })  # fmt: skip
+    return points
+
+
+def check_runs(folders: list[pathlib.Path], out: pathlib.Path | None = None) -> None:
+    """The goals on finished train runs (``run_points``), with a table of the runs, printed and, with
+    ``out``, written there."""
+    points = run_points(folders)
+    envs = sorted({p["env"] for p in points})
+    if len(envs) != 1:
+        raise SystemExit(f"the runs are of several envs ({', '.join(envs)}); give runs of one")
+    lines = [f"{envs[0]}, {len(folders)} runs:", "", "| run | family | kappa | k | task return (mean over seeds) "
+             "| observation fraction | per seed (return at fraction) |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for folder in folders:
+        ps = [p for p in points if p["run"] == str(folder)]
+        returns = np.array([p["task_return_mean"] for p in ps])
+        fraction = np.mean([p["observation_fraction"] for p in ps])
+        each = ", ".join(f"{p['task_return_mean']:.1f} at {p['observation_fraction']:.2%}" for p in ps)
+        kappa, k = ("-", f"{ps[0]['schedule']:g}") if ps[0]["schedule"] is not None else (f"{ps[0]['kappa']:g}", "-")
+        lines.append(f"| {folder.name} | {ps[0]['family']} | {kappa} | {k} | {returns.mean():.1f} +- "
+                     f"{returns.std():.1f} | {fraction:.2%} | {each} |")  # fmt: skip
+    lines += ["", *goals(points, envs[0])]
+    print("\n".join(lines))
+    if out is not None:
+        out.write_text("\n".join(lines) + "\n")
+
+
 def frontier(args, sweep_flags: list[str]) -> None:
     from obsjax import sweep as sweep_cli
 
@@ -256,9 +307,12 @@ def main(argv=None) -> int:
     fp.add_argument("--total-timesteps", type=int, default=1_000_000)
     fp.add_argument("--features", nargs="*", default=list(FEATURES), choices=FEATURES)
     fp.add_argument("--out", default="benchmarks/results/memory")
-    gp = sub.add_parser("goals", help="the goals checked on a finished sweep's folder (its sweep.json)")
-    gp.add_argument("folder")
+    gp = sub.add_parser(
+        "goals", help="the goals checked on a finished sweep's folder (its sweep.json), or on finished train runs"
+    )
+    gp.add_argument("folder", nargs="+", help="a sweep's folder, or the folders of python -m obsjax.train runs")
     gp.add_argument("--env", choices=sorted(GOALS), help="whose goals (default: the sweep's own env)")
+    gp.add_argument("--out", help="train runs: also write the table and the goals to this file (.md)")
     mp = sub.add_parser("modes", help="a finished sweep's families evaluated again in each policy mode")
     mp.add_argument("folder")
     mp.add_argument("--modes", nargs="+", default=["stochastic", "deterministic-control", "deterministic"],
@@ -271,7 +325,11 @@ def main(argv=None) -> int:
     if args.part == "speed":
         speed(pathlib.Path(args.out))
     elif args.part == "goals":
-        check(pathlib.Path(args.folder), args.env)
+        folders = [pathlib.Path(f) for f in args.folder]
+        if len(folders) == 1 and (folders[0] / "sweep.json").exists():
+            check(folders[0], args.env)
+        else:
+            check_runs(folders, pathlib.Path(args.out) if args.out else None)
     elif args.part == "modes":
         if args.episodes < 1:
             parser.error("--episodes must be >= 1")

@@ -84,6 +84,36 @@ def test_the_memory_goals_say_which_periodic_points_a_learned_family_does_not_be
     assert any(x.endswith("at every fraction: 2 of 2: met") for x in goals(clock + learned, "CartPole-v1"))
 
 
+def test_the_memory_goals_of_train_runs_name_each_run_by_its_family(tmp_path, capsys):
+    """``goals RUN RUN ...``: each finished train run's seeds are points of the family the sweep
+    would name (B: learned, periodic: its clock, each with the run's memory), checked as a sweep is."""
+    from benchmarks.memory import check_runs, main
+    from obsjax.agents import TrainConfig
+
+    def run(name, returns_at, **settings):
+        folder = tmp_path / name
+        folder.mkdir()
+        config = TrainConfig(env="CartPole-v1", features=("age",), **settings).validate()
+        (folder / "config.json").write_text(json.dumps(config.to_dict()))
+        seeds = [{"task_return_mean": r, "observation_fraction": f} for r, f in returns_at]
+        (folder / "eval.json").write_text(json.dumps({"seeds": seeds}))
+        return folder
+
+    learned = run("learned", [(500.0, 0.045), (498.0, 0.047)], scenario="B", kappa=16.0)
+    clock = run("clock", [(452.0, 0.048), (144.0, 0.046)], scenario="periodic", kappa=0.0, schedule=21)
+    beaten = run("clock_low", [(300.0, 0.040), (320.0, 0.040)], scenario="periodic", kappa=0.0, schedule=25)
+    check_runs([learned, clock, beaten], tmp_path / "goals.md")
+    written = (tmp_path / "goals.md").read_text()
+    assert written == capsys.readouterr().out
+    assert "| learned | learned+age | 16 | - | 499.0 +- 1.0 | 4.60% | 500.0 at 4.50%, 498.0 at 4.70% |" in written
+    assert "| clock | periodic+age | - | 21 | 298.0 +- 154.0 | 4.70% |" in written
+    assert "beats periodic+age at every fraction: 1 of 2: missed (not beaten: k = 25 (310.0 at 4.0%))" in written
+    with pytest.raises(SystemExit, match="a A run"):
+        check_runs([run("a", [(400.0, 1.0)], scenario="A")])
+    assert main(["goals", str(learned), str(clock)]) == 0  # the command line: runs, not a sweep's folder
+    assert "1 of 1: met" in capsys.readouterr().out
+
+
 def test_the_scenario_a_goal_needs_the_return_at_a_higher_mean_beta_than_the_papers_agent():
     from benchmarks.memory import goals_a
 
