@@ -18,6 +18,7 @@ inherit it too.
 
 from __future__ import annotations
 
+import gc
 import os
 import shutil
 import tempfile
@@ -47,6 +48,13 @@ unroll_jax_threefry_on_cpu()
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+# Python's cyclic garbage collector, run less often: tracing allocates objects by the million, and
+# at the default thresholds (700, 10, 10) a session's worker spends about 3% of its time collecting
+# (3.1 s of test_train_cli.py's 97 s, 2.5 s of it in full collections; at these 0.8 s, and its peak
+# memory 3% higher, measured 2026-12-22). What the imports made is frozen out of the collections.
+gc.freeze()
+gc.set_threshold(50_000, 20, 20)
 
 
 def pytest_unconfigure(config):
