@@ -209,6 +209,8 @@ def run_points(folders: list[pathlib.Path]) -> list[dict]:
                 "schedule": config.schedule if base == "periodic" else None, "env": config.env,
                 "scenario": config.scenario, "task_return_mean": seed["task_return_mean"],
                 "observation_fraction": seed["observation_fraction"], "run": str(folder),
+                "episodes": seed.get("episodes", result.get("episodes")),
+                "mean_beta_all": float(np.mean(list(seed.get("mean_beta", {}).values()) or [0.0])),
             })  # fmt: skip
     return points
 
@@ -231,6 +233,12 @@ def check_runs(folders: list[pathlib.Path], out: pathlib.Path | None = None) -> 
         lines.append(f"| {folder.name} | {ps[0]['family']} | {kappa} | {k} | {returns.mean():.1f} +- "
                      f"{returns.std():.1f} | {fraction:.2%} | {each} |")  # fmt: skip
     lines += ["", *goals(points, envs[0])]
+    if out is not None:  # and the runs on the sweep's frontier figure, beside the table
+        from obsjax.frontier import plot_frontier
+
+        scenario = next((p["scenario"] for p in points if p["schedule"] is None), points[0]["scenario"])
+        figure = plot_frontier(points, envs[0], scenario, float("nan"), out.with_suffix(".png"))
+        lines += ["", f"![the runs on the frontier]({figure.name})"]
     print("\n".join(lines))
     if out is not None:
         out.write_text("\n".join(lines) + "\n")

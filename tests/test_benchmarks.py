@@ -108,6 +108,7 @@ def test_the_memory_goals_of_train_runs_name_each_run_by_its_family(tmp_path, ca
     assert "| learned | learned+age | 16 | - | 499.0 +- 1.0 | 4.60% | 500.0 at 4.50%, 498.0 at 4.70% |" in written
     assert "| clock | periodic+age | - | 21 | 298.0 +- 154.0 | 4.70% |" in written
     assert "beats periodic+age at every fraction: 1 of 2: missed (not beaten: k = 25 (310.0 at 4.0%))" in written
+    assert "![the runs on the frontier](goals.png)" in written and (tmp_path / "goals.png").stat().st_size > 10_000
     with pytest.raises(SystemExit, match="a A run"):
         check_runs([run("a", [(400.0, 1.0)], scenario="A")])
     assert main(["goals", str(learned), str(clock)]) == 0  # the command line: runs, not a sweep's folder
