@@ -4,7 +4,8 @@
     python benchmarks/memory.py frontier --env CartPole-v1 [--seeds 5] [--total-timesteps N] [--features ...]
         [any flag of python -m obsjax.sweep: --kappas ..., --baselines periodic, --set entcoeff=0, ...]
     python benchmarks/memory.py goals SWEEP_FOLDER [--env ENV]   (default: the sweep's own env)
-    python benchmarks/memory.py goals RUN_FOLDER RUN_FOLDER ... [--out FILE.md]   (python -m obsjax.train runs)
+    python benchmarks/memory.py goals RUN_FOLDER RUN_FOLDER ... [--out FILE.md]   (python -m obsjax.train runs,
+        or the FILE.json of runs an earlier call wrote)
     python benchmarks/memory.py modes SWEEP_FOLDER [--modes stochastic deterministic-control ...] --out FILE.md
 
 ``speed``: env-steps/s of TRPO and PPO at the paper's batch (1024 steps from one env, 1 seed and
@@ -22,7 +23,8 @@ Scenario B or, for Pendulum-v0, of Scenario A with a filter: the paper's return 
 higher mean beta than the paper's agent reaches anywhere in the same sweep; or the same goals on
 finished ``python -m obsjax.train`` runs, each run one setting of a family named as the sweep
 names it (``learned+age+flag+last-action`` for a B or timer run with those features,
-``periodic+...`` for a periodic one), with a table of the runs. ``modes`` evaluates
+``periodic+...`` for a periodic one), with a table of the runs (and, with ``--out``, their points
+as ``.json``, which a later call takes in place of the run folders). ``modes`` evaluates
 every family of a finished sweep again from its checkpoints in each policy mode (the clock on the
 schedules it was trained on), and writes one table, ``FILE.md``, and its points, ``FILE.json``.
 """
@@ -189,18 +191,31 @@ def goals(points: list[dict], env: str) -> list[str]:
     return lines
 
 
-def run_points(folders: list[pathlib.Path]) -> list[dict]:
+def run_points(paths: list[pathlib.Path]) -> list[dict]:
     """A sweep's points from finished ``python -m obsjax.train`` runs: one per seed of each run's
     evaluation, the run's scenario its family (B and timer: ``learned``; periodic: ``periodic``,
-    its kappa 0), as ``family_name`` names it with the run's memory."""
+    its kappa 0), as ``family_name`` names it with the run's memory. A path may also be the
+    ``.json`` that ``check_runs`` wrote beside an earlier table: its points come in as they are, so
+    runs whose folders are gone are still checked beside new ones."""
     from obsjax import runs
     from obsjax.frontier import family_name
 
     points = []
-    for folder in folders:
+    for folder in paths:
+        if folder.suffix == ".json" and folder.is_file():
+            earlier = runs.read_json(folder)
+            if not isinstance(earlier, list) or not all(isinstance(p, dict) and "run" in p for p in earlier):
+                raise SystemExit(f"{folder}: not the points of an earlier goals table (a list of points with 'run')")
+            given = {p["run"] for p in points} & {p["run"] for p in earlier}
+            if given:
+                raise SystemExit(f"{folder}: run(s) {', '.join(sorted(given))} given twice; give each run once")
+            points += earlier
+            continue
         config = runs.read_run_config(folder)
         if config.scenario not in ("B", "timer", "periodic"):
             raise SystemExit(f"{folder}: a {config.scenario} run; the goals of runs take B, timer and periodic ones")
+        if folder.name in {p["run"] for p in points}:
+            raise SystemExit(f"{folder}: run {folder.name} given twice; give each run once")
         result = runs.read_json(folder / "eval.json")
         base = "periodic" if config.scenario == "periodic" else "learned"
         for seed in result["seeds"]:
@@ -208,29 +223,31 @@ def run_points(folders: list[pathlib.Path]) -> list[dict]:
                 "family": family_name(base, config), "kappa": config.kappa if base == "learned" else 0.0,
                 "schedule": config.schedule if base == "periodic" else None, "env": config.env,
                 "scenario": config.scenario, "task_return_mean": seed["task_return_mean"],
-                "observation_fraction": seed["observation_fraction"], "run": str(folder),
+                "observation_fraction": seed["observation_fraction"], "run": folder.name,
                 "episodes": seed.get("episodes", result.get("episodes")),
                 "mean_beta_all": float(np.mean(list(seed.get("mean_beta", {}).values()) or [0.0])),
             })  # fmt: skip
     return points
 
 
-def check_runs(folders: list[pathlib.Path], out: pathlib.Path | None = None) -> None:
+def check_runs(paths: list[pathlib.Path], out: pathlib.Path | None = None) -> None:
     """The goals on finished train runs (``run_points``), with a table of the runs, printed and, with
-    ``out``, written there."""
-    points = run_points(folders)
+    ``out``, written there, the runs' points beside it (.json, which a later call takes back in place
+    of the folders) and drawn on the frontier (.png)."""
+    points = run_points(paths)
     envs = sorted({p["env"] for p in points})
     if len(envs) != 1:
         raise SystemExit(f"the runs are of several envs ({', '.join(envs)}); give runs of one")
-    lines = [f"{envs[0]}, {len(folders)} runs:", "", "| run | family | kappa | k | task return (mean over seeds) "
+    names = list(dict.fromkeys(p["run"] for p in points))
+    lines = [f"{envs[0]}, {len(names)} runs:", "", "| run | family | kappa | k | task return (mean over seeds) "
              "| observation fraction | per seed (return at fraction) |", "|---|---|---|---|---|---|---|"]  # fmt: skip
-    for folder in folders:
-        ps = [p for p in points if p["run"] == str(folder)]
+    for name in names:
+        ps = [p for p in points if p["run"] == name]
         returns = np.array([p["task_return_mean"] for p in ps])
         fraction = np.mean([p["observation_fraction"] for p in ps])
         each = ", ".join(f"{p['task_return_mean']:.1f} at {p['observation_fraction']:.2%}" for p in ps)
         kappa, k = ("-", f"{ps[0]['schedule']:g}") if ps[0]["schedule"] is not None else (f"{ps[0]['kappa']:g}", "-")
-        lines.append(f"| {folder.name} | {ps[0]['family']} | {kappa} | {k} | {returns.mean():.1f} +- "
+        lines.append(f"| {name} | {ps[0]['family']} | {kappa} | {k} | {returns.mean():.1f} +- "
                      f"{returns.std():.1f} | {fraction:.2%} | {each} |")  # fmt: skip
     lines += ["", *goals(points, envs[0])]
     if out is not None:  # and the runs on the sweep's frontier figure, beside the table
@@ -242,6 +259,7 @@ def check_runs(folders: list[pathlib.Path], out: pathlib.Path | None = None) -> 
     print("\n".join(lines))
     if out is not None:
         out.write_text("\n".join(lines) + "\n")
+        out.with_suffix(".json").write_text(json.dumps(points, indent=1))
 
 
 def frontier(args, sweep_flags: list[str]) -> None:
@@ -318,9 +336,18 @@ def main(argv=None) -> int:
     gp = sub.add_parser(
         "goals", help="the goals checked on a finished sweep's folder (its sweep.json), or on finished train runs"
     )
-    gp.add_argument("folder", nargs="+", help="a sweep's folder, or the folders of python -m obsjax.train runs")
+    gp.add_argument(
+        "folder",
+        nargs="+",
+        help="a sweep's folder, or the folders of python -m obsjax.train runs "
+        "(or the .json of runs an earlier --out wrote beside its table)",
+    )
     gp.add_argument("--env", choices=sorted(GOALS), help="whose goals (default: the sweep's own env)")
-    gp.add_argument("--out", help="train runs: also write the table and the goals to this file (.md)")
+    gp.add_argument(
+        "--out",
+        help="train runs: also write the table and the goals to this file (.md), the points "
+        "beside it (.json) and the frontier figure (.png)",
+    )
     mp = sub.add_parser("modes", help="a finished sweep's families evaluated again in each policy mode")
     mp.add_argument("folder")
     mp.add_argument("--modes", nargs="+", default=["stochastic", "deterministic-control", "deterministic"],

@@ -109,6 +109,17 @@ def test_the_memory_goals_of_train_runs_name_each_run_by_its_family(tmp_path, ca
     assert "| clock | periodic+age | - | 21 | 298.0 +- 154.0 | 4.70% |" in written
     assert "beats periodic+age at every fraction: 1 of 2: missed (not beaten: k = 25 (310.0 at 4.0%))" in written
     assert "![the runs on the frontier](goals.png)" in written and (tmp_path / "goals.png").stat().st_size > 10_000
+    # the points written beside the table stand in for run folders that are gone, beside new runs
+    later = run("later", [(499.0, 0.039), (497.0, 0.038)], scenario="B", kappa=20.0)
+    check_runs([tmp_path / "goals.json", later], tmp_path / "again.md")
+    again = (tmp_path / "again.md").read_text()
+    assert again.startswith("CartPole-v1, 4 runs:") and written.split("\n")[4] in again
+    assert "| later | learned+age | 20 | - | 498.0 +- 1.0 | 3.85% |" in again and "2 of 2: met" in again
+    with pytest.raises(SystemExit, match="clock given twice"):
+        check_runs([tmp_path / "goals.json", clock])
+    (tmp_path / "other.json").write_text(json.dumps({"seeds": []}))
+    with pytest.raises(SystemExit, match="not the points of an earlier goals table"):
+        check_runs([tmp_path / "other.json"])
     with pytest.raises(SystemExit, match="a A run"):
         check_runs([run("a", [(400.0, 1.0)], scenario="A")])
     assert main(["goals", str(learned), str(clock)]) == 0  # the command line: runs, not a sweep's folder
