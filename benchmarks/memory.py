@@ -200,7 +200,7 @@ def run_points(paths: list[pathlib.Path]) -> list[dict]:
     from obsjax import runs
     from obsjax.frontier import family_name
 
-    points = []
+    points: list[dict] = []
     for folder in paths:
         if folder.suffix == ".json" and folder.is_file():
             earlier = runs.read_json(folder)
