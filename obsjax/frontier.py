@@ -404,11 +404,12 @@ def plot_frontier(
             alpha=0.85,
             label=f"baseline: {label}",
         )
-        for g in gs:  # the clock's period beside each of its points (the other baselines match the learned)
-            if g["schedule"] is not None and base_family(name) == "periodic":
+        labelled = get_scenario(base_family(name)).schedule_label  # the clock's period, beside each point
+        for g in gs:
+            if labelled is not None and g["schedule"] is not None:
                 where = (g["x"], g["return"])
-                ax.annotate(f"k={g['schedule']:g}", where, textcoords="offset points", xytext=(5, -10), fontsize=7,
-                            color=color)  # fmt: skip
+                ax.annotate(labelled.format(g["schedule"]), where, textcoords="offset points", xytext=(5, -10),
+                            fontsize=7, color=color)  # fmt: skip
     ax.set_xlabel(xlabel + ("  (right: observes less)" if higher_is_cheaper else "  (left: observes less)"))
     ax.set_ylabel("task return (1000-episode mean)" if points and points[0]["episodes"] == 1000 else "task return")
     ax.set_title(f"{env}, scenario {scenario}: what observing buys (kappa values labelled)")

@@ -98,6 +98,9 @@ class Scenario:
     baselines: tuple[str, ...] = ()
     # fixed schedules only: the settings matching learned agents' [(observation fraction, mean beta)]
     matched_schedules: Callable[[list[tuple[float, float]]], list[float]] | None = None
+    # fixed schedules only: how the frontier figure labels each of its points by its setting (a
+    # format of the value; None: unlabelled, where the points sit at the learned agents' fractions)
+    schedule_label: str | None = None
     # extra params this scenario reads, as NumPy arrays: {"level_beta": ..., "level_weight": ...,
     # "schedule": ...}
     param_defaults: dict[str, np.ndarray] = field(default_factory=dict)
@@ -510,7 +513,14 @@ def periodic(every: float = 2) -> Scenario:
         return _take_or_hold(jnp.mod(jnp.asarray(t, jnp.int32), k) == 0, obs, held, 0.0, params, sensors)
 
     return _fixed_schedule(
-        "periodic", acquire, default, _match_period, cost_weight="kappa_B", uses_key=False, needs_step_count=True
+        "periodic",
+        acquire,
+        default,
+        _match_period,
+        cost_weight="kappa_B",
+        uses_key=False,
+        needs_step_count=True,
+        schedule_label="k={:g}",  # its k = 1-4 and rounded periods lie off the learned fractions
     )
 
 
