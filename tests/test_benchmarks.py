@@ -102,7 +102,18 @@ def test_the_memory_goals_of_train_runs_name_each_run_by_its_family(tmp_path, ca
     learned = run("learned", [(500.0, 0.045), (498.0, 0.047)], scenario="B", kappa=16.0)
     clock = run("clock", [(452.0, 0.048), (144.0, 0.046)], scenario="periodic", kappa=0.0, schedule=21)
     beaten = run("clock_low", [(300.0, 0.040), (320.0, 0.040)], scenario="periodic", kappa=0.0, schedule=25)
-    check_runs([learned, clock, beaten], tmp_path / "goals.md")
+    import matplotlib.axes
+
+    labels: list[str] = []
+    annotate = matplotlib.axes.Axes.annotate
+    with pytest.MonkeyPatch.context() as patch:  # the clock's points labelled by their period
+        patch.setattr(
+            matplotlib.axes.Axes,
+            "annotate",
+            lambda ax, text, *a, **k: labels.append(text) or annotate(ax, text, *a, **k),
+        )
+        check_runs([learned, clock, beaten], tmp_path / "goals.md")
+    assert sorted(labels) == ["16", "k=21", "k=25"], labels  # the learned point by its kappa
     written = (tmp_path / "goals.md").read_text()
     assert written == capsys.readouterr().out
     assert "| learned | learned+age | 16 | - | 499.0 +- 1.0 | 4.60% | 500.0 at 4.50%, 498.0 at 4.70% |" in written
