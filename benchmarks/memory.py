@@ -191,42 +191,49 @@ def goals(points: list[dict], env: str) -> list[str]:
     return lines
 
 
+def _earlier_points(path: pathlib.Path) -> list[dict]:
+    """The points ``check_runs`` wrote beside an earlier table, as they are."""
+    from obsjax import runs
+
+    earlier = runs.read_json(path)
+    if not isinstance(earlier, list) or not all(isinstance(p, dict) and "run" in p for p in earlier):
+        raise SystemExit(f"{path}: not the points of an earlier goals table (a list of points with 'run')")
+    return earlier
+
+
+def _points_of_run(folder: pathlib.Path) -> list[dict]:
+    """One point per seed of a finished train run's evaluation."""
+    from obsjax import runs
+    from obsjax.frontier import family_name
+
+    config = runs.read_run_config(folder)
+    if config.scenario not in ("B", "timer", "periodic"):
+        raise SystemExit(f"{folder}: a {config.scenario} run; the goals of runs take B, timer and periodic ones")
+    result = runs.read_json(folder / "eval.json")
+    base = "periodic" if config.scenario == "periodic" else "learned"
+    return [{
+        "family": family_name(base, config), "kappa": config.kappa if base == "learned" else 0.0,
+        "schedule": config.schedule if base == "periodic" else None, "env": config.env,
+        "scenario": config.scenario, "task_return_mean": seed["task_return_mean"],
+        "observation_fraction": seed["observation_fraction"], "run": folder.name,
+        "episodes": seed.get("episodes", result.get("episodes")),
+        "mean_beta_all": float(np.mean(list(seed.get("mean_beta", {}).values()) or [0.0])),
+    } for seed in result["seeds"]]  # fmt: skip
+
+
 def run_points(paths: list[pathlib.Path]) -> list[dict]:
     """A sweep's points from finished ``python -m obsjax.train`` runs: one per seed of each run's
     evaluation, the run's scenario its family (B and timer: ``learned``; periodic: ``periodic``,
     its kappa 0), as ``family_name`` names it with the run's memory. A path may also be the
     ``.json`` that ``check_runs`` wrote beside an earlier table: its points come in as they are, so
     runs whose folders are gone are still checked beside new ones."""
-    from obsjax import runs
-    from obsjax.frontier import family_name
-
     points: list[dict] = []
-    for folder in paths:
-        if folder.suffix == ".json" and folder.is_file():
-            earlier = runs.read_json(folder)
-            if not isinstance(earlier, list) or not all(isinstance(p, dict) and "run" in p for p in earlier):
-                raise SystemExit(f"{folder}: not the points of an earlier goals table (a list of points with 'run')")
-            given = {p["run"] for p in points} & {p["run"] for p in earlier}
-            if given:
-                raise SystemExit(f"{folder}: run(s) {', '.join(sorted(given))} given twice; give each run once")
-            points += earlier
-            continue
-        config = runs.read_run_config(folder)
-        if config.scenario not in ("B", "timer", "periodic"):
-            raise SystemExit(f"{folder}: a {config.scenario} run; the goals of runs take B, timer and periodic ones")
-        if folder.name in {p["run"] for p in points}:
-            raise SystemExit(f"{folder}: run {folder.name} given twice; give each run once")
-        result = runs.read_json(folder / "eval.json")
-        base = "periodic" if config.scenario == "periodic" else "learned"
-        for seed in result["seeds"]:
-            points.append({
-                "family": family_name(base, config), "kappa": config.kappa if base == "learned" else 0.0,
-                "schedule": config.schedule if base == "periodic" else None, "env": config.env,
-                "scenario": config.scenario, "task_return_mean": seed["task_return_mean"],
-                "observation_fraction": seed["observation_fraction"], "run": folder.name,
-                "episodes": seed.get("episodes", result.get("episodes")),
-                "mean_beta_all": float(np.mean(list(seed.get("mean_beta", {}).values()) or [0.0])),
-            })  # fmt: skip
+    for path in paths:
+        new = _earlier_points(path) if path.suffix == ".json" and path.is_file() else _points_of_run(path)
+        given = {p["run"] for p in points} & {p["run"] for p in new}
+        if given:
+            raise SystemExit(f"{path}: run(s) {', '.join(sorted(given))} given twice; give each run once")
+        points += new
     return points
 
 
