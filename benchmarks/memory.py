@@ -160,13 +160,42 @@ def _setting_means(points: list[dict], *fields: str) -> list[tuple]:
     ]
 
 
+def _standard_errors(points: list[dict]) -> dict[tuple, float]:
+    """(family, kappa, schedule) -> the standard error of the setting's mean task return over its
+    seeds (their sample standard deviation / sqrt(n); 0 for one seed)."""
+    errors = {}
+    for setting, ps in _by_setting(points).items():
+        returns = [q["task_return_mean"] for q in ps]
+        n = len(returns)
+        mean = sum(returns) / n
+        errors[setting] = (sum((r - mean) ** 2 for r in returns) / (n - 1) / n) ** 0.5 if n > 1 else 0.0
+    return errors
+
+
+def _margin(c: tuple, learned: list[tuple], errors: dict[tuple, float]) -> str:
+    """How far a clock point ``c`` is from being dominated: the best learned return with no more
+    observations, how far behind it is, and that gap in standard errors of the difference of the
+    two means (so a reader sees whether five seeds can tell the two apart)."""
+    eligible = [m for m in learned if m[4] <= c[4] + 1e-9]
+    if not eligible:
+        return "no learned point at or below its fraction"
+    best = max(eligible, key=lambda m: m[3])
+    gap = c[3] - best[3]
+    error = (errors[c[:3]] ** 2 + errors[best[:3]] ** 2) ** 0.5
+    spread = f"{gap / error:.1f} standard errors" if error > 0 else "no spread over seeds"
+    return f"best learned at or below it {best[3]:.1f} at {best[4]:.1%} (kappa {best[1]:g}), {gap:.1f} behind: {spread}"
+
+
 def goals(points: list[dict], env: str) -> list[str]:
     """Each goal of ``env``: the best learned point meeting the fraction limit, and whether it meets
     the return; then the headline, whether each family of learned agents beats the periodic
     schedule at every fraction: every periodic point (given the same memory) dominated by one of the
-    family's points, with no more observations and at least its return."""
+    family's points, with no more observations and at least its return. Each clock point not
+    dominated is named with the learned point nearest to dominating it and the gap in standard
+    errors of the difference of the two means over seeds."""
     lines = []
     means = _setting_means(points, "task_return_mean", "observation_fraction")  # (..., return, fraction)
+    errors = _standard_errors(points)
     for target, fraction in GOALS.get(env, []):
         for family in dict.fromkeys(m[0] for m in means):
             eligible = [m for m in means if m[0] == family and m[4] <= fraction]
@@ -185,7 +214,9 @@ def goals(points: list[dict], env: str) -> list[str]:
         if not clock:
             continue
         beaten = [c for c in clock if any(m[4] <= c[4] + 1e-9 and m[3] >= c[3] for m in learned)]
-        unbeaten = ", ".join(f"k = {c[2]:g} ({c[3]:.1f} at {c[4]:.1%})" for c in clock if c not in beaten)
+        unbeaten = "; ".join(
+            f"k = {c[2]:g} ({c[3]:.1f} at {c[4]:.1%}; {_margin(c, learned, errors)})" for c in clock if c not in beaten
+        )
         verdict = "met" if not unbeaten else f"missed (not beaten: {unbeaten})"
         lines.append(f"- {family} beats periodic{memory} at every fraction: {len(beaten)} of {len(clock)}: {verdict}")
     return lines

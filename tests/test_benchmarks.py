@@ -78,8 +78,12 @@ def test_the_memory_goals_say_which_periodic_points_a_learned_family_does_not_be
     ]  # fmt: skip (one setting, two seeds: mean 486)
     lines = goals(clock + learned, "CartPole-v1")
     assert "- >= 480 at <= 15%: learned+age best 486.0 at 14.0% (kappa 0.01): met" in lines
-    assert any("beats periodic+age at every fraction: 1 of 2: missed (not beaten: k = 4 (490.0 at 25.0%))" in x
-               for x in lines)  # fmt: skip
+    # the clock point not beaten, with the learned point nearest to beating it and the gap in standard
+    # errors of the difference (the clock's one seed has none; the learned pair's mean has 1.0)
+    assert (
+        "- learned+age beats periodic+age at every fraction: 1 of 2: missed (not beaten: k = 4 (490.0 at 25.0%; "
+        "best learned at or below it 486.0 at 14.0% (kappa 0.01), 4.0 behind: 4.0 standard errors))"
+    ) in lines
     learned.append(point("learned+age", 491.0, 0.2, 0.005))
     assert any(x.endswith("at every fraction: 2 of 2: met") for x in goals(clock + learned, "CartPole-v1"))
 
@@ -118,7 +122,10 @@ def test_the_memory_goals_of_train_runs_name_each_run_by_its_family(tmp_path, ca
     assert written == capsys.readouterr().out
     assert "| learned | learned+age | 16 | - | 499.0 +- 1.0 | 4.60% | 500.0 at 4.50%, 498.0 at 4.70% |" in written
     assert "| clock | periodic+age | - | 21 | 298.0 +- 154.0 | 4.70% |" in written
-    assert "beats periodic+age at every fraction: 1 of 2: missed (not beaten: k = 25 (310.0 at 4.0%))" in written
+    assert (
+        "beats periodic+age at every fraction: 1 of 2: missed (not beaten: k = 25 (310.0 at 4.0%; no learned point "
+        "at or below its fraction))"
+    ) in written
     assert "![the runs on the frontier](goals.png)" in written and (tmp_path / "goals.png").stat().st_size > 10_000
     # the points written beside the table stand in for run folders that are gone, beside new runs
     later = run("later", [(499.0, 0.039), (497.0, 0.038)], scenario="B", kappa=20.0)
