@@ -7,6 +7,7 @@
     python benchmarks/memory.py goals RUN_FOLDER RUN_FOLDER ... [--out FILE.md]   (python -m obsjax.train runs,
         or the FILE.json of runs an earlier call wrote)
     python benchmarks/memory.py modes SWEEP_FOLDER [--modes stochastic deterministic-control ...] --out FILE.md
+    python benchmarks/memory.py clocked RUN_FOLDER ... --every 19 20 ... [--out FILE.md]
 
 ``speed``: env-steps/s of TRPO and PPO at the paper's batch (1024 steps from one env, 1 seed and
 16 seeds vmapped) on CartPole B for the paper's MLP, the MLP with every memory feature, and the
@@ -27,6 +28,9 @@ names it (``learned+age+flag+last-action`` for a B or timer run with those featu
 as ``.json``, which a later call takes in place of the run folders). ``modes`` evaluates
 every family of a finished sweep again from its checkpoints in each policy mode (the clock on the
 schedules it was trained on), and writes one table, ``FILE.md``, and its points, ``FILE.json``.
+``clocked`` evaluates a learned B run's deterministic control with its decision replaced by a
+fixed clock (a sample every k-th step, read off the age feature), beside the run's own decisions:
+whether the learned agent trails a clock for its timing or for its control.
 """
 
 from __future__ import annotations
@@ -355,6 +359,96 @@ def modes(folder: pathlib.Path, policy_modes: list[str], episodes: int, out: pat
     return lines
 
 
+def clocked_actor(actor, age_index: int, age_max: int, every: int):
+    """A B policy's ``actor`` with its decision made by a fixed clock: it takes a sample when the
+    held reading's age (feature ``age_index``, scaled by ``age_max``) reaches ``every`` - 1, so a
+    reading is fresh every ``every``-th step from an episode's start, as ``periodic`` samples; the
+    control's distribution is the policy's own."""
+    import jax.numpy as jnp
+
+    def clocked(params, carry, obs):
+        carry, (control, _) = actor(params, carry, obs)
+        age = jnp.round(obs[..., age_index] * age_max)
+        take = age >= every - 1
+        logits = jnp.stack([jnp.where(take, 30.0, -30.0), jnp.where(take, -30.0, 30.0)], axis=-1)  # 1 = skip
+        return carry, (control, logits)
+
+    return clocked
+
+
+def sample_gaps(skipped: np.ndarray, alive: np.ndarray) -> np.ndarray:
+    """The steps between consecutive fresh readings in each episode of a ``StepRecord`` (its
+    ``skipped`` of the first sensor and ``alive``, (T, E)), all episodes together."""
+    gaps = [np.diff(np.flatnonzero(alive[:, e] & (skipped[:, e] == 0))) for e in range(skipped.shape[1])]
+    return np.concatenate(gaps) if gaps else np.zeros(0, int)
+
+
+def clocked(run: pathlib.Path, periods: list[int], episodes: int) -> list[dict]:
+    """The learned run's control, deterministic, with its decision replaced by a clock of each of
+    ``periods``, beside the run's own deterministic policy: whether what the clock buys a clock's
+    agent is its timing or its control. One point per seed and setting (``every`` None: the run's
+    own decision), with the 5th, 50th and 95th percentiles of the steps between samples."""
+    from obsjax import runs
+    from obsjax.evaluation import make_evaluate, summarize
+
+    config = runs.read_run_config(run)
+    if config.scenario != "B" or "age" not in config.features or config.policy != "mlp":
+        raise SystemExit(
+            f"{run}: clocked needs a Scenario B run of the MLP with the age feature (it has scenario "
+            f"{config.scenario!r}, features {list(config.features)}, policy {config.policy!r})"
+        )
+    wrong = [k for k in periods if k < 1 or k > config.age_max]
+    if wrong:
+        raise SystemExit(f"--every must be in 1..{config.age_max} (the run's age counts to --age-max): got {wrong}")
+    config, trainer, state = runs.load_run(run, config)
+    env, policy = trainer.env, trainer.policy
+    age_index = list(env.obs_names).index(f"age_{env.sensors.names[0]}")  # B samples every sensor at once
+    names = list(env.sensors.names)
+    points = []
+    for every in [None, *periods]:
+        shim = policy if every is None else policy._replace(
+            actor=clocked_actor(policy.actor, age_index, config.age_max, every))  # fmt: skip
+        evaluate = make_evaluate(env, shim, episodes, "deterministic", record=True)
+        for s in range(config.seeds):
+            actor = jax.tree.map(lambda x, s=s: x[s], state.params["actor"])
+            result = evaluate(actor, runs.evaluation_key(config.seed, s), trainer.hyper.env_params)
+            summary = summarize(result.stats, names, "deterministic", seed=s)
+            gaps = sample_gaps(np.asarray(result.record.skipped)[..., 0], np.asarray(result.record.alive))
+            points.append(
+                {
+                    "run": run.name,
+                    "kappa": config.kappa,
+                    "every": every,
+                    "seed": s,
+                    "task_return_mean": summary["task_return_mean"],
+                    "observation_fraction": summary["observation_fraction"],
+                    "gap_percentiles": np.percentile(gaps, [5, 50, 95]).tolist() if gaps.size else None,
+                }
+            )
+    return points
+
+
+def clocked_table(points: list[dict]) -> list[str]:
+    """A row per run and decision: the mean task return +- std over seeds, the fraction, each seed's return."""
+    lines = [
+        "| run | decision | task return | observation fraction | steps between samples (5th / 50th / 95th "
+        "percentile, the seeds' medians) | per seed |",
+        "|---|---|---|---|---|---|",
+    ]
+    for key in dict.fromkeys((p["run"], p["every"]) for p in points):
+        ps = [p for p in points if (p["run"], p["every"]) == key]
+        rets = np.array([p["task_return_mean"] for p in ps])
+        frac = np.mean([p["observation_fraction"] for p in ps])
+        decision = "its own" if key[1] is None else f"a clock every {key[1]} steps"
+        seeds = ", ".join(f"{r:.1f}" for r in rets)
+        known = [p["gap_percentiles"] for p in ps if p["gap_percentiles"] is not None]
+        gaps = " / ".join(f"{g:g}" for g in np.median(known, axis=0)) if known else "-"
+        lines.append(
+            f"| {key[0]} | {decision} | {rets.mean():.1f} +- {rets.std():.1f} | {frac:.2%} | {gaps} | {seeds} |"
+        )
+    return lines
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="part", required=True)
@@ -392,6 +486,13 @@ def main(argv=None) -> int:
                     choices=POLICY_MODES)  # fmt: skip
     mp.add_argument("--episodes", type=int, default=1000)
     mp.add_argument("--out", required=True, help="the table's path (.md); the points go beside it (.json)")
+    cp = sub.add_parser(
+        "clocked", help="a learned B run's control with its decision replaced by a fixed clock, beside its own"
+    )
+    cp.add_argument("run", nargs="+", help="folders of python -m obsjax.train runs (Scenario B, the age feature)")
+    cp.add_argument("--every", nargs="+", type=int, required=True, help="the clocks' periods, in steps")
+    cp.add_argument("--episodes", type=int, default=1000)
+    cp.add_argument("--out", help="also write the table to this file (.md) and the points beside it (.json)")
     args, rest = parser.parse_known_args(argv)
     if rest and args.part != "frontier":
         parser.error(f"unrecognized arguments: {' '.join(rest)}")
@@ -407,6 +508,17 @@ def main(argv=None) -> int:
         if args.episodes < 1:
             parser.error("--episodes must be >= 1")
         modes(pathlib.Path(args.folder), args.modes, args.episodes, pathlib.Path(args.out))
+    elif args.part == "clocked":
+        if args.episodes < 1:
+            parser.error("--episodes must be >= 1")
+        points = [p for run in args.run for p in clocked(pathlib.Path(run), args.every, args.episodes)]
+        lines = clocked_table(points)
+        print("\n".join(lines))
+        if args.out:
+            out = pathlib.Path(args.out)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text("\n".join(lines) + "\n")
+            out.with_suffix(".json").write_text(json.dumps(points, indent=1))
     else:
         frontier(args, rest)
     return 0

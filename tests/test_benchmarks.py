@@ -88,6 +88,43 @@ def test_the_memory_goals_say_which_periodic_points_a_learned_family_does_not_be
     assert any(x.endswith("at every fraction: 2 of 2: met") for x in goals(clock + learned, "CartPole-v1"))
 
 
+def test_the_clocked_decision_samples_every_kth_step_and_keeps_the_policys_control(tmp_path):
+    """``memory.py clocked``: the learned policy's control with a clock's decision, read off the age
+    feature, takes a sample exactly every k-th step; the control's distribution is the policy's
+    own. Runs it cannot clock are refused, naming why, before a checkpoint is read."""
+    import jax
+    import numpy as np
+
+    from benchmarks.memory import clocked, clocked_actor, sample_gaps
+    from obsjax.agents import TrainConfig
+    from obsjax.evaluation import make_evaluate
+    from obsjax.experiment import build_trainer
+
+    config = TrainConfig(env="CartPole-v1", scenario="B", features=("age", "flag", "last-action"), age_max=8)
+    trainer = build_trainer(config.validate())
+    env, policy = trainer.env, trainer.policy
+    actor = trainer.init(jax.random.PRNGKey(0)).params["actor"]
+    age = list(env.obs_names).index("age_x")
+    shim = policy._replace(actor=clocked_actor(policy.actor, age, 8, 3))
+    result = make_evaluate(env, shim, 16, "deterministic", record=True)(
+        actor, jax.random.PRNGKey(1), trainer.hyper.env_params
+    )
+    gaps = sample_gaps(np.asarray(result.record.skipped)[..., 0], np.asarray(result.record.alive))
+    assert gaps.size > 16 and set(gaps.tolist()) == {3}
+    obs = jax.random.uniform(jax.random.PRNGKey(2), (64, len(env.obs_names)))
+    (_, (own, _)), (_, (control, decision)) = policy.actor(actor, (), obs), shim.actor(actor, (), obs)
+    np.testing.assert_array_equal(own, control)
+    take = np.round(np.asarray(obs[:, age]) * 8) >= 2
+    np.testing.assert_array_equal(np.argmax(np.asarray(decision), axis=-1), np.where(take, 0, 1))  # 1 = skip
+    refusals = [({"scenario": "A"}, "needs a Scenario B run"), ({}, r"--every must be in 1\.\.8 .*got \[9\]")]
+    for i, (settings, message) in enumerate(refusals):
+        folder = tmp_path / f"refused{i}"  # a config and no checkpoint: refused before one is looked for
+        folder.mkdir()
+        (folder / "config.json").write_text(json.dumps(config.replace(**settings).validate().to_dict()))
+        with pytest.raises(SystemExit, match=message):
+            clocked(folder, [3, 9], 10)
+
+
 def test_the_memory_goals_of_train_runs_name_each_run_by_its_family(tmp_path, capsys):
     """``goals RUN RUN ...``: each finished train run's seeds are points of the family the sweep
     would name (B: learned, periodic: its clock, each with the run's memory), checked as a sweep is."""
