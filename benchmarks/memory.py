@@ -149,23 +149,25 @@ def speed(out: pathlib.Path, updates: int = 10) -> dict:
 
 
 def _by_setting(points: list[dict]) -> dict[tuple, list[dict]]:
-    """A sweep's points grouped by setting, (family, kappa, schedule) -> its seeds' points, in order."""
+    """Points grouped by setting, (family, kappa, schedule, run) -> its seeds' points, in order. A
+    sweep's points name no run (None); train runs' points each name theirs, so two runs of one
+    family and kappa that differ in another setting (a warmup, a batch) stay apart."""
     by_setting: dict[tuple, list[dict]] = {}
     for p in points:
-        by_setting.setdefault((p["family"], p["kappa"], p.get("schedule")), []).append(p)
+        by_setting.setdefault((p["family"], p["kappa"], p.get("schedule"), p.get("run")), []).append(p)
     return by_setting
 
 
 def _setting_means(points: list[dict], *fields: str) -> list[tuple]:
-    """(family, kappa, schedule, the mean of each of ``fields`` over the setting's seeds) per setting."""
+    """(family, kappa, schedule, the mean of each of ``fields`` over the setting's seeds, run) per setting."""
     return [
-        (fam, kappa, sched, *(sum(q[f] for q in ps) / len(ps) for f in fields))
-        for (fam, kappa, sched), ps in _by_setting(points).items()
+        (fam, kappa, sched, *(sum(q[f] for q in ps) / len(ps) for f in fields), run)
+        for (fam, kappa, sched, run), ps in _by_setting(points).items()
     ]
 
 
 def _standard_errors(points: list[dict]) -> dict[tuple, float]:
-    """(family, kappa, schedule) -> the standard error of the setting's mean task return over its
+    """(family, kappa, schedule, run) -> the standard error of the setting's mean task return over its
     seeds (their sample standard deviation / sqrt(n); 0 for one seed)."""
     errors = {}
     for setting, ps in _by_setting(points).items():
@@ -185,9 +187,15 @@ def _margin(c: tuple, learned: list[tuple], errors: dict[tuple, float]) -> str:
         return "no learned point at or below its fraction"
     best = max(eligible, key=lambda m: m[3])
     gap = c[3] - best[3]
-    error = (errors[c[:3]] ** 2 + errors[best[:3]] ** 2) ** 0.5
+    error = (errors[_key(c)] ** 2 + errors[_key(best)] ** 2) ** 0.5
     spread = f"{gap / error:.1f} standard errors" if error > 0 else "no spread over seeds"
-    return f"best learned at or below it {best[3]:.1f} at {best[4]:.1%} (kappa {best[1]:g}), {gap:.1f} behind: {spread}"
+    where = f"kappa {best[1]:g}" + (f", {best[-1]}" if best[-1] else "")
+    return f"best learned at or below it {best[3]:.1f} at {best[4]:.1%} ({where}), {gap:.1f} behind: {spread}"
+
+
+def _key(m: tuple) -> tuple:
+    """The ``_by_setting`` key of a ``_setting_means`` tuple."""
+    return (m[0], m[1], m[2], m[-1])
 
 
 def goals(points: list[dict], env: str) -> list[str]:
@@ -345,7 +353,7 @@ def modes(folder: pathlib.Path, policy_modes: list[str], episodes: int, out: pat
         "|---|---|---|---|---|---|---|---|",
     ]
     for m, families in points.items():
-        for (fam, kappa, sched), ps in _by_setting([p for family in families.values() for p in family]).items():
+        for (fam, kappa, sched, _), ps in _by_setting([p for family in families.values() for p in family]).items():
             rets = np.array([p["task_return_mean"] for p in ps])
             frac = np.mean([p["observation_fraction"] for p in ps])
             beta = np.mean([p["mean_beta_all"] for p in ps])

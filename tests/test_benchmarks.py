@@ -88,6 +88,28 @@ def test_the_memory_goals_say_which_periodic_points_a_learned_family_does_not_be
     assert any(x.endswith("at every fraction: 2 of 2: met") for x in goals(clock + learned, "CartPole-v1"))
 
 
+def test_two_train_runs_of_one_kappa_are_two_settings_not_averaged():
+    """Train runs' points each name their run: two runs of one family and kappa (another warmup,
+    say) are checked apart, where averaged together they would not beat the clock."""
+    from benchmarks.memory import goals
+
+    def point(run, family, ret, frac, kappa=16.0, schedule=None):
+        return {"run": run, "family": family, "kappa": kappa, "schedule": schedule, "task_return_mean": ret,
+                "observation_fraction": frac}  # fmt: skip
+
+    points = [
+        point("clock", "periodic+age", 480.0, 0.05, 0.0, 20),
+        point("ramped", "learned+age", 490.0, 0.045),
+        point("ramped", "learned+age", 492.0, 0.045),
+        point("unramped", "learned+age", 100.0, 0.04),
+        point("unramped", "learned+age", 120.0, 0.04),
+    ]
+    assert any(x.endswith("at every fraction: 1 of 1: met") for x in goals(points, "CartPole-v1"))
+    points[1]["task_return_mean"] = 450.0  # the ramped run's mean 471 is now short: the margin names the run
+    missed = next(x for x in goals(points, "CartPole-v1") if "at every fraction" in x)
+    assert "best learned at or below it 471.0 at 4.5% (kappa 16, ramped), 9.0 behind: 0.4 standard errors" in missed
+
+
 def test_the_clocked_decision_samples_every_kth_step_and_keeps_the_policys_control(tmp_path):
     """``memory.py clocked``: the learned policy's control with a clock's decision, read off the age
     feature, takes a sample exactly every k-th step; the control's distribution is the policy's
