@@ -395,7 +395,7 @@ def clocked(run: pathlib.Path, periods: list[int], episodes: int) -> list[dict]:
     """The learned run's control, deterministic, with its decision replaced by a clock of each of
     ``periods``, beside the run's own deterministic policy: whether what the clock buys a clock's
     agent is its timing or its control. One point per seed and setting (``every`` None: the run's
-    own decision), with the 5th, 50th and 95th percentiles of the steps between samples."""
+    own decision), with the 0th, 5th, 50th, 95th and 100th percentiles of the steps between samples."""
     from obsjax import runs
     from obsjax.evaluation import make_evaluate, summarize
 
@@ -430,7 +430,7 @@ def clocked(run: pathlib.Path, periods: list[int], episodes: int) -> list[dict]:
                     "seed": s,
                     "task_return_mean": summary["task_return_mean"],
                     "observation_fraction": summary["observation_fraction"],
-                    "gap_percentiles": np.percentile(gaps, [5, 50, 95]).tolist() if gaps.size else None,
+                    "gap_percentiles": np.percentile(gaps, [0, 5, 50, 95, 100]).tolist() if gaps.size else None,
                 }
             )
     return points
@@ -450,7 +450,7 @@ def clocked_table(points: list[dict]) -> list[str]:
         decision = "its own" if key[1] is None else f"a clock every {key[1]} steps"
         seeds = ", ".join(f"{r:.1f}" for r in rets)
         known = [p["gap_percentiles"] for p in ps if p["gap_percentiles"] is not None]
-        gaps = " / ".join(f"{g:g}" for g in np.median(known, axis=0)) if known else "-"
+        gaps = " / ".join(f"{g:g}" for g in np.median(known, axis=0)[1:4]) if known else "-"  # 5th, 50th, 95th
         lines.append(
             f"| {key[0]} | {decision} | {rets.mean():.1f} +- {rets.std():.1f} | {frac:.2%} | {gaps} | {seeds} |"
         )

@@ -117,9 +117,8 @@ def test_the_clocked_decision_samples_every_kth_step_and_keeps_the_policys_contr
     import jax
     import numpy as np
 
-    from benchmarks.memory import clocked, clocked_actor, sample_gaps
+    from benchmarks.memory import clocked, clocked_actor
     from obsjax.agents import TrainConfig
-    from obsjax.evaluation import make_evaluate
     from obsjax.experiment import build_trainer
 
     config = TrainConfig(env="CartPole-v1", scenario="B", features=("age", "flag", "last-action"), age_max=8)
@@ -128,16 +127,27 @@ def test_the_clocked_decision_samples_every_kth_step_and_keeps_the_policys_contr
     actor = trainer.init(jax.random.PRNGKey(0)).params["actor"]
     age = list(env.obs_names).index("age_x")
     shim = policy._replace(actor=clocked_actor(policy.actor, age, 8, 3))
-    result = make_evaluate(env, shim, 16, "deterministic", record=True)(
-        actor, jax.random.PRNGKey(1), trainer.hyper.env_params
-    )
-    gaps = sample_gaps(np.asarray(result.record.skipped)[..., 0], np.asarray(result.record.alive))
-    assert gaps.size > 16 and set(gaps.tolist()) == {3}
     obs = jax.random.uniform(jax.random.PRNGKey(2), (64, len(env.obs_names)))
     (_, (own, _)), (_, (control, decision)) = policy.actor(actor, (), obs), shim.actor(actor, (), obs)
     np.testing.assert_array_equal(own, control)
     take = np.round(np.asarray(obs[:, age]) * 8) >= 2
     np.testing.assert_array_equal(np.argmax(np.asarray(decision), axis=-1), np.where(take, 0, 1))  # 1 = skip
+    # a trained run, through the command: its own timing beside the clock's, each seed's point kept
+    from benchmarks.memory import main
+    from obsjax import train as train_cli
+
+    run, table = tmp_path / "run", tmp_path / "clocked.md"
+    argv = ["--env", "CartPole-v1", "--scenario", "B", "--features", "age", "--age-max", "8", "--num-envs", "4",
+            "--timesteps-per-batch", "64", "--vf-minibatch", "32", "--total-timesteps", "64", "--eval-episodes",
+            "4", "--seeds", "2", "--out", str(run)]  # fmt: skip
+    assert train_cli.main(argv) == 0
+    assert main(["clocked", str(run), "--every", "3", "--episodes", "4", "--out", str(table)]) == 0
+    rows = table.read_text().splitlines()
+    assert rows[2].startswith("| run | its own | ") and rows[3].startswith("| run | a clock every 3 steps | ")
+    assert "| 3 / 3 / 3 |" in rows[3]
+    points = json.loads(table.with_suffix(".json").read_text())
+    assert [(p["every"], p["seed"]) for p in points] == [(None, 0), (None, 1), (3, 0), (3, 1)]
+    assert all(p["gap_percentiles"] == [3.0] * 5 for p in points[2:])  # every gap, shortest to longest
     refusals = [({"scenario": "A"}, "needs a Scenario B run"), ({}, r"--every must be in 1\.\.8 .*got \[9\]")]
     for i, (settings, message) in enumerate(refusals):
         folder = tmp_path / f"refused{i}"  # a config and no checkpoint: refused before one is looked for
