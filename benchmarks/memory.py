@@ -280,6 +280,13 @@ def run_points(paths: list[pathlib.Path]) -> list[dict]:
     return points
 
 
+def _write_table(out: pathlib.Path, lines: list[str], points: Any) -> None:
+    """A table's lines to ``out`` (.md) and its points beside it (.json, as ``goals`` reads them back)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines) + "\n")
+    out.with_suffix(".json").write_text(json.dumps(points, indent=1))
+
+
 def check_runs(paths: list[pathlib.Path], out: pathlib.Path | None = None) -> None:
     """The goals on finished train runs (``run_points``), with a table of the runs, printed and, with
     ``out``, written there, the runs' points beside it (.json, which a later call takes back in place
@@ -308,8 +315,7 @@ def check_runs(paths: list[pathlib.Path], out: pathlib.Path | None = None) -> No
         lines += ["", f"![the runs on the frontier]({figure.name})"]
     print("\n".join(lines))
     if out is not None:
-        out.write_text("\n".join(lines) + "\n")
-        out.with_suffix(".json").write_text(json.dumps(points, indent=1))
+        _write_table(out, lines, points)
 
 
 def frontier(args, sweep_flags: list[str]) -> None:
@@ -360,9 +366,7 @@ def modes(folder: pathlib.Path, policy_modes: list[str], episodes: int, out: pat
             schedule = "-" if sched is None else f"{sched:g}"
             row = f"{rets.mean():.1f} +- {rets.std():.1f} | {frac:.3f} | {beta:.3f} | {len(ps)}"
             lines.append(f"| {m} | {fam} | {kappa:g} | {schedule} | {row} |")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text("\n".join(lines) + "\n")
-    out.with_suffix(".json").write_text(json.dumps(points, indent=1))
+    _write_table(out, lines, points)
     print("\n".join(lines))
     return lines
 
@@ -523,10 +527,7 @@ def main(argv=None) -> int:
         lines = clocked_table(points)
         print("\n".join(lines))
         if args.out:
-            out = pathlib.Path(args.out)
-            out.parent.mkdir(parents=True, exist_ok=True)
-            out.write_text("\n".join(lines) + "\n")
-            out.with_suffix(".json").write_text(json.dumps(points, indent=1))
+            _write_table(pathlib.Path(args.out), lines, points)
     else:
         frontier(args, rest)
     return 0
