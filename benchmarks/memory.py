@@ -171,10 +171,8 @@ def _standard_errors(points: list[dict]) -> dict[tuple, float]:
     seeds (their sample standard deviation / sqrt(n); 0 for one seed)."""
     errors = {}
     for setting, ps in _by_setting(points).items():
-        returns = [q["task_return_mean"] for q in ps]
-        n = len(returns)
-        mean = sum(returns) / n
-        errors[setting] = (sum((r - mean) ** 2 for r in returns) / (n - 1) / n) ** 0.5 if n > 1 else 0.0
+        returns = np.array([q["task_return_mean"] for q in ps])
+        errors[setting] = float(returns.std(ddof=1) / np.sqrt(len(returns))) if len(returns) > 1 else 0.0
     return errors
 
 
