@@ -117,7 +117,8 @@ def test_the_clocked_decision_samples_every_kth_step_and_keeps_the_policys_contr
     import jax
     import numpy as np
 
-    from benchmarks.memory import clocked, clocked_actor
+    from benchmarks.memory import clocked, clocked_actor, main
+    from obsjax import train as train_cli
     from obsjax.agents import TrainConfig
     from obsjax.experiment import build_trainer
 
@@ -133,9 +134,6 @@ def test_the_clocked_decision_samples_every_kth_step_and_keeps_the_policys_contr
     take = np.round(np.asarray(obs[:, age]) * 8) >= 2
     np.testing.assert_array_equal(np.argmax(np.asarray(decision), axis=-1), np.where(take, 0, 1))  # 1 = skip
     # a trained run, through the command: its own timing beside the clock's, each seed's point kept
-    from benchmarks.memory import main
-    from obsjax import train as train_cli
-
     run, table = tmp_path / "run", tmp_path / "clocked.md"
     argv = ["--env", "CartPole-v1", "--scenario", "B", "--features", "age", "--age-max", "8", "--num-envs", "4",
             "--timesteps-per-batch", "64", "--vf-minibatch", "32", "--total-timesteps", "64", "--eval-episodes",
