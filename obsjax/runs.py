@@ -223,6 +223,12 @@ def load_checkpoint(path: str | os.PathLike, template: Any) -> Any:
     _, state_dict = _read_checkpoint(path)
     if not isinstance(state_dict, dict):
         raise RunFolderError(f"{path}: corrupt or incomplete (no state)")
+    return _restore(template, state_dict, path)
+
+
+def _restore(template: Any, state_dict: dict, path: pathlib.Path) -> Any:
+    """``state_dict`` (read from ``path``) restored into ``template``'s structure, or
+    ``RunFolderError`` naming the first array missing, extra or of another shape."""
     flat_expected = traverse_util.flatten_dict(serialization.to_state_dict(template), sep="/")
     flat_saved = traverse_util.flatten_dict(state_dict, sep="/")
     for key, leaf in flat_expected.items():
@@ -238,6 +244,55 @@ def load_checkpoint(path: str | os.PathLike, template: Any) -> Any:
         return serialization.from_state_dict(template, state_dict)
     except Exception as error:
         raise RunFolderError(f"{path}: corrupt or incomplete ({type(error).__name__}: {error})") from None
+
+
+# what a run that starts from another's networks (``init_from``) must share with it: what the
+# networks read, what they are, and the seeds they were trained for
+INIT_FROM_SHARED = (
+    "env", "scenario", "seeds", "features", "age_max", "fill", "sensor_preset", "noise", "hidden", "policy",
+    "gru_size", "policy_head", "input_scaling",
+)  # fmt: skip
+
+
+def check_init_from(config: TrainConfig, out: pathlib.Path | None = None) -> TrainConfig | None:
+    """The config of ``config.init_from``'s run (None if it names none), or ``RunFolderError``
+    naming what is wrong: no run there, this run's own folder, a setting of ``INIT_FROM_SHARED``
+    that differs, or a frozen decision that this config would thaw. Reads only the folder's
+    config.json, so it can be asked before anything is compiled."""
+    if config.init_from is None:
+        return None
+    source = pathlib.Path(config.init_from)
+    if not is_run(source):
+        raise RunFolderError(f"init_from {source}: no {CONFIG} and {CHECKPOINT} there (not a run folder)")
+    if out is not None and source.resolve() == pathlib.Path(out).resolve():
+        raise RunFolderError(f"init_from {source} is this run's own folder; to go on training it, resume it")
+    trained = read_run_config(source)
+    differ = [k for k in INIT_FROM_SHARED if getattr(trained, k) != getattr(config, k)]
+    if differ:
+        said = ", ".join(f"{k} {getattr(trained, k)!r} there, {getattr(config, k)!r} here" for k in differ)
+        raise RunFolderError(f"init_from {source}: its networks were trained for other settings ({said})")
+    if trained.freeze_decision and not config.freeze_decision:
+        raise RunFolderError(
+            f"init_from {source}: its decision was held (freeze_decision); start from it with freeze_decision "
+            "true, since its live actor's decision outputs were never trained"
+        )
+    return trained
+
+
+def warm_started(state: Any, config: TrainConfig) -> Any:
+    """``state`` (every seed's fresh initial state) with the actor and the critic of the run
+    ``config.init_from`` names, seed by seed (``check_init_from`` first): the rest (the value
+    optimiser, the envs, the key, the counters) stays fresh. Into a held decision
+    (``freeze_decision``) a plain actor goes as both copies: the decision the run keeps is the one
+    that run learned."""
+    source = pathlib.Path(str(config.init_from))
+    _, _, trained = load_run(source)
+    actor, critic = trained.params["actor"], trained.params["critic"]
+    if config.freeze_decision and "live" not in actor:
+        actor = {"live": actor, "decision": actor}
+    params = {**trained.params, "actor": actor, "critic": critic}
+    params = _restore(state.params, serialization.to_state_dict(params), source / CHECKPOINT)
+    return state.replace(params=params)
 
 
 def trained_settings(config: TrainConfig) -> dict[str, Any]:
@@ -805,6 +860,7 @@ def train_run(
     """
     if tensorboard:
         check_tensorboard()
+    check_init_from(config, out)
     with FolderLock(out):
         return _train_locked(config, out, resume, eval_mode, log, tensorboard)
 
@@ -820,6 +876,9 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
     if resume:
         check_trained_with(ckpt_path, read_checkpoint_meta(ckpt_path), config)
         state = load_checkpoint(ckpt_path, state)
+    elif config.init_from is not None:
+        state = warm_started(state, config)
+        log(f"started from the networks of {config.init_from}")
     done = int(np.asarray(state.update)[0])
     if done > config.num_updates:
         raise RunFolderError(

@@ -175,6 +175,15 @@ def check_sweep_preset(name: str) -> str:
     return name
 
 
+# settings of one train run that a sweep's families cannot take, and why
+TRAIN_ONLY = {
+    "init_from": "a python -m obsjax.train option: one run starts from another's networks, a sweep's families "
+    "start fresh",
+    "freeze_decision": "a python -m obsjax.train option (with --init-from): a sweep's learned families learn "
+    "their decision",
+}
+
+
 def parse_settings(pairs: list[str], config: TrainConfig) -> dict:
     """``--set FIELD=VALUE`` words as typed settings of ``config`` (a TrainConfig field or its
     algorithm's); a tuple's elements separated by commas. ``ValueError`` naming what is wrong."""
@@ -188,8 +197,10 @@ def parse_settings(pairs: list[str], config: TrainConfig) -> dict:
             raise ValueError(f"--set {text!r} is not FIELD=VALUE")
         if name in OWN_FLAGS:
             raise ValueError(f"--set {name}: the sweep's {OWN_FLAGS[name]} sets it")
+        if name in TRAIN_ONLY:
+            raise ValueError(f"--set {name}: {TRAIN_ONLY[name]}")
         if name not in hints:
-            valid = ", ".join(sorted(set(hints) - set(OWN_FLAGS)))
+            valid = ", ".join(sorted(set(hints) - set(OWN_FLAGS) - set(TRAIN_ONLY)))
             raise ValueError(f"--set {name}: no such setting of {config.algo}; valid: {valid}")
         parsed = [parse_text(name, v.strip(), hints[name]) for v in value.split(",")]
         settings[name] = tuple(parsed) if typing.get_origin(without_none(hints[name])) is tuple else parsed[0]

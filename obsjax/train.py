@@ -42,6 +42,7 @@ from obsjax.runs import (
     TrainingDiverged,
     add_compilation_cache_flag,
     check_folder_path,
+    check_init_from,
     check_tensorboard,
     devices_recorded,
     enable_compilation_cache,
@@ -260,6 +261,7 @@ def main(argv: list[str] | None = None) -> int:
                     parser.error(f"--out {out} already holds a run; use --resume {out} or another --out")
             else:
                 out = unique_folder(check_folder_path(f"runs/{stamp}_{config.env}_{config.scenario}_{config.algo}"))
+            check_init_from(config, out)  # the run it starts from, before anything is compiled or written
             resume = False
     except ValueError as error:
         parser.error(str(error))

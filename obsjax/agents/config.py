@@ -33,7 +33,14 @@ from flax import struct
 
 from obsjax.agents.algorithm import check_settings, setting, traced
 from obsjax.agents.networks import check_weight_init
-from obsjax.agents.policy import HEADS, INPUT_SCALINGS, NETWORKS, check_ar1_parts, check_exploration
+from obsjax.agents.policy import (
+    HEADS,
+    INPUT_SCALINGS,
+    NETWORKS,
+    check_ar1_parts,
+    check_exploration,
+    check_freeze_decision,
+)
 from obsjax.agents.registry import ALGORITHMS, ALGOS, SETTING_OWNER, get_algorithm
 from obsjax.envs import ENV_IDS
 from obsjax.envs.batched import check_stepping
@@ -149,6 +156,18 @@ class TrainConfig:
         "exploration ar1 only: which Gaussian action parts are correlated in time: control (the decision's draws "
         "stay white) or all (a Box decision's too)",
     )
+    init_from: str | None = setting(
+        None,
+        "a run folder whose trained actor and critic this run starts from, seed i from its seed i (the same "
+        "seeds, env, observation and networks; beyond the paper); the value optimiser, the envs and the counters "
+        "start fresh, and the budget counts from 0",
+    )
+    freeze_decision: bool = setting(
+        False,
+        "hold the observation decision at the policy the run starts with (mlp policy, white exploration): the "
+        "decision's distribution comes from a frozen copy of the starting actor and only the control trains; "
+        "with --init-from, a learned timing is kept while the control learns under it (beyond the paper)",
+    )
     stepping: str = setting(
         "per-env",
         "how the rollout's envs draw their random numbers: per-env (a key per env per step, gymnax's way) or "
@@ -214,6 +233,7 @@ class TrainConfig:
         if self.policy not in NETWORKS:
             raise ValueError(f"unknown policy {self.policy!r}; valid: {', '.join(NETWORKS)}")
         check_exploration(self.exploration, self.policy)
+        check_freeze_decision(self.freeze_decision, self.policy, self.exploration)
         check_ar1_parts(self.ar1_parts)
         if self.policy_head not in HEADS:
             raise ValueError(f"unknown policy_head {self.policy_head!r}; valid: {', '.join(HEADS)}")

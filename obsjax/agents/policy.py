@@ -36,6 +36,11 @@ draw each step, state-independent std), ``"gsde"`` (beyond the paper, MLP only: 
 function of the state, drawn once an episode; ``_gsde_policy``) and ``"ar1"`` (beyond the paper,
 MLP only: white noise's distribution at every step, its draws correlated from step to step;
 ``_ar1_policy``).
+
+A decision held fixed (``freeze_decision``, beyond the paper, MLP and white noise only): the actor's
+parameters are two copies, ``{"live": ..., "decision": ...}``; the control's distribution comes from
+the live copy and the decision's from the other, under ``stop_gradient``, so an update trains the
+control alone and the decision stays what the run started with (``frozen_decision``).
 """
 
 from __future__ import annotations
@@ -185,6 +190,7 @@ def make_policy(
     ar1_parts: str = "control",
     reverse_mode_only: bool = False,
     weight_init: str = "orthogonal",
+    freeze_decision: bool = False,
 ) -> Policy:
     """The policy for any env with a Tuple (control, decision) action space (``CostlyObservation``).
 
@@ -200,6 +206,7 @@ def make_policy(
     ``reverse_mode_only`` (for an algorithm that never takes ``jax.jvp`` of the networks, PPO) gives
     the MLP networks a faster backward pass (``networks.MLP``); the parameters are the same.
     ``weight_init`` picks how the kernels start (``networks.WEIGHT_INITS``).
+    ``freeze_decision`` holds the decision at the starting actor's (``frozen_decision``).
     """
     if network not in NETWORKS:
         raise ValueError(f"unknown network {network!r}; valid: {', '.join(NETWORKS)}")
@@ -211,6 +218,7 @@ def make_policy(
     obs_space = env.observation_space(env_params)
     obs_dim = int(obs_space.shape[0])
     scale = input_scaler(obs_space, input_scaling)
+    check_freeze_decision(freeze_decision, network, exploration)
     if network == "gru":
         return _gru_policy(dist, to_env, obs_dim, tuple(hidden), int(gru_size), scale, weight_init)
     mlp = _mlp_policy(dist, to_env, obs_dim, tuple(hidden), scale, reverse_mode_only, weight_init)
@@ -218,7 +226,39 @@ def make_policy(
         return _gsde_policy(mlp, tuple(hidden), scale, int(sde_sample_freq), float(sde_log_std_init))
     if exploration == "ar1":
         return _ar1_policy(mlp, float(ar1_rho), ar1_parts)
-    return mlp
+    return frozen_decision(mlp) if freeze_decision else mlp
+
+
+def check_freeze_decision(freeze: bool, network: str = "mlp", exploration: str = "white") -> None:
+    """``freeze_decision`` takes the mlp network with white noise: a GRU's state and gSDE's or AR(1)'s
+    noise would have to be carried twice, once for each copy of the actor."""
+    if freeze and (network != "mlp" or exploration != "white"):
+        raise ValueError(
+            f"freeze_decision is for the mlp policy with white exploration, not policy {network!r} with "
+            f"exploration {exploration!r}; valid with it: --policy mlp --exploration white"
+        )
+
+
+def frozen_decision(policy: Policy) -> Policy:
+    """``policy`` with its decision held: the actor's parameters are ``{"live": p, "decision": q}``,
+    both made by ``policy.init``'s actor (so they start equal); the control's distribution is
+    ``policy``'s at ``p``, the decision's at ``stop_gradient(q)``. The gradient of any loss in ``q``
+    is zero, so TRPO's step (conjugate gradient from zero on a zero gradient) and Adam's leave it
+    exactly as it is: the decision is the starting policy's for the whole run, and the trust region,
+    entropy and KL are the control's alone (the decision's KL is zero)."""
+    if policy.recurrent or policy.explore is not None:
+        raise ValueError("frozen_decision takes a memoryless policy with white noise")
+
+    def init(key):
+        params = policy.init(key)
+        return {**params, "actor": {"live": params["actor"], "decision": params["actor"]}}
+
+    def actor(params, carry, obs):
+        carry, (control, _) = policy.actor(params["live"], carry, obs)
+        _, (_, decision) = policy.actor(jax.lax.stop_gradient(params["decision"]), carry, obs)
+        return carry, (control, decision)
+
+    return policy._replace(init=init, actor=actor)
 
 
 def _mlp_policy(

@@ -126,6 +126,7 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
         ar1_parts=config.ar1_parts,
         reverse_mode_only=algorithm.reverse_mode_only,
         weight_init=config.weight_init,
+        freeze_decision=config.freeze_decision,
     )
     default_hyper = hyper_from_config(config, env_params)
     num_envs, num_steps = config.num_envs, config.num_steps

@@ -1,0 +1,128 @@
+"""A run that starts from another run's networks (``--init-from``), its decision held or not (``--freeze-decision``)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from obsjax import runs
+from obsjax import sweep as sweep_cli
+from obsjax import train as cli
+from obsjax.agents.policy import frozen_decision
+from tests.test_train_cli import TINY
+
+SOURCE = [*TINY, "--scenario", "B", "--features", "age", "--total-timesteps", "256", "--seeds", "2"]
+
+
+def _leaves_equal(a, b) -> bool:
+    return all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
+
+
+def _obs_dim(trainer) -> int:
+    return trainer.env.observation_space(trainer.hyper.env_params).shape[0]
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory):
+    out = tmp_path_factory.mktemp("init_from") / "source"
+    assert cli.main([*SOURCE, "--out", str(out)]) == 0
+    return out
+
+
+@pytest.mark.slow
+def test_a_run_started_from_another_keeps_its_decision_held_and_trains_its_control(source, tmp_path, capsys):
+    _, src_trainer, src_state = runs.load_run(source)
+    out = tmp_path / "held"
+    assert cli.main([*SOURCE, "--init-from", str(source), "--freeze-decision", "true", "--out", str(out)]) == 0
+    assert f"started from the networks of {source}" in capsys.readouterr().out
+    config, trainer, state = runs.load_run(out)
+    # it started from the source's networks, the actor as both copies, and the budget counted from 0
+    start = runs.warm_started(runs.initial_states(trainer), config)
+    assert _leaves_equal(start.params["actor"]["live"], src_state.params["actor"])
+    assert _leaves_equal(start.params["actor"]["decision"], src_state.params["actor"])
+    assert _leaves_equal(start.params["critic"], src_state.params["critic"])
+    assert int(np.asarray(start.update)[0]) == 0 and int(np.asarray(state.update)[0]) == config.num_updates
+    # trained: the control's copy and the critic moved, the decision's copy is the source's to the bit
+    assert not _leaves_equal(state.params["actor"]["live"], src_state.params["actor"])
+    assert not _leaves_equal(state.params["critic"], src_state.params["critic"])
+    assert _leaves_equal(state.params["actor"]["decision"], src_state.params["actor"])
+    # so the run's decision is the source's on any observation, and its control is not
+    obs = jax.random.normal(jax.random.PRNGKey(3), (2, 16, _obs_dim(trainer)))
+    held = jax.vmap(lambda p, o: trainer.policy.actor(p, (), o)[1])(state.params["actor"], obs)
+    learned = jax.vmap(lambda p, o: src_trainer.policy.actor(p, (), o)[1])(src_state.params["actor"], obs)
+    assert _leaves_equal(held[1], learned[1]) and not _leaves_equal(held[0], learned[0])
+    # and a run held from a fresh start keeps a fresh policy's decision
+    fresh = trainer.policy.init(jax.random.PRNGKey(0))
+    assert _leaves_equal(fresh["actor"]["live"], fresh["actor"]["decision"])
+
+
+@pytest.mark.slow
+def test_a_run_started_from_another_without_holding_trains_both_parts(source, tmp_path):
+    _, _, src_state = runs.load_run(source)
+    out = tmp_path / "plain"
+    assert cli.main([*SOURCE, "--init-from", str(source), "--out", str(out)]) == 0
+    config, trainer, state = runs.load_run(out)
+    start = runs.warm_started(runs.initial_states(trainer), config)
+    assert _leaves_equal(start.params, src_state.params)
+    assert not _leaves_equal(state.params["actor"], src_state.params["actor"])
+
+
+def test_the_held_decision_has_no_gradient():
+    """The decision's copy gets a zero gradient from any loss of the distribution (so TRPO's and
+    Adam's steps leave it), the control's copy a nonzero one."""
+    from obsjax.experiment import build_trainer
+
+    trainer = build_trainer(runs.TrainConfig.create(scenario="B", features=("age",)))
+    policy = frozen_decision(trainer.policy)
+    params = policy.init(jax.random.PRNGKey(1))
+    obs = jax.random.normal(jax.random.PRNGKey(2), (8, _obs_dim(trainer)))
+
+    def loss(actor):
+        dist = policy.actor(actor, (), obs)[1]
+        return jnp.sum(policy.dist.entropy(dist)) + jnp.sum(jax.tree.leaves(dist)[-1] ** 2)
+
+    grad = jax.grad(loss)(params["actor"])
+    assert all(np.all(np.asarray(g) == 0) for g in jax.tree.leaves(grad["decision"]))
+    assert any(np.any(np.asarray(g) != 0) for g in jax.tree.leaves(grad["live"]))
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--init-from", "NOWHERE"], "not a run folder"),
+        (["--init-from", "SOURCE", "--features", "age", "flag"], "features ('age',) there, ('age', 'flag') here"),
+        (["--init-from", "SOURCE", "--seeds", "3"], "seeds 2 there, 3 here"),
+        (["--freeze-decision", "true", "--policy", "gru"], "freeze_decision is for the mlp policy"),
+        (["--freeze-decision", "true", "--exploration", "ar1"], "valid with it: --policy mlp --exploration white"),
+    ],
+)
+def test_bad_starting_points_are_refused_before_anything_is_written(source, tmp_path, capsys, extra, message):
+    out = tmp_path / "refused"
+    extra = [str(source) if e == "SOURCE" else str(tmp_path / e) if e == "NOWHERE" else e for e in extra]
+    with pytest.raises(SystemExit) as raised:
+        cli.main([*SOURCE, *extra, "--out", str(out)])
+    assert raised.value.code == 2 and message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_a_run_cannot_start_from_its_own_folder_nor_thaw_a_held_decision(source, tmp_path):
+    config = runs.read_run_config(source)
+    with pytest.raises(runs.RunFolderError, match="this run's own folder"):
+        runs.check_init_from(config.replace(init_from=str(source)), source)
+    held = tmp_path / "held"
+    held.mkdir()
+    (held / runs.CONFIG).write_text(
+        (source / runs.CONFIG).read_text().replace('"freeze_decision": false', '"freeze_decision": true')
+    )
+    (held / runs.CHECKPOINT).write_bytes(b"not read")
+    with pytest.raises(runs.RunFolderError, match="start from it with freeze_decision true"):
+        runs.check_init_from(config.replace(init_from=str(held)))
+
+
+def test_the_sweep_refuses_the_train_options():
+    config = runs.TrainConfig()
+    for name in ("init_from", "freeze_decision"):
+        with pytest.raises(ValueError, match=f"--set {name}: a python -m obsjax.train option"):
+            sweep_cli.parse_settings([f"{name}=x"], config)
