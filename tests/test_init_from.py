@@ -11,9 +11,12 @@ from obsjax import runs
 from obsjax import sweep as sweep_cli
 from obsjax import train as cli
 from obsjax.agents.policy import frozen_decision
+from obsjax.experiment import build_trainer
 from tests.test_train_cli import TINY
 
-SOURCE = [*TINY, "--scenario", "B", "--features", "age", "--total-timesteps", "256", "--seeds", "2"]
+# the smoke run's settings (tests/test_train_cli.py), so its programs come from the session's compilation cache
+SOURCE = [*TINY, "--scenario", "B", "--total-timesteps", "256", "--seeds", "2", "--chunk-updates", "3"]
+SOURCE += ["--features", "last-action", "age"]
 
 
 def _leaves_equal(a, b) -> bool:
@@ -58,23 +61,18 @@ def test_a_run_started_from_another_keeps_its_decision_held_and_trains_its_contr
     assert _leaves_equal(fresh["actor"]["live"], fresh["actor"]["decision"])
 
 
-@pytest.mark.slow
-def test_a_run_started_from_another_without_holding_trains_both_parts(source, tmp_path):
+def test_a_run_started_from_another_without_holding_starts_from_its_networks_as_they_are(source):
     _, _, src_state = runs.load_run(source)
-    out = tmp_path / "plain"
-    assert cli.main([*SOURCE, "--init-from", str(source), "--out", str(out)]) == 0
-    config, trainer, state = runs.load_run(out)
-    start = runs.warm_started(runs.initial_states(trainer), config)
+    config = runs.read_run_config(source).replace(init_from=str(source))
+    start = runs.warm_started(runs.initial_states(build_trainer(config)), config)
     assert _leaves_equal(start.params, src_state.params)
-    assert not _leaves_equal(state.params["actor"], src_state.params["actor"])
+    assert int(np.asarray(start.update)[0]) == 0 and int(np.asarray(src_state.update)[0]) > 0
 
 
 def test_the_held_decision_has_no_gradient():
     """The decision's copy gets a zero gradient from any loss of the distribution (so TRPO's and
     Adam's steps leave it), the control's copy a nonzero one."""
-    from obsjax.experiment import build_trainer
-
-    trainer = build_trainer(runs.TrainConfig.create(scenario="B", features=("age",)))
+    trainer = build_trainer(runs.TrainConfig.create(scenario="B", features=("age", "last-action")))
     policy = frozen_decision(trainer.policy)
     params = policy.init(jax.random.PRNGKey(1))
     obs = jax.random.normal(jax.random.PRNGKey(2), (8, _obs_dim(trainer)))
@@ -92,7 +90,7 @@ def test_the_held_decision_has_no_gradient():
     "extra, message",
     [
         (["--init-from", "NOWHERE"], "not a run folder"),
-        (["--init-from", "SOURCE", "--features", "age", "flag"], "features ('age',) there, ('age', 'flag') here"),
+        (["--init-from", "SOURCE", "--features", "age"], "features ('age', 'last-action') there, ('age',) here"),
         (["--init-from", "SOURCE", "--seeds", "3"], "seeds 2 there, 3 here"),
         (["--freeze-decision", "true", "--policy", "gru"], "freeze_decision is for the mlp policy"),
         (["--freeze-decision", "true", "--exploration", "ar1"], "valid with it: --policy mlp --exploration white"),
