@@ -271,10 +271,10 @@ def check_init_from(config: TrainConfig, out: pathlib.Path | None = None) -> Tra
     if differ:
         said = ", ".join(f"{k} {getattr(trained, k)!r} there, {getattr(config, k)!r} here" for k in differ)
         raise RunFolderError(f"init_from {source}: its networks were trained for other settings ({said})")
-    if trained.freeze_decision and not config.freeze_decision:
+    if trained.freeze_decision != "off" and config.freeze_decision == "off":
         raise RunFolderError(
-            f"init_from {source}: its decision was held (freeze_decision); start from it with freeze_decision "
-            "true, since its live actor's decision outputs were never trained"
+            f"init_from {source}: its decision was held (freeze_decision {trained.freeze_decision}); start from "
+            "it with freeze_decision sampled or mode, since its live actor's decision outputs were never trained"
         )
     return trained
 
@@ -288,7 +288,7 @@ def warm_started(state: Any, config: TrainConfig) -> Any:
     source = pathlib.Path(str(config.init_from))
     _, _, trained = load_run(source)
     actor, critic = trained.params["actor"], trained.params["critic"]
-    if config.freeze_decision and "live" not in actor:
+    if config.freeze_decision != "off" and "live" not in actor:
         actor = {"live": actor, "decision": actor}
     params = {**trained.params, "actor": actor, "critic": critic}
     params = _restore(state.params, serialization.to_state_dict(params), source / CHECKPOINT)

@@ -26,7 +26,7 @@ from obsjax.agents.acting import POLICY_MODES
 from obsjax.agents.algorithm import parse_text, without_none
 from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
 from obsjax.agents.networks import WEIGHT_INITS
-from obsjax.agents.policy import AR1_PARTS, EXPLORATIONS, HEADS, INPUT_SCALINGS, NETWORKS
+from obsjax.agents.policy import AR1_PARTS, EXPLORATIONS, FREEZES, HEADS, INPUT_SCALINGS, NETWORKS
 from obsjax.agents.ppo import GRAD_CLIPS
 from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
@@ -66,6 +66,7 @@ def _choices() -> dict[str, tuple[str, ...]]:
         "input_scaling": INPUT_SCALINGS,
         "exploration": EXPLORATIONS,
         "ar1_parts": AR1_PARTS,
+        "freeze_decision": FREEZES,
         "stepping": STEPPINGS,
         "grad_clip": GRAD_CLIPS,
         "weight_init": WEIGHT_INITS,

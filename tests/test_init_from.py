@@ -10,6 +10,7 @@ import pytest
 from obsjax import runs
 from obsjax import sweep as sweep_cli
 from obsjax import train as cli
+from obsjax.agents.acting import policy_actor
 from obsjax.agents.policy import frozen_decision
 from obsjax.experiment import build_trainer
 from tests.test_train_cli import TINY
@@ -38,7 +39,7 @@ def source(tmp_path_factory):
 def test_a_run_started_from_another_keeps_its_decision_held_and_trains_its_control(source, tmp_path, capsys):
     _, src_trainer, src_state = runs.load_run(source)
     out = tmp_path / "held"
-    assert cli.main([*SOURCE, "--init-from", str(source), "--freeze-decision", "true", "--out", str(out)]) == 0
+    assert cli.main([*SOURCE, "--init-from", str(source), "--freeze-decision", "mode", "--out", str(out)]) == 0
     assert f"started from the networks of {source}" in capsys.readouterr().out
     config, trainer, state = runs.load_run(out)
     # it started from the source's networks, the actor as both copies, and the budget counted from 0
@@ -69,13 +70,23 @@ def test_a_run_started_from_another_without_holding_starts_from_its_networks_as_
     assert int(np.asarray(start.update)[0]) == 0 and int(np.asarray(src_state.update)[0]) > 0
 
 
-def test_the_held_decision_has_no_gradient():
+@pytest.mark.parametrize("how", ["sampled", "mode"])
+def test_the_held_decision_has_no_gradient_and_is_drawn_as_asked(how):
     """The decision's copy gets a zero gradient from any loss of the distribution (so TRPO's and
-    Adam's steps leave it), the control's copy a nonzero one."""
+    Adam's steps leave it), the control's copy a nonzero one. Held at its mode, every step's
+    decision is the mode, in training's stochastic acting too; held as sampled, it is drawn."""
     trainer = build_trainer(runs.TrainConfig.create(scenario="B", features=("age", "last-action")))
-    policy = frozen_decision(trainer.policy)
+    policy = frozen_decision(trainer.policy, how)
     params = policy.init(jax.random.PRNGKey(1))
-    obs = jax.random.normal(jax.random.PRNGKey(2), (8, _obs_dim(trainer)))
+    params["actor"]["decision"] = jax.tree.map(lambda x: x * 50.0, params["actor"]["decision"])  # a sharp decision
+    obs = jax.random.normal(jax.random.PRNGKey(2), (64, _obs_dim(trainer)))
+    act = policy_actor(policy, params["actor"], "stochastic")
+    keys = jax.random.split(jax.random.PRNGKey(4), 64)
+    _, _, (action, _) = jax.vmap(act, in_axes=(None, 0, 0))((), obs, keys)
+    modes = policy.dist.mode(policy.actor(params["actor"], (), obs)[1])
+    same = np.asarray(action[1] == modes[1])
+    assert same.all() if how == "mode" else not same.all()
+    assert not np.array_equal(action[0], modes[0])  # the control is drawn in both
 
     def loss(actor):
         dist = policy.actor(actor, (), obs)[1]
@@ -89,11 +100,12 @@ def test_the_held_decision_has_no_gradient():
 @pytest.mark.parametrize(
     "extra, message",
     [
+        (["--freeze-decision", "yes"], "(choose from 'off', 'sampled', 'mode')"),
         (["--init-from", "NOWHERE"], "not a run folder"),
         (["--init-from", "SOURCE", "--features", "age"], "features ('age', 'last-action') there, ('age',) here"),
         (["--init-from", "SOURCE", "--seeds", "3"], "seeds 2 there, 3 here"),
-        (["--freeze-decision", "true", "--policy", "gru"], "freeze_decision is for the mlp policy"),
-        (["--freeze-decision", "true", "--exploration", "ar1"], "valid with it: --policy mlp --exploration white"),
+        (["--freeze-decision", "mode", "--policy", "gru"], "freeze_decision is for the mlp policy"),
+        (["--freeze-decision", "sampled", "--exploration", "ar1"], "valid with it: --policy mlp --exploration white"),
     ],
 )
 def test_bad_starting_points_are_refused_before_anything_is_written(source, tmp_path, capsys, extra, message):
@@ -112,10 +124,10 @@ def test_a_run_cannot_start_from_its_own_folder_nor_thaw_a_held_decision(source,
     held = tmp_path / "held"
     held.mkdir()
     (held / runs.CONFIG).write_text(
-        (source / runs.CONFIG).read_text().replace('"freeze_decision": false', '"freeze_decision": true')
+        (source / runs.CONFIG).read_text().replace('"freeze_decision": "off"', '"freeze_decision": "mode"')
     )
     (held / runs.CHECKPOINT).write_bytes(b"not read")
-    with pytest.raises(runs.RunFolderError, match="start from it with freeze_decision true"):
+    with pytest.raises(runs.RunFolderError, match="start from it with freeze_decision sampled or mode"):
         runs.check_init_from(config.replace(init_from=str(held)))
 
 

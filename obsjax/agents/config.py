@@ -162,11 +162,13 @@ class TrainConfig:
         "seeds, env, observation and networks; beyond the paper); the value optimiser, the envs and the counters "
         "start fresh, and the budget counts from 0",
     )
-    freeze_decision: bool = setting(
-        False,
-        "hold the observation decision at the policy the run starts with (mlp policy, white exploration): the "
-        "decision's distribution comes from a frozen copy of the starting actor and only the control trains; "
-        "with --init-from, a learned timing is kept while the control learns under it (beyond the paper)",
+    freeze_decision: str = setting(
+        "off",
+        "off (the decision trains), or hold the observation decision at the policy the run starts with (mlp "
+        "policy, white exploration; beyond the paper): its distribution comes from a frozen copy of the starting "
+        "actor and only the control trains, the decision drawn from it (sampled) or its mode at every step "
+        "(mode, the decision a deterministic evaluation takes); with --init-from, a learned timing is kept while "
+        "the control learns under it",
     )
     stepping: str = setting(
         "per-env",

@@ -37,10 +37,12 @@ function of the state, drawn once an episode; ``_gsde_policy``) and ``"ar1"`` (b
 MLP only: white noise's distribution at every step, its draws correlated from step to step;
 ``_ar1_policy``).
 
-A decision held fixed (``freeze_decision``, beyond the paper, MLP and white noise only): the actor's
-parameters are two copies, ``{"live": ..., "decision": ...}``; the control's distribution comes from
-the live copy and the decision's from the other, under ``stop_gradient``, so an update trains the
-control alone and the decision stays what the run started with (``frozen_decision``).
+A decision held fixed (``freeze_decision``, ``FREEZES``; beyond the paper, MLP and white noise only):
+the actor's parameters are two copies, ``{"live": ..., "decision": ...}``; the control's distribution
+comes from the live copy and the decision's from the other, under ``stop_gradient``, so an update
+trains the control alone and the decision stays what the run started with (``frozen_decision``):
+``"sampled"`` draws it from that distribution as before, ``"mode"`` takes its mode at every step,
+the decision a deterministic evaluation takes.
 """
 
 from __future__ import annotations
@@ -63,6 +65,9 @@ EXPLORATIONS = ("white", "gsde", "ar1")
 # which Gaussian parts AR(1) exploration correlates in time (``ar1_parts``): the control only (the
 # decision's draws stay white), or every Gaussian part, the decision's too
 AR1_PARTS = ("control", "all")
+# whether the decision trains (``freeze_decision``): "off" (it does), or held at the starting actor's,
+# drawn from its distribution ("sampled") or taken at its mode at every step ("mode")
+FREEZES = ("off", "sampled", "mode")
 SDE_EPS = 1e-6  # added to gSDE's variance, as stable-baselines3's ``StateDependentNoiseDistribution``
 # what the networks read (``input_scaling``): the observation as the env gives it (the paper), or
 # each component with finite bounds mapped from [low, high] to [-1, 1] (beyond the paper)
@@ -190,7 +195,7 @@ def make_policy(
     ar1_parts: str = "control",
     reverse_mode_only: bool = False,
     weight_init: str = "orthogonal",
-    freeze_decision: bool = False,
+    freeze_decision: str = "off",
 ) -> Policy:
     """The policy for any env with a Tuple (control, decision) action space (``CostlyObservation``).
 
@@ -206,7 +211,7 @@ def make_policy(
     ``reverse_mode_only`` (for an algorithm that never takes ``jax.jvp`` of the networks, PPO) gives
     the MLP networks a faster backward pass (``networks.MLP``); the parameters are the same.
     ``weight_init`` picks how the kernels start (``networks.WEIGHT_INITS``).
-    ``freeze_decision`` holds the decision at the starting actor's (``frozen_decision``).
+    ``freeze_decision`` (``FREEZES``) holds the decision at the starting actor's (``frozen_decision``).
     """
     if network not in NETWORKS:
         raise ValueError(f"unknown network {network!r}; valid: {', '.join(NETWORKS)}")
@@ -226,26 +231,35 @@ def make_policy(
         return _gsde_policy(mlp, tuple(hidden), scale, int(sde_sample_freq), float(sde_log_std_init))
     if exploration == "ar1":
         return _ar1_policy(mlp, float(ar1_rho), ar1_parts)
-    return frozen_decision(mlp) if freeze_decision else mlp
+    return mlp if freeze_decision == "off" else frozen_decision(mlp, freeze_decision)
 
 
-def check_freeze_decision(freeze: bool, network: str = "mlp", exploration: str = "white") -> None:
-    """``freeze_decision`` takes the mlp network with white noise: a GRU's state and gSDE's or AR(1)'s
-    noise would have to be carried twice, once for each copy of the actor."""
-    if freeze and (network != "mlp" or exploration != "white"):
+def check_freeze_decision(freeze: str, network: str = "mlp", exploration: str = "white") -> None:
+    """``freeze`` is one of ``FREEZES``; a held decision takes the mlp network with white noise: a
+    GRU's state and gSDE's or AR(1)'s noise would have to be carried twice, once for each copy."""
+    if freeze not in FREEZES:
+        raise ValueError(f"unknown freeze_decision {freeze!r}; valid: {', '.join(FREEZES)}")
+    if freeze != "off" and (network != "mlp" or exploration != "white"):
         raise ValueError(
             f"freeze_decision is for the mlp policy with white exploration, not policy {network!r} with "
             f"exploration {exploration!r}; valid with it: --policy mlp --exploration white"
         )
 
 
-def frozen_decision(policy: Policy) -> Policy:
+def frozen_decision(policy: Policy, how: str = "sampled") -> Policy:
     """``policy`` with its decision held: the actor's parameters are ``{"live": p, "decision": q}``,
     both made by ``policy.init``'s actor (so they start equal); the control's distribution is
     ``policy``'s at ``p``, the decision's at ``stop_gradient(q)``. The gradient of any loss in ``q``
     is zero, so TRPO's step (conjugate gradient from zero on a zero gradient) and Adam's leave it
-    exactly as it is: the decision is the starting policy's for the whole run, and the trust region,
-    entropy and KL are the control's alone (the decision's KL is zero)."""
+    exactly as it is: the decision is the starting policy's for the whole run, and the trust region
+    and KL are the control's alone (the decision's KL is zero; its entropy, a constant, is reported).
+
+    ``how="mode"``: every step's decision is that distribution's mode (``explore``), as a
+    deterministic evaluation takes it, so the control trains under the timing it is evaluated with.
+    The log-prob recorded is still the distribution's, whose decision term, the same before and
+    after any update, cancels from the likelihood ratio: the control's gradient is exact."""
+    if how not in FREEZES[1:]:
+        raise ValueError(f"unknown held decision {how!r}; valid: {', '.join(FREEZES[1:])}")
     if policy.recurrent or policy.explore is not None:
         raise ValueError("frozen_decision takes a memoryless policy with white noise")
 
@@ -258,7 +272,12 @@ def frozen_decision(policy: Policy) -> Policy:
         _, (_, decision) = policy.actor(jax.lax.stop_gradient(params["decision"]), carry, obs)
         return carry, (control, decision)
 
-    return policy._replace(init=init, actor=actor)
+    def explore(params, carry, obs, key):
+        carry, dist_params = actor(params, carry, obs)
+        control, _ = policy.dist.sample(key, dist_params)  # the draw a sampled decision's run makes too
+        return carry, dist_params, (control, policy.dist.decision.mode(dist_params[1]))
+
+    return policy._replace(init=init, actor=actor, explore=explore if how == "mode" else None)
 
 
 def _mlp_policy(
