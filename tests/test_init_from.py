@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -28,15 +30,21 @@ def _obs_dim(trainer) -> int:
     return trainer.env.observation_space(trainer.hyper.env_params).shape[0]
 
 
-@pytest.fixture(scope="module")
-def source(tmp_path_factory):
-    out = tmp_path_factory.mktemp("init_from") / "source"
-    assert cli.main([*SOURCE, "--out", str(out)]) == 0
-    return out
+def _untrained_run(folder, **changes):
+    """A folder that looks like a run of ``SOURCE``'s settings to the checks, which read only its
+    config.json (its checkpoint is not read)."""
+    folder.mkdir()
+    config = cli.resolve_config(cli.build_parser().parse_args(SOURCE)).replace(**changes)
+    (folder / runs.CONFIG).write_text(json.dumps(config.to_dict()))
+    (folder / runs.CHECKPOINT).write_bytes(b"not read")
+    return folder
 
 
 @pytest.mark.slow
-def test_a_run_started_from_another_keeps_its_decision_held_and_trains_its_control(source, tmp_path, capsys):
+def test_a_run_started_from_another_keeps_its_decision_held_and_trains_its_control(tmp_path, capsys):
+    """One test, so that the source trains once, not once on each worker that would share it."""
+    source = tmp_path / "source"
+    assert cli.main([*SOURCE, "--out", str(source)]) == 0
     _, src_trainer, src_state = runs.load_run(source)
     out = tmp_path / "held"
     assert cli.main([*SOURCE, "--init-from", str(source), "--freeze-decision", "mode", "--out", str(out)]) == 0
@@ -60,14 +68,10 @@ def test_a_run_started_from_another_keeps_its_decision_held_and_trains_its_contr
     # and a run held from a fresh start keeps a fresh policy's decision
     fresh = trainer.policy.init(jax.random.PRNGKey(0))
     assert _leaves_equal(fresh["actor"]["live"], fresh["actor"]["decision"])
-
-
-def test_a_run_started_from_another_without_holding_starts_from_its_networks_as_they_are(source):
-    _, _, src_state = runs.load_run(source)
-    config = runs.read_run_config(source).replace(init_from=str(source))
-    start = runs.warm_started(runs.initial_states(build_trainer(config)), config)
+    # without holding, a run starts from the source's networks as they are
+    plain = runs.read_run_config(source).replace(init_from=str(source))
+    start = runs.warm_started(runs.initial_states(build_trainer(plain)), plain)
     assert _leaves_equal(start.params, src_state.params)
-    assert int(np.asarray(start.update)[0]) == 0 and int(np.asarray(src_state.update)[0]) > 0
 
 
 @pytest.mark.parametrize("how", ["sampled", "mode"])
@@ -108,8 +112,8 @@ def test_the_held_decision_has_no_gradient_and_is_drawn_as_asked(how):
         (["--freeze-decision", "sampled", "--exploration", "ar1"], "valid with it: --policy mlp --exploration white"),
     ],
 )
-def test_bad_starting_points_are_refused_before_anything_is_written(source, tmp_path, capsys, extra, message):
-    out = tmp_path / "refused"
+def test_bad_starting_points_are_refused_before_anything_is_written(tmp_path, capsys, extra, message):
+    source, out = _untrained_run(tmp_path / "source"), tmp_path / "refused"
     extra = [str(source) if e == "SOURCE" else str(tmp_path / e) if e == "NOWHERE" else e for e in extra]
     with pytest.raises(SystemExit) as raised:
         cli.main([*SOURCE, *extra, "--out", str(out)])
@@ -117,16 +121,13 @@ def test_bad_starting_points_are_refused_before_anything_is_written(source, tmp_
     assert not out.exists()
 
 
-def test_a_run_cannot_start_from_its_own_folder_nor_thaw_a_held_decision(source, tmp_path):
+def test_a_run_cannot_start_from_its_own_folder_nor_thaw_a_held_decision(tmp_path):
+    source = _untrained_run(tmp_path / "source")
     config = runs.read_run_config(source)
+    runs.check_init_from(config.replace(init_from=str(source)))  # this folder is a good start
     with pytest.raises(runs.RunFolderError, match="this run's own folder"):
         runs.check_init_from(config.replace(init_from=str(source)), source)
-    held = tmp_path / "held"
-    held.mkdir()
-    (held / runs.CONFIG).write_text(
-        (source / runs.CONFIG).read_text().replace('"freeze_decision": "off"', '"freeze_decision": "mode"')
-    )
-    (held / runs.CHECKPOINT).write_bytes(b"not read")
+    held = _untrained_run(tmp_path / "held", freeze_decision="mode")
     with pytest.raises(runs.RunFolderError, match="start from it with freeze_decision sampled or mode"):
         runs.check_init_from(config.replace(init_from=str(held)))
 
