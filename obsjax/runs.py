@@ -823,8 +823,9 @@ def _sharded_as(new: Any, old: Any) -> Any:
     return jax.tree.map(leaf, new, old)
 
 
-def write_config(out: pathlib.Path, config: TrainConfig, trainer: Trainer) -> None:
-    """config.json: the config's flat form, and what it resolved to (kappa, Q, sensors, sizes, devices)."""
+def write_config(out: pathlib.Path, config: TrainConfig, trainer: Trainer, eval_mode: str | None = None) -> None:
+    """config.json: the config's flat form, and what it resolved to (kappa, Q, sensors, sizes,
+    devices) and the policy mode its evaluation takes (``recorded_eval_mode``)."""
     hyper = trainer.hyper
     resolved = {
         **config.to_dict(),
@@ -837,9 +838,26 @@ def write_config(out: pathlib.Path, config: TrainConfig, trainer: Trainer) -> No
             "devices": [str(d) for d in jax.devices()],  # every process's, with jax.distributed
             "processes": processes.count(),
             "jax": jax.__version__,
+            **({} if eval_mode is None else {"eval_mode": eval_mode}),
         },
     }
     write_json(out / CONFIG, resolved)
+
+
+def recorded_eval_mode(run_dir: str | os.PathLike) -> str | None:
+    """The policy mode a run's evaluation takes, as its folder records it: config.json's, else (a
+    run written before config.json said) its eval.json's; None where neither says. A resume
+    evaluates so unless told otherwise."""
+    run_dir = pathlib.Path(run_dir)
+    saved = read_json(run_dir / CONFIG)
+    resolved = saved.get("resolved") if isinstance(saved, dict) else None
+    if isinstance(resolved, dict) and resolved.get("eval_mode") is not None:
+        return str(resolved["eval_mode"])
+    if (run_dir / EVAL).exists():
+        result = read_json(run_dir / EVAL)
+        if isinstance(result, dict) and result.get("policy_mode") is not None:
+            return str(result["policy_mode"])
+    return None
 
 
 def train_run(
@@ -886,7 +904,7 @@ def _train_locked(config: TrainConfig, out: pathlib.Path, resume: bool, eval_mod
             f"(total_timesteps {config.total_timesteps}); a resume can only extend a run"
         )
     devices_before = devices_recorded(read_json(out / CONFIG)) if resume else None
-    write_config(out, config, trainer)  # on resume too: the budget or evaluation may have changed
+    write_config(out, config, trainer, eval_mode)  # on resume too: the budget or evaluation may have changed
     if resume:
         log(f"resumed {out} at update {done}/{config.num_updates}")
         if devices_before is not None and devices_before != jax.device_count():

@@ -5,7 +5,8 @@ which trains in jitted chunks of updates, vmapped over seeds (and sharded over d
 are several), and writes a run folder (``obsjax.runs`` lists its files).
 
 ``--resume RUN_DIR`` continues from the checkpoint and ends exactly where an uninterrupted run
-ends. Defaults are the paper's (TRPO, Table 3). Every config field is a flag, and so is every
+ends; its evaluation takes the run's own policy mode (config.json records it) unless
+``--eval-mode`` says otherwise. Defaults are the paper's (TRPO, Table 3). Every config field is a flag, and so is every
 setting of every registered algorithm (``obsjax.agents.registry``), listed under its name;
 ``--config FILE`` reads a JSON of fields first, and flags override it.
 """
@@ -48,6 +49,7 @@ from obsjax.runs import (
     enable_compilation_cache,
     is_run,
     read_run_config,
+    recorded_eval_mode,
     splits,
     train_run,
     unique_folder,
@@ -129,8 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--eval-mode",
         choices=POLICY_MODES,
-        default="stochastic",
-        help="policy mode of the final evaluation (default: stochastic)",
+        default=None,
+        help="policy mode of the final evaluation (default: stochastic; with --resume, the run's own)",
     )
     parser.set_defaults(_fields=_add_flags(parser, TrainConfig))
     for name, algorithm in ALGORITHMS.items():
@@ -253,6 +255,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.resume:
             out, config = resume_config(args)
             resume = True
+            eval_mode = args.eval_mode or recorded_eval_mode(out) or "stochastic"
         else:
             config = resolve_config(args)
             stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -264,6 +267,7 @@ def main(argv: list[str] | None = None) -> int:
                 out = unique_folder(check_folder_path(f"runs/{stamp}_{config.env}_{config.scenario}_{config.algo}"))
             check_init_from(config, out)  # the run it starts from, before anything is compiled or written
             resume = False
+            eval_mode = args.eval_mode or "stochastic"
     except ValueError as error:
         parser.error(str(error))
     try:
@@ -282,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
             config,
             out,
             resume=resume,
-            eval_mode=args.eval_mode,
+            eval_mode=eval_mode,
             log=processes.say,
             tensorboard=args.tensorboard,
         )

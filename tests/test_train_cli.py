@@ -54,6 +54,7 @@ def test_smoke_run_writes_the_run_folder(tmp_path, capsys):
     assert printed.count("compiled a chunk") == 1  # 3 + 1 updates: the last chunk reuses the program, masked
     config = json.loads((out / "config.json").read_text())
     assert config["scenario"] == "B" and config["resolved"]["kappa"] == pytest.approx(0.04)
+    assert config["resolved"]["eval_mode"] == "stochastic"  # what a resume evaluates in unless told
     assert config["features"] == ["age", "last-action"]  # in FEATURES order
     rows = _rows(out)
     assert len(rows) == 4 * 2  # updates x seeds
@@ -153,6 +154,26 @@ def test_same_seed_same_metrics_and_resume_continues_exactly(tmp_path):
     assert (a / "checkpoint.msgpack").read_bytes() == (b / "checkpoint.msgpack").read_bytes()
     ea, eb = json.loads((a / "eval.json").read_text()), json.loads((b / "eval.json").read_text())
     assert ea["task_return_mean"] == eb["task_return_mean"]
+
+
+def test_a_resume_evaluates_in_the_runs_own_mode_unless_told_otherwise(tmp_path, monkeypatch):
+    modes = []
+    monkeypatch.setattr(cli, "train_run", lambda config, out, resume, eval_mode, **kw: modes.append(eval_mode) or {})
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / runs.CHECKPOINT).write_bytes(b"not read")
+    flat = TrainConfig().to_dict()
+    (run / runs.CONFIG).write_text(json.dumps({**flat, "resolved": {"eval_mode": "deterministic"}}))
+    assert cli.main(["--resume", str(run)]) == 0
+    assert cli.main(["--resume", str(run), "--eval-mode", "deterministic-control"]) == 0
+    # a run written before config.json recorded it: its evaluation's mode
+    (run / runs.CONFIG).write_text(json.dumps({**flat, "resolved": {}}))
+    (run / runs.EVAL).write_text(json.dumps({"policy_mode": "deterministic-decision"}))
+    assert cli.main(["--resume", str(run)]) == 0
+    (run / runs.EVAL).unlink()  # nothing recorded: the default
+    assert cli.main(["--resume", str(run)]) == 0
+    assert cli.main(["--out", str(tmp_path / "new")]) == 0
+    assert modes == ["deterministic", "deterministic-control", "deterministic-decision", "stochastic", "stochastic"]
 
 
 @pytest.mark.parametrize(
