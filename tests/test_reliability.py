@@ -453,3 +453,25 @@ def test_checked_mode_raises_with_the_env_step():
     err, _ = step(jax.random.PRNGKey(9), state, (0, jnp.asarray(2)), params)
     with pytest.raises(Exception, match="invalid decision or non-finite action at env step 3"):
         err.throw()
+
+
+def test_a_restored_state_is_typed_as_a_fresh_one_so_a_resume_runs_the_same_program(tmp_path):
+    """A checkpoint restores strongly typed arrays. A weakly typed leaf in a fresh state (a Python
+    0 in an env's reset) gave a resumed run's chunk another signature: it was traced and compiled
+    again, and missed the persistent compilation cache. No fresh state has one."""
+    from obsjax.envs import ENV_IDS
+    from obsjax.experiment import build_trainer
+
+    for env in ENV_IDS:
+        for scenario in ("A", "B", "timer"):
+            trainer = build_trainer(TrainConfig.create(env=env, scenario=scenario, features=("age", "last-action")))
+            shapes = jax.eval_shape(lambda trainer=trainer: runs.initial_states(trainer))
+            weak = [jax.tree_util.keystr(k) for k, a in jax.tree_util.tree_flatten_with_path(shapes)[0] if a.weak_type]
+            assert not weak, (env, scenario, weak)
+    trainer = build_trainer(TrainConfig.create(scenario="B", seeds=2))
+    fresh = runs.initial_states(trainer)
+    runs.save_checkpoint(tmp_path / runs.CHECKPOINT, fresh)
+    restored = runs.load_checkpoint(tmp_path / runs.CHECKPOINT, fresh)
+    assert [jax.typeof(jnp.asarray(x)) for x in jax.tree.leaves(restored)] == [
+        jax.typeof(x) for x in jax.tree.leaves(fresh)
+    ]
