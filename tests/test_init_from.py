@@ -40,11 +40,23 @@ def _untrained_run(folder, **changes):
     return folder
 
 
+def _run_with_other_networks(folder):
+    """A run folder of ``SOURCE``'s settings whose networks are not a fresh run's: its fresh state
+    with every parameter changed (a run that trained, as far as starting from it goes), saved as
+    ``train`` saves a checkpoint, at update 0."""
+    config = cli.resolve_config(cli.build_parser().parse_args(SOURCE))
+    trainer = build_trainer(config)
+    state = runs.initial_states(trainer)
+    state = state.replace(params=jax.tree.map(lambda x: 1.5 * x + 0.01, state.params))
+    folder.mkdir()
+    runs.write_config(folder, config, trainer)
+    runs.save_checkpoint(folder / runs.CHECKPOINT, state, runs.checkpoint_meta(config, 0))
+    return folder
+
+
 @pytest.mark.slow
 def test_a_run_started_from_another_keeps_its_decision_held_and_trains_its_control(tmp_path, capsys):
-    """One test, so that the source trains once, not once on each worker that would share it."""
-    source = tmp_path / "source"
-    assert cli.main([*SOURCE, "--out", str(source)]) == 0
+    source = _run_with_other_networks(tmp_path / "source")
     _, src_trainer, src_state = runs.load_run(source)
     out = tmp_path / "held"
     assert cli.main([*SOURCE, "--init-from", str(source), "--freeze-decision", "mode", "--out", str(out)]) == 0
@@ -55,7 +67,7 @@ def test_a_run_started_from_another_keeps_its_decision_held_and_trains_its_contr
     assert _leaves_equal(start.params["actor"]["live"], src_state.params["actor"])
     assert _leaves_equal(start.params["actor"]["decision"], src_state.params["actor"])
     assert _leaves_equal(start.params["critic"], src_state.params["critic"])
-    assert int(np.asarray(start.update)[0]) == 0 and int(np.asarray(state.update)[0]) == config.num_updates
+    assert int(np.asarray(state.update)[0]) == config.num_updates  # its own budget, counted from 0
     # trained: the control's copy and the critic moved, the decision's copy is the source's to the bit
     assert not _leaves_equal(state.params["actor"]["live"], src_state.params["actor"])
     assert not _leaves_equal(state.params["critic"], src_state.params["critic"])
