@@ -287,10 +287,10 @@ def warm_started(state: Any, config: TrainConfig) -> Any:
     that run learned."""
     source = pathlib.Path(str(config.init_from))
     _, _, trained = load_run(source)
-    actor, critic = trained.params["actor"], trained.params["critic"]
+    actor = trained.params["actor"]
     if config.freeze_decision != "off" and "live" not in actor:
         actor = {"live": actor, "decision": actor}
-    params = {**trained.params, "actor": actor, "critic": critic}
+    params = {**trained.params, "actor": actor}
     params = _restore(state.params, serialization.to_state_dict(params), source / CHECKPOINT)
     return state.replace(params=params)
 
