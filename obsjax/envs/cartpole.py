@@ -22,7 +22,7 @@ class EnvState(environment.EnvState):
     x_dot: jax.Array
     theta: jax.Array
     theta_dot: jax.Array
-    time: int
+    time: jax.Array  # int32, strongly typed: a checkpoint restores it so (a weak one gave a resume another program)
 
 
 @struct.dataclass

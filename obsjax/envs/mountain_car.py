@@ -27,7 +27,7 @@ from obsjax.envs.batched import Uniforms, drawn
 class EnvState(environment.EnvState):
     position: jax.Array
     velocity: jax.Array
-    time: int
+    time: jax.Array  # int32, strongly typed: a checkpoint restores it so (a weak one gave a resume another program)
 
 
 @struct.dataclass

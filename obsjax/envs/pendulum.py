@@ -27,7 +27,7 @@ class EnvState(environment.EnvState):
     theta: jax.Array
     theta_dot: jax.Array
     last_u: jax.Array
-    time: int
+    time: jax.Array  # int32, strongly typed: a checkpoint restores it so (a weak one gave a resume another program)
 
 
 @struct.dataclass
