@@ -284,13 +284,17 @@ def warm_started(state: Any, config: TrainConfig) -> Any:
     ``config.init_from`` names, seed by seed (``check_init_from`` first): the rest (the value
     optimiser, the envs, the key, the counters) stays fresh. Into a held decision
     (``freeze_decision``) a plain actor goes as both copies: the decision the run keeps is the one
-    that run learned."""
+    that run learned; with ``init_parts="decision"`` it goes in as the decision's copy alone, and
+    the control's copy and the critic stay fresh."""
     source = pathlib.Path(str(config.init_from))
     _, _, trained = load_run(source)
     actor = trained.params["actor"]
     if config.freeze_decision != "off" and "live" not in actor:
         actor = {"live": actor, "decision": actor}
     params = {**trained.params, "actor": actor}
+    if config.init_parts == "decision":  # the held decision alone; the control and the critic as fresh
+        fresh = state.params
+        params = {**fresh, "actor": {"live": fresh["actor"]["live"], "decision": actor["decision"]}}
     params = _restore(state.params, serialization.to_state_dict(params), source / CHECKPOINT)
     return state.replace(params=params)
 

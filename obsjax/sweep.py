@@ -181,6 +181,7 @@ TRAIN_ONLY = {
     "start fresh",
     "freeze_decision": "a python -m obsjax.train option (with --init-from): a sweep's learned families learn "
     "their decision",
+    "init_parts": "a python -m obsjax.train option (with --init-from): a sweep's families start fresh",
 }
 
 

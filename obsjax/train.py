@@ -25,7 +25,7 @@ from typing import Any
 from obsjax import processes
 from obsjax.agents.acting import POLICY_MODES
 from obsjax.agents.algorithm import parse_text, without_none
-from obsjax.agents.config import PRESETS, TrainConfig, apply_preset
+from obsjax.agents.config import INIT_PARTS, PRESETS, TrainConfig, apply_preset
 from obsjax.agents.networks import WEIGHT_INITS
 from obsjax.agents.policy import AR1_PARTS, EXPLORATIONS, FREEZES, HEADS, INPUT_SCALINGS, NETWORKS
 from obsjax.agents.ppo import GRAD_CLIPS
@@ -69,6 +69,7 @@ def _choices() -> dict[str, tuple[str, ...]]:
         "exploration": EXPLORATIONS,
         "ar1_parts": AR1_PARTS,
         "freeze_decision": FREEZES,
+        "init_parts": INIT_PARTS,
         "stepping": STEPPINGS,
         "grad_clip": GRAD_CLIPS,
         "weight_init": WEIGHT_INITS,

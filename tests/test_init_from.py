@@ -63,7 +63,8 @@ def test_a_run_started_from_another_keeps_its_decision_held_and_trains_its_contr
     assert f"started from the networks of {source}" in capsys.readouterr().out
     config, trainer, state = runs.load_run(out)
     # it started from the source's networks, the actor as both copies, and the budget counted from 0
-    start = runs.warm_started(runs.initial_states(trainer), config)
+    fresh_state = runs.initial_states(trainer)
+    start = runs.warm_started(fresh_state, config)
     assert _leaves_equal(start.params["actor"]["live"], src_state.params["actor"])
     assert _leaves_equal(start.params["actor"]["decision"], src_state.params["actor"])
     assert _leaves_equal(start.params["critic"], src_state.params["critic"])
@@ -77,6 +78,12 @@ def test_a_run_started_from_another_keeps_its_decision_held_and_trains_its_contr
     held = jax.vmap(lambda p, o: trainer.policy.actor(p, (), o)[1])(state.params["actor"], obs)
     learned = jax.vmap(lambda p, o: src_trainer.policy.actor(p, (), o)[1])(src_state.params["actor"], obs)
     assert _leaves_equal(held[1], learned[1]) and not _leaves_equal(held[0], learned[0])
+    # with init_parts decision only the held copy comes from the source: the control and critic are fresh
+    alone = runs.warm_started(fresh_state, config.replace(init_parts="decision"))
+    assert _leaves_equal(alone.params["actor"]["decision"], src_state.params["actor"])
+    assert _leaves_equal(alone.params["actor"]["live"], fresh_state.params["actor"]["live"])
+    assert _leaves_equal(alone.params["critic"], fresh_state.params["critic"])
+    assert not _leaves_equal(alone.params["critic"], src_state.params["critic"])
     # and a run held from a fresh start keeps a fresh policy's decision
     fresh = trainer.policy.init(jax.random.PRNGKey(0))
     assert _leaves_equal(fresh["actor"]["live"], fresh["actor"]["decision"])
@@ -122,6 +129,8 @@ def test_the_held_decision_has_no_gradient_and_is_drawn_as_asked(how):
         (["--init-from", "SOURCE", "--seeds", "3"], "seeds 2 there, 3 here"),
         (["--freeze-decision", "mode", "--policy", "gru"], "freeze_decision is for the mlp policy"),
         (["--freeze-decision", "sampled", "--exploration", "ar1"], "valid with it: --policy mlp --exploration white"),
+        (["--init-from", "SOURCE", "--init-parts", "decision"], "init_parts decision takes a run to start from and a"),
+        (["--init-parts", "control"], "(choose from 'all', 'decision')"),
     ],
 )
 def test_bad_starting_points_are_refused_before_anything_is_written(tmp_path, capsys, extra, message):

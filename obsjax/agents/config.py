@@ -50,6 +50,9 @@ from obsjax.observation.presets import get_preset
 from obsjax.observation.scenarios import SCENARIOS, get_scenario
 from obsjax.observation.wrapper import FILLS
 
+# what a run started from another (``init_from``) takes from it: its actor and critic, or only its
+# actor as the held decision's copy (``freeze_decision``), the control and the critic fresh
+INIT_PARTS = ("all", "decision")
 # names of PPO settings before each algorithm owned its config: still read from old config files
 RENAMED = {
     "ppo_lr": "lr",
@@ -162,6 +165,12 @@ class TrainConfig:
         "seeds, env, observation and networks; beyond the paper); the value optimiser, the envs and the counters "
         "start fresh, and the budget counts from 0",
     )
+    init_parts: str = setting(
+        "all",
+        "init_from only: what comes from that run: all (the actor and the critic) or decision (only the held "
+        "decision's copy of its actor, with --freeze-decision; the control and the critic start fresh, so a "
+        "control learns from scratch under a learned timing)",
+    )
     freeze_decision: str = setting(
         "off",
         "off (the decision trains), or hold the observation decision at the policy the run starts with (mlp "
@@ -236,6 +245,13 @@ class TrainConfig:
             raise ValueError(f"unknown policy {self.policy!r}; valid: {', '.join(NETWORKS)}")
         check_exploration(self.exploration, self.policy)
         check_freeze_decision(self.freeze_decision, self.policy, self.exploration)
+        if self.init_parts not in INIT_PARTS:
+            raise ValueError(f"unknown init_parts {self.init_parts!r}; valid: {', '.join(INIT_PARTS)}")
+        if self.init_parts == "decision" and (self.freeze_decision == "off" or self.init_from is None):
+            raise ValueError(
+                "init_parts decision takes a run to start from and a held decision: give init_from and "
+                "freeze_decision sampled or mode"
+            )
         check_ar1_parts(self.ar1_parts)
         if self.policy_head not in HEADS:
             raise ValueError(f"unknown policy_head {self.policy_head!r}; valid: {', '.join(HEADS)}")
