@@ -457,17 +457,27 @@ def test_checked_mode_raises_with_the_env_step():
 
 def test_a_restored_state_is_typed_as_a_fresh_one_so_a_resume_runs_the_same_program(tmp_path):
     """A checkpoint restores strongly typed arrays. A weakly typed leaf in a fresh state (a Python
-    0 in an env's reset) gave a resumed run's chunk another signature: it was traced and compiled
-    again, and missed the persistent compilation cache. No fresh state has one."""
+    0 in an env's reset, as in gymnax's envs and ours) gave a resumed run's chunk another signature:
+    it was traced and compiled again, and missed the persistent compilation cache. No fresh state
+    has one, whatever env it wraps."""
+    import gymnax
+
+    from obsjax.agents.trainer import make_trainer
     from obsjax.envs import ENV_IDS
     from obsjax.experiment import build_trainer
 
-    for env in ENV_IDS:
-        for scenario in ("A", "B", "timer"):
-            trainer = build_trainer(TrainConfig.create(env=env, scenario=scenario, features=("age", "last-action")))
-            shapes = jax.eval_shape(lambda trainer=trainer: runs.initial_states(trainer))
-            weak = [jax.tree_util.keystr(k) for k, a in jax.tree_util.tree_flatten_with_path(shapes)[0] if a.weak_type]
-            assert not weak, (env, scenario, weak)
+    trainers = [
+        build_trainer(TrainConfig.create(env=env, scenario=scenario, features=("age", "last-action")))
+        for env in ENV_IDS
+        for scenario in ("A", "B", "timer")
+    ]
+    base, base_params = gymnax.make("Acrobot-v1")
+    acrobot = CostlyObservation(base, "B", Q=np.full(6, 0.1), kappa=0.1, env_params=base_params)
+    trainers.append(make_trainer(TrainConfig.create(scenario="B"), acrobot, acrobot.default_params))
+    for trainer in trainers:
+        shapes = jax.eval_shape(lambda trainer=trainer: runs.initial_states(trainer))
+        weak = [jax.tree_util.keystr(k) for k, a in jax.tree_util.tree_flatten_with_path(shapes)[0] if a.weak_type]
+        assert not weak, (trainer.env, weak)
     trainer = build_trainer(TrainConfig.create(scenario="B", seeds=2))
     fresh = runs.initial_states(trainer)
     runs.save_checkpoint(tmp_path / runs.CHECKPOINT, fresh)

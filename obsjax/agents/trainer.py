@@ -140,7 +140,7 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
         params = policy.init(k_params)
         opt_state = algorithm.init(params, config.algo_config)
         zeros = jnp.zeros(EPISODE_WINDOW, jnp.float32)
-        return TrainState(
+        state = TrainState(
             params=params,
             opt_state=opt_state,
             runner=init_runner(policy, env, hyper.env_params, k_env, num_envs),
@@ -151,6 +151,10 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
             episodes=jnp.zeros((), jnp.int32),
             update=jnp.zeros((), jnp.int32),
         )
+        # every leaf strongly typed, as a checkpoint restores it: a weakly typed one (an env's
+        # step counter reset to a Python 0, as gymnax's envs do) gave a resumed run's chunk another
+        # signature, traced and compiled again past the persistent compilation cache
+        return jax.tree.map(lambda x: jax.lax.convert_element_type(x, jnp.result_type(x)), state)
 
     def make_batch(params, traj, hyper) -> Batch:
         done = traj.terminated | traj.truncated

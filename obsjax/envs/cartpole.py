@@ -22,7 +22,7 @@ class EnvState(environment.EnvState):
     x_dot: jax.Array
     theta: jax.Array
     theta_dot: jax.Array
-    time: jax.Array  # int32, strongly typed: a checkpoint restores it so (a weak one gave a resume another program)
+    time: int
 
 
 @struct.dataclass
@@ -83,7 +83,7 @@ class CartPole(environment.Environment[EnvState, EnvParams]):
             init = np.float32(0.05) * drawn(key, (4,))
         else:
             init = jax.random.uniform(key, minval=-0.05, maxval=0.05, shape=(4,))
-        state = EnvState(x=init[0], x_dot=init[1], theta=init[2], theta_dot=init[3], time=jnp.zeros((), jnp.int32))
+        state = EnvState(x=init[0], x_dot=init[1], theta=init[2], theta_dot=init[3], time=0)
         return self.get_obs(state), state
 
     def get_obs(self, state: EnvState, params=None, key=None) -> jax.Array:
@@ -91,7 +91,7 @@ class CartPole(environment.Environment[EnvState, EnvParams]):
 
     def state_from_obs(self, obs: jax.Array, params: EnvParams | None = None) -> EnvState:
         """The state an observation shows (the inverse of ``get_obs``; ``time`` 0): for the predict fill."""
-        return EnvState(x=obs[0], x_dot=obs[1], theta=obs[2], theta_dot=obs[3], time=jnp.zeros((), jnp.int32))
+        return EnvState(x=obs[0], x_dot=obs[1], theta=obs[2], theta_dot=obs[3], time=0)
 
     def is_terminated(self, state: EnvState, params: EnvParams) -> jax.Array:
         out_x = jnp.abs(state.x) > params.x_threshold

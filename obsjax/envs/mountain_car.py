@@ -27,7 +27,7 @@ from obsjax.envs.batched import Uniforms, drawn
 class EnvState(environment.EnvState):
     position: jax.Array
     velocity: jax.Array
-    time: jax.Array  # int32, strongly typed: a checkpoint restores it so (a weak one gave a resume another program)
+    time: int
 
 
 @struct.dataclass
@@ -84,7 +84,7 @@ class MountainCarContinuous(environment.Environment[EnvState, EnvParams]):
             position = np.float32(-0.5) + np.float32(0.1) * drawn(key, (1,))[0]
         else:
             position = jax.random.uniform(key, minval=-0.6, maxval=-0.4)
-        state = EnvState(position=position, velocity=jnp.zeros((), jnp.float32), time=jnp.zeros((), jnp.int32))
+        state = EnvState(position=position, velocity=jnp.zeros((), jnp.float32), time=0)
         return self.get_obs(state), state
 
     def get_obs(self, state: EnvState, params=None, key=None) -> jax.Array:
@@ -92,7 +92,7 @@ class MountainCarContinuous(environment.Environment[EnvState, EnvParams]):
 
     def state_from_obs(self, obs: jax.Array, params: EnvParams | None = None) -> EnvState:
         """The state an observation shows (the inverse of ``get_obs``; ``time`` 0): for the predict fill."""
-        return EnvState(position=obs[0], velocity=obs[1], time=jnp.zeros((), jnp.int32))
+        return EnvState(position=obs[0], velocity=obs[1], time=0)
 
     def is_terminated(self, state: EnvState, params: EnvParams) -> jax.Array:
         return jnp.logical_and(state.position >= params.goal_position, state.velocity >= params.goal_velocity)

@@ -27,7 +27,7 @@ class EnvState(environment.EnvState):
     theta: jax.Array
     theta_dot: jax.Array
     last_u: jax.Array
-    time: jax.Array  # int32, strongly typed: a checkpoint restores it so (a weak one gave a resume another program)
+    time: int
 
 
 @struct.dataclass
@@ -91,9 +91,7 @@ class Pendulum(environment.Environment[EnvState, EnvParams]):
             init = high * drawn(key, (2,))
         else:
             init = jax.random.uniform(key, shape=(2,), minval=-high, maxval=high)
-        state = EnvState(
-            theta=init[0], theta_dot=init[1], last_u=jnp.zeros((), jnp.float32), time=jnp.zeros((), jnp.int32)
-        )
+        state = EnvState(theta=init[0], theta_dot=init[1], last_u=jnp.zeros((), jnp.float32), time=0)
         return self.get_obs(state), state
 
     def get_obs(self, state: EnvState, params=None, key=None) -> jax.Array:
@@ -101,9 +99,7 @@ class Pendulum(environment.Environment[EnvState, EnvParams]):
 
     def state_from_obs(self, obs: jax.Array, params: EnvParams | None = None) -> EnvState:
         """The state an observation shows (theta = atan2(sin, cos); ``last_u`` and ``time`` 0): for the predict fill."""
-        return EnvState(
-            theta=jnp.arctan2(obs[1], obs[0]), theta_dot=obs[2], last_u=jnp.zeros(()), time=jnp.zeros((), jnp.int32)
-        )
+        return EnvState(theta=jnp.arctan2(obs[1], obs[0]), theta_dot=obs[2], last_u=jnp.zeros(()), time=0)
 
     def is_terminated(self, state: EnvState, params: EnvParams) -> jax.Array:
         return jnp.asarray(False)
