@@ -291,10 +291,10 @@ def warm_started(state: Any, config: TrainConfig) -> Any:
     actor = trained.params["actor"]
     if config.freeze_decision != "off" and "live" not in actor:
         actor = {"live": actor, "decision": actor}
-    params = {**trained.params, "actor": actor}
     if config.init_parts == "decision":  # the held decision alone; the control and the critic as fresh
-        fresh = state.params
-        params = {**fresh, "actor": {"live": fresh["actor"]["live"], "decision": actor["decision"]}}
+        params = {**state.params, "actor": {**state.params["actor"], "decision": actor["decision"]}}
+    else:
+        params = {**trained.params, "actor": actor}
     params = _restore(state.params, serialization.to_state_dict(params), source / CHECKPOINT)
     return state.replace(params=params)
 
