@@ -103,7 +103,7 @@ def goals(results: dict) -> list[dict]:
 
 
 def limit_section(results: dict) -> dict:
-    rates = matmul_gflops()
+    rates = matmul_gflops(quick=results["quick"])
     rows = []
     tr = results.get("training")
     for r in (tr or {}).get("rows", []):

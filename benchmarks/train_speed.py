@@ -35,10 +35,11 @@ from obsjax.experiment import build_trainer  # noqa: E402
 ENVS = ("CartPole-v1", "Pendulum-v0", "MountainCarContinuous-v0")
 
 
-def matmul_gflops() -> dict:
+def matmul_gflops(quick: bool = False) -> dict:
     """The machine's matmul rate for two shapes: the better of the product on one device and, with
     several, its rows split over all of them (the way training splits its seeds), so that a run
-    over several devices is measured against all the cores' rate, not one's."""
+    over several devices is measured against all the cores' rate, not one's. ``quick``: a tenth of
+    the repeats (a smoke run's rate, not one to quote)."""
     out = {}
     for m, k, n in [(16384, 64, 64), (2048, 2048, 2048)]:
         a = jax.random.normal(jax.random.PRNGKey(0), (m, k))
@@ -48,7 +49,7 @@ def matmul_gflops() -> dict:
         rates = []
         for x in [a] if split is None else [a, jax.device_put(a, split)]:
             jax.block_until_ready(f(x, b))
-            reps = 50 if m * k * n < 1e9 else 5
+            reps = (50 if m * k * n < 1e9 else 5) // (10 if quick else 1) or 1
             t0 = time.perf_counter()
             for _ in range(reps):
                 jax.block_until_ready(f(x, b))
