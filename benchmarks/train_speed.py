@@ -49,7 +49,9 @@ def matmul_gflops(quick: bool = False) -> dict:
         rates = []
         for x in [a] if split is None else [a, jax.device_put(a, split)]:
             jax.block_until_ready(f(x, b))
-            reps = (50 if m * k * n < 1e9 else 5) // (10 if quick else 1) or 1
+            reps = 50 if m * k * n < 1e9 else 5
+            if quick:
+                reps = max(1, reps // 10)
             t0 = time.perf_counter()
             for _ in range(reps):
                 jax.block_until_ready(f(x, b))
