@@ -45,6 +45,7 @@ from obsjax.envs import random_bits
 from obsjax.evaluation import aggregate, make_evaluate, summarize
 from obsjax.experiment import build_trainer
 from obsjax.observation.presets import get_preset
+from obsjax.observation.scenarios import SCHEDULES, get_scenario
 from obsjax.processes import atomic_write  # every write of a run folder; also runs.atomic_write
 
 CONFIG, METRICS, CHECKPOINT, EVAL, BINS = "config.json", "metrics.csv", "checkpoint.msgpack", "eval.json", "bins.npz"
@@ -267,11 +268,17 @@ def check_init_from(config: TrainConfig, out: pathlib.Path | None = None) -> Tra
     if out is not None and source.resolve() == pathlib.Path(out).resolve():
         raise RunFolderError(f"init_from {source} is this run's own folder; to go on training it, resume it")
     trained = read_run_config(source)
-    differ = [k for k in INIT_FROM_SHARED if getattr(trained, k) != getattr(config, k)]
+    # a control alone may come from a fixed schedule's run (no decision), in another scenario
+    from_schedule = config.init_parts == "control" and get_scenario(trained.scenario).decision_family is None
+    shared = [k for k in INIT_FROM_SHARED if not (from_schedule and k == "scenario")]
+    differ = [k for k in shared if getattr(trained, k) != getattr(config, k)]
     if differ:
         said = ", ".join(f"{k} {getattr(trained, k)!r} there, {getattr(config, k)!r} here" for k in differ)
-        raise RunFolderError(f"init_from {source}: its networks were trained for other settings ({said})")
-    if trained.freeze_decision != "off" and config.freeze_decision == "off":
+        hint = ""
+        if config.init_parts == "control" and "scenario" in differ:
+            hint = f"; init_parts control takes a run of this scenario or of a fixed schedule ({', '.join(SCHEDULES)})"
+        raise RunFolderError(f"init_from {source}: its networks were trained for other settings ({said}){hint}")
+    if trained.freeze_decision != "off" and config.freeze_decision == "off" and config.init_parts != "control":
         raise RunFolderError(
             f"init_from {source}: its decision was held (freeze_decision {trained.freeze_decision}); start from "
             "it with freeze_decision sampled or mode, since its live actor's decision outputs were never trained"
@@ -285,10 +292,15 @@ def warm_started(state: Any, config: TrainConfig) -> Any:
     optimiser, the envs, the key, the counters) stays fresh. Into a held decision
     (``freeze_decision``) a plain actor goes as both copies: the decision the run keeps is the one
     that run learned; with ``init_parts="decision"`` it goes in as the decision's copy alone, and
-    the control's copy and the critic stay fresh."""
+    the control's copy and the critic stay fresh. With ``init_parts="control"`` the actor (its
+    control's copy, if its decision was held) and the critic go in grown to this run's networks
+    (``grown``): the control is the source's and the decision a fresh run's."""
     source = pathlib.Path(str(config.init_from))
     _, _, trained = load_run(source)
     actor = trained.params["actor"]
+    if config.init_parts == "control":
+        control = actor["live"] if "live" in actor else actor
+        return state.replace(params=grown(state.params, {**trained.params, "actor": control}, source / CHECKPOINT))
     if config.freeze_decision != "off" and "live" not in actor:
         actor = {"live": actor, "decision": actor}
     if config.init_parts == "decision":  # the held decision alone; the control and the critic as fresh
@@ -297,6 +309,36 @@ def warm_started(state: Any, config: TrainConfig) -> Any:
         params = {**trained.params, "actor": actor}
     params = _restore(state.params, serialization.to_state_dict(params), source / CHECKPOINT)
     return state.replace(params=params)
+
+
+def grown(fresh: Any, source: Any, path: pathlib.Path) -> Any:
+    """``source``'s networks in ``fresh``'s structure, where this run's networks may be wider: a
+    fixed schedule's run (no decision) reads no previous decision and writes no decision's outputs,
+    which a learned scenario's networks with the previous action (``--features last-action``) read
+    and write besides. Each array of ``source`` fills the leading block of ``fresh``'s (inputs and
+    outputs keep their order: the control's first); a kernel's extra rows (new inputs) are zero, so
+    a new input starts ignored, and its extra columns, biases and log stds (new outputs) are
+    ``fresh``'s, a fresh run's. So at the start the control's distribution is the source's, exactly,
+    and the decision's a fresh run's. ``RunFolderError`` names an array that does not fit: missing,
+    of another rank, or larger than this run's."""
+    flat_fresh = traverse_util.flatten_dict(serialization.to_state_dict(fresh), sep="/")
+    flat_source = traverse_util.flatten_dict(serialization.to_state_dict(source), sep="/")
+    extra = sorted(set(flat_source) - set(flat_fresh))
+    if extra:
+        raise RunFolderError(f"{path}: trained with another structure (it has {extra[0]}, this config does not)")
+    out = {}
+    for key, leaf in flat_fresh.items():
+        if key not in flat_source:
+            raise RunFolderError(f"{path}: trained with another structure (no {key})")
+        have, want = np.shape(flat_source[key]), np.shape(leaf)
+        if len(have) != len(want) or any(h > w for h, w in zip(have, want, strict=True)):
+            raise RunFolderError(f"{path}: {key} is {have}, which does not fit in this config's {want}")
+        value = np.array(leaf)
+        if key.endswith("kernel"):  # (seeds, inputs, outputs): the new inputs' rows start at zero
+            value[..., have[-2] :, :] = 0
+        value[tuple(slice(0, h) for h in have)] = np.asarray(flat_source[key])
+        out[key] = value
+    return serialization.from_state_dict(fresh, traverse_util.unflatten_dict(out, sep="/"))
 
 
 def trained_settings(config: TrainConfig) -> dict[str, Any]:

@@ -40,11 +40,11 @@ def _untrained_run(folder, **changes):
     return folder
 
 
-def _run_with_other_networks(folder):
-    """A run folder of ``SOURCE``'s settings whose networks are not a fresh run's: its fresh state
-    with every parameter changed (a run that trained, as far as starting from it goes), saved as
-    ``train`` saves a checkpoint, at update 0."""
-    config = cli.resolve_config(cli.build_parser().parse_args(SOURCE))
+def _run_with_other_networks(folder, *args):
+    """A run folder of ``SOURCE``'s settings (and ``args``) whose networks are not a fresh run's: its
+    fresh state with every parameter changed (a run that trained, as far as starting from it goes),
+    saved as ``train`` saves a checkpoint, at update 0."""
+    config = cli.resolve_config(cli.build_parser().parse_args([*SOURCE, *args]))
     trainer = build_trainer(config)
     state = runs.initial_states(trainer)
     state = state.replace(params=jax.tree.map(lambda x: 1.5 * x + 0.01, state.params))
@@ -93,6 +93,55 @@ def test_a_run_started_from_another_keeps_its_decision_held_and_trains_its_contr
     assert _leaves_equal(start.params, src_state.params)
 
 
+CLOCK = ["--scenario", "periodic", "--schedule", "5", "--kappa", "0"]
+
+
+@pytest.mark.slow
+def test_a_learned_timing_starts_from_a_clocks_control_and_a_fresh_decision(tmp_path, capsys):
+    """``--init-parts control`` from a fixed schedule's run: its networks read one input fewer (no
+    previous decision) and write no decision. The run starts with the clock's control and critic, to
+    rounding, on any observation (the new input ignored), and a fresh run's decision outputs; then it
+    trains, its decision too."""
+    source = _run_with_other_networks(tmp_path / "clock", *CLOCK)
+    _, src_trainer, src_state = runs.load_run(source)
+    out = tmp_path / "learned"
+    assert cli.main([*SOURCE, "--init-from", str(source), "--init-parts", "control", "--out", str(out)]) == 0
+    assert f"started from the networks of {source}" in capsys.readouterr().out
+    config, trainer, state = runs.load_run(out)
+    fresh_state = runs.initial_states(trainer)
+    start = runs.warm_started(fresh_state, config)
+    assert _obs_dim(trainer) == _obs_dim(src_trainer) + 1  # the previous decision, last
+    obs = jax.random.normal(jax.random.PRNGKey(3), (2, 16, _obs_dim(trainer)))
+
+    def outputs(trainer, params, obs):
+        actor = jax.vmap(lambda p, o: trainer.policy.actor(p, (), o)[1])(params["actor"], obs)
+        return actor, jax.vmap(trainer.policy.critic)(params["critic"], obs)
+
+    (control, decision), value = outputs(trainer, start.params, obs)
+    (clock_control, _), clock_value = outputs(src_trainer, src_state.params, obs[..., :-1])
+    np.testing.assert_allclose(control, clock_control, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(value, clock_value, rtol=1e-5, atol=1e-6)
+    dense = start.params["actor"]["net"]["params"]
+    last = max(dense)  # the output layer: the control's columns the clock's, the decision's a fresh run's
+    fresh_last = fresh_state.params["actor"]["net"]["params"][last]
+    k = src_state.params["actor"]["net"]["params"][last]["kernel"].shape[-1]
+    assert _leaves_equal(dense[last]["kernel"][..., k:], fresh_last["kernel"][..., k:])
+    assert _leaves_equal(dense[last]["kernel"][..., :k], src_state.params["actor"]["net"]["params"][last]["kernel"])
+    assert np.all(np.asarray(dense["Dense_0"]["kernel"][:, -1, :]) == 0)  # the previous decision: ignored
+    assert np.asarray(decision).shape[-1] > 0
+    # it trained: the decision's outputs moved from where they started
+    trained_last = state.params["actor"]["net"]["params"][last]
+    assert not _leaves_equal(trained_last["kernel"][..., k:], fresh_last["kernel"][..., k:])
+    # a run of a learned scenario starts its control from another scenario's only if that one has no decision
+    other = _untrained_run(tmp_path / "levels", scenario="levels")
+    with pytest.raises(runs.RunFolderError, match=r"init_parts control takes a run of this scenario or of a fixed"):
+        runs.check_init_from(config.replace(init_from=str(other)))
+    # and only where every array fits: a wider source is refused by name
+    wide = jax.tree.map(lambda x: np.concatenate([x, x], axis=-1), src_state.params)
+    with pytest.raises(runs.RunFolderError, match="does not fit in this config's"):
+        runs.grown(fresh_state.params, wide, source)
+
+
 @pytest.mark.parametrize("how", ["sampled", "mode"])
 def test_the_held_decision_has_no_gradient_and_is_drawn_as_asked(how):
     """The decision's copy gets a zero gradient from any loss of the distribution (so TRPO's and
@@ -130,7 +179,9 @@ def test_the_held_decision_has_no_gradient_and_is_drawn_as_asked(how):
         (["--freeze-decision", "mode", "--policy", "gru"], "freeze_decision is for the mlp policy"),
         (["--freeze-decision", "sampled", "--exploration", "ar1"], "valid with it: --policy mlp --exploration white"),
         (["--init-from", "SOURCE", "--init-parts", "decision"], "init_parts decision takes a run to start from and a"),
-        (["--init-parts", "control"], "(choose from 'all', 'decision')"),
+        (["--init-parts", "some"], "(choose from 'all', 'decision', 'control')"),
+        (["--init-parts", "control"], "init_parts control takes a run to start from and a decision that learns"),
+        (["--init-from", "SOURCE", "--init-parts", "control", "--freeze-decision", "mode"], "freeze_decision off"),
     ],
 )
 def test_bad_starting_points_are_refused_before_anything_is_written(tmp_path, capsys, extra, message):

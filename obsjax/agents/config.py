@@ -52,7 +52,7 @@ from obsjax.observation.wrapper import FILLS
 
 # what a run started from another (``init_from``) takes from it: its actor and critic, or only its
 # actor as the held decision's copy (``freeze_decision``), the control and the critic fresh
-INIT_PARTS = ("all", "decision")
+INIT_PARTS = ("all", "decision", "control")
 # names of PPO settings before each algorithm owned its config: still read from old config files
 RENAMED = {
     "ppo_lr": "lr",
@@ -167,9 +167,11 @@ class TrainConfig:
     )
     init_parts: str = setting(
         "all",
-        "init_from only: what comes from that run: all (the actor and the critic) or decision (only the held "
+        "init_from only: what comes from that run: all (the actor and the critic), decision (only the held "
         "decision's copy of its actor, with --freeze-decision; the control and the critic start fresh, so a "
-        "control learns from scratch under a learned timing)",
+        "control learns from scratch under a learned timing) or control (its control and critic, the decision "
+        "fresh and learning: the run may be of a fixed schedule, periodic or random-skip, whose networks read "
+        "no previous decision and write none; a learned timing then starts from a clock's control)",
     )
     freeze_decision: str = setting(
         "off",
@@ -251,6 +253,11 @@ class TrainConfig:
             raise ValueError(
                 "init_parts decision takes a run to start from and a held decision: give init_from and "
                 "freeze_decision sampled or mode"
+            )
+        if self.init_parts == "control" and (self.freeze_decision != "off" or self.init_from is None):
+            raise ValueError(
+                "init_parts control takes a run to start from and a decision that learns: give init_from and "
+                "leave freeze_decision off"
             )
         check_ar1_parts(self.ar1_parts)
         if self.policy_head not in HEADS:
