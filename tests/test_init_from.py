@@ -54,17 +54,24 @@ def _run_with_other_networks(folder, *args):
     return folder
 
 
+def _started_from(source, out, capsys, *flags):
+    """Train ``SOURCE``'s settings into ``out`` from the run ``source`` (with ``flags``): the source
+    and the trained run (each ``load_run``'s triple), a fresh state of the run's, and the state it
+    started from."""
+    assert cli.main([*SOURCE, "--init-from", str(source), *flags, "--out", str(out)]) == 0
+    assert f"started from the networks of {source}" in capsys.readouterr().out
+    config, trainer, state = runs.load_run(out)
+    fresh_state = runs.initial_states(trainer)
+    return runs.load_run(source), (config, trainer, state), fresh_state, runs.warm_started(fresh_state, config)
+
+
 @pytest.mark.slow
 def test_a_run_started_from_another_keeps_its_decision_held_and_trains_its_control(tmp_path, capsys):
     source = _run_with_other_networks(tmp_path / "source")
-    _, src_trainer, src_state = runs.load_run(source)
-    out = tmp_path / "held"
-    assert cli.main([*SOURCE, "--init-from", str(source), "--freeze-decision", "mode", "--out", str(out)]) == 0
-    assert f"started from the networks of {source}" in capsys.readouterr().out
-    config, trainer, state = runs.load_run(out)
+    (_, src_trainer, src_state), (config, trainer, state), fresh_state, start = _started_from(
+        source, tmp_path / "held", capsys, "--freeze-decision", "mode"
+    )
     # it started from the source's networks, the actor as both copies, and the budget counted from 0
-    fresh_state = runs.initial_states(trainer)
-    start = runs.warm_started(fresh_state, config)
     assert _leaves_equal(start.params["actor"]["live"], src_state.params["actor"])
     assert _leaves_equal(start.params["actor"]["decision"], src_state.params["actor"])
     assert _leaves_equal(start.params["critic"], src_state.params["critic"])
@@ -103,13 +110,9 @@ def test_a_learned_timing_starts_from_a_clocks_control_and_a_fresh_decision(tmp_
     rounding, on any observation (the new input ignored), and a fresh run's decision outputs; then it
     trains, its decision too."""
     source = _run_with_other_networks(tmp_path / "clock", *CLOCK)
-    _, src_trainer, src_state = runs.load_run(source)
-    out = tmp_path / "learned"
-    assert cli.main([*SOURCE, "--init-from", str(source), "--init-parts", "control", "--out", str(out)]) == 0
-    assert f"started from the networks of {source}" in capsys.readouterr().out
-    config, trainer, state = runs.load_run(out)
-    fresh_state = runs.initial_states(trainer)
-    start = runs.warm_started(fresh_state, config)
+    (_, src_trainer, src_state), (config, trainer, state), fresh_state, start = _started_from(
+        source, tmp_path / "learned", capsys, "--init-parts", "control"
+    )
     assert _obs_dim(trainer) == _obs_dim(src_trainer) + 1  # the previous decision, last
     obs = jax.random.normal(jax.random.PRNGKey(3), (2, 16, _obs_dim(trainer)))
 
