@@ -50,8 +50,9 @@ from obsjax.observation.presets import get_preset
 from obsjax.observation.scenarios import SCENARIOS, get_scenario
 from obsjax.observation.wrapper import FILLS
 
-# what a run started from another (``init_from``) takes from it: its actor and critic, or only its
-# actor as the held decision's copy (``freeze_decision``), the control and the critic fresh
+# what a run started from another (``init_from``) takes from it: its actor and critic; only its
+# actor as the held decision's copy (``freeze_decision``), the control and the critic fresh; or its
+# control and critic, the decision fresh (``runs.grown``: the source may be a fixed schedule's run)
 INIT_PARTS = ("all", "decision", "control")
 # names of PPO settings before each algorithm owned its config: still read from old config files
 RENAMED = {
