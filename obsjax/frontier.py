@@ -309,12 +309,14 @@ def run_family(
 
 
 def _group(points: list[dict], key: str) -> list[dict]:
-    """Mean +- std over seeds for each setting of each family, in grid order."""
+    """Mean +- std over seeds for each setting of each family, in grid order. A point that names
+    its run (the train runs ``benchmarks/memory.py`` gathers; a sweep's points name none) is a
+    setting of that run's: two runs at one kappa (another warmup, another start) stay apart."""
     groups: dict[tuple, list[dict]] = {}
     for p in points:  # (points of several families: grouped per family too)
-        groups.setdefault((p.get("family"), p["kappa"], p.get("schedule")), []).append(p)
+        groups.setdefault((p.get("family"), p["kappa"], p.get("schedule"), p.get("run")), []).append(p)
     out = []
-    for (_, kappa, schedule), ps in groups.items():
+    for (_, kappa, schedule, _), ps in groups.items():
         ret = np.array([p["task_return_mean"] for p in ps])
         x = np.array([p[key] for p in ps])
         out.append(

@@ -334,6 +334,21 @@ def test_pareto_front_keeps_only_undominated_points():
     assert sorted(frontier.pareto(xs, ys, cheaper_is_higher_x=True)) == [0, 2, 3]
 
 
+def test_points_of_two_runs_at_one_kappa_are_two_settings():
+    """A sweep's seeds at one kappa are one setting; train runs' points that name their run (two
+    runs at one kappa, with another warmup or start) are one setting each, as the goals check has them."""
+    seeds = [
+        {"family": "learned", "kappa": 1.0, "schedule": None, "observation_fraction": f, "mean_beta_all": 1 - f,
+         "task_return_mean": r}
+        for f, r in [(0.05, 480.0), (0.05, 490.0), (0.06, 500.0), (0.06, 498.0)]
+    ]  # fmt: skip
+    (one,) = frontier._group(seeds, "observation_fraction")
+    assert one["seeds"] == 4 and one["return"] == pytest.approx(492.0)
+    runs = [{**p, "run": "fresh" if i < 2 else "from_clock"} for i, p in enumerate(seeds)]
+    groups = frontier._group(runs, "observation_fraction")
+    assert [(g["seeds"], g["return"], g["x"]) for g in groups] == [(2, 485.0, 0.05), (2, 499.0, 0.06)]
+
+
 def test_baseline_settings_match_the_learned_points():
     learned = [
         {"kappa": k, "schedule": None, "observation_fraction": f, "mean_beta_all": b, "task_return_mean": 1.0}
