@@ -319,17 +319,15 @@ def grown(fresh: Any, source: Any, path: pathlib.Path) -> Any:
     outputs keep their order: the control's first); a kernel's extra rows (new inputs) are zero, so
     a new input starts ignored, and its extra columns, biases and log stds (new outputs) are
     ``fresh``'s, a fresh run's. So at the start the control's distribution is the source's, exactly,
-    and the decision's a fresh run's. ``RunFolderError`` names an array that does not fit: missing,
-    of another rank, or larger than this run's."""
+    and the decision's a fresh run's. ``RunFolderError`` names an array that does not fit (of
+    another rank, or larger than this run's), and ``_restore``, as for any checkpoint, one that is
+    missing or extra."""
     flat_fresh = traverse_util.flatten_dict(serialization.to_state_dict(fresh), sep="/")
     flat_source = traverse_util.flatten_dict(serialization.to_state_dict(source), sep="/")
-    extra = sorted(set(flat_source) - set(flat_fresh))
-    if extra:
-        raise RunFolderError(f"{path}: trained with another structure (it has {extra[0]}, this config does not)")
-    out = {}
+    out = dict(flat_source)  # an array this config does not make stays, for _restore to refuse
     for key, leaf in flat_fresh.items():
         if key not in flat_source:
-            raise RunFolderError(f"{path}: trained with another structure (no {key})")
+            continue  # missing: _restore refuses it
         have, want = np.shape(flat_source[key]), np.shape(leaf)
         if len(have) != len(want) or any(h > w for h, w in zip(have, want, strict=True)):
             raise RunFolderError(f"{path}: {key} is {have}, which does not fit in this config's {want}")
@@ -338,7 +336,7 @@ def grown(fresh: Any, source: Any, path: pathlib.Path) -> Any:
             value[..., have[-2] :, :] = 0
         value[tuple(slice(0, h) for h in have)] = np.asarray(flat_source[key])
         out[key] = value
-    return serialization.from_state_dict(fresh, traverse_util.unflatten_dict(out, sep="/"))
+    return _restore(fresh, traverse_util.unflatten_dict(out, sep="/"), path)
 
 
 def trained_settings(config: TrainConfig) -> dict[str, Any]:
