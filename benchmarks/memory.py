@@ -51,6 +51,7 @@ from benchmarks.machine import describe  # noqa: E402
 from obsjax.agents import TrainConfig  # noqa: E402
 from obsjax.agents.acting import POLICY_MODES  # noqa: E402
 from obsjax.experiment import build_trainer  # noqa: E402
+from obsjax.frontier import by_setting  # noqa: E402
 from obsjax.observation.memory import FEATURES  # noqa: E402
 
 AGENTS: dict[str, dict[str, Any]] = {
@@ -148,21 +149,11 @@ def speed(out: pathlib.Path, updates: int = 10) -> dict:
     return result
 
 
-def _by_setting(points: list[dict]) -> dict[tuple, list[dict]]:
-    """Points grouped by setting, (family, kappa, schedule, run) -> its seeds' points, in order. A
-    sweep's points name no run (None); train runs' points each name theirs, so two runs of one
-    family and kappa that differ in another setting (a warmup, a batch) stay apart."""
-    by_setting: dict[tuple, list[dict]] = {}
-    for p in points:
-        by_setting.setdefault((p["family"], p["kappa"], p.get("schedule"), p.get("run")), []).append(p)
-    return by_setting
-
-
 def _setting_means(points: list[dict], *fields: str) -> list[tuple]:
     """(family, kappa, schedule, the mean of each of ``fields`` over the setting's seeds, run) per setting."""
     return [
         (fam, kappa, sched, *(sum(q[f] for q in ps) / len(ps) for f in fields), run)
-        for (fam, kappa, sched, run), ps in _by_setting(points).items()
+        for (fam, kappa, sched, run), ps in by_setting(points).items()
     ]
 
 
@@ -170,7 +161,7 @@ def _standard_errors(points: list[dict]) -> dict[tuple, float]:
     """(family, kappa, schedule, run) -> the standard error of the setting's mean task return over its
     seeds (their sample standard deviation / sqrt(n); 0 for one seed)."""
     errors = {}
-    for setting, ps in _by_setting(points).items():
+    for setting, ps in by_setting(points).items():
         returns = np.array([q["task_return_mean"] for q in ps])
         errors[setting] = float(returns.std(ddof=1) / np.sqrt(len(returns))) if len(returns) > 1 else 0.0
     return errors
@@ -192,7 +183,7 @@ def _margin(c: tuple, learned: list[tuple], errors: dict[tuple, float]) -> str:
 
 
 def _key(m: tuple) -> tuple:
-    """The ``_by_setting`` key of a ``_setting_means`` tuple."""
+    """The ``by_setting`` key of a ``_setting_means`` tuple."""
     return (m[0], m[1], m[2], m[-1])
 
 
@@ -357,7 +348,7 @@ def modes(folder: pathlib.Path, policy_modes: list[str], episodes: int, out: pat
         "|---|---|---|---|---|---|---|---|",
     ]
     for m, families in points.items():
-        for (fam, kappa, sched, _), ps in _by_setting([p for family in families.values() for p in family]).items():
+        for (fam, kappa, sched, _), ps in by_setting([p for family in families.values() for p in family]).items():
             rets = np.array([p["task_return_mean"] for p in ps])
             frac = np.mean([p["observation_fraction"] for p in ps])
             beta = np.mean([p["mean_beta_all"] for p in ps])

@@ -308,13 +308,20 @@ def run_family(
         return points
 
 
-def _group(points: list[dict], key: str) -> list[dict]:
-    """Mean +- std over seeds for each setting of each family, in grid order. A point that names
-    its run (the train runs ``benchmarks/memory.py`` gathers; a sweep's points name none) is a
-    setting of that run's: two runs at one kappa (another warmup, another start) stay apart."""
+def by_setting(points: list[dict]) -> dict[tuple, list[dict]]:
+    """Points grouped by setting, (family, kappa, schedule, run) -> its seeds' points, in order: the
+    settings the figures draw and the goals check (``benchmarks/memory.py``) counts. A sweep's
+    points name no run (None); train runs' points each name theirs, so two runs of one family and
+    kappa that differ in another setting (a warmup, a start) stay apart."""
     groups: dict[tuple, list[dict]] = {}
     for p in points:  # (points of several families: grouped per family too)
         groups.setdefault((p.get("family"), p["kappa"], p.get("schedule"), p.get("run")), []).append(p)
+    return groups
+
+
+def _group(points: list[dict], key: str) -> list[dict]:
+    """Mean +- std over seeds for each setting of each family (``by_setting``), in grid order."""
+    groups = by_setting(points)
     out = []
     for (_, kappa, schedule, _), ps in groups.items():
         ret = np.array([p["task_return_mean"] for p in ps])
