@@ -261,3 +261,26 @@ def test_the_random_rollout_steps_every_observation_mode_of_cartpole(mode):
     stats = make_random_rollout(env, params, 64, 40, "batched")(jax.random.PRNGKey(0))
     assert int(stats.steps) == 64 * 40 and int(stats.episodes) > 0
     assert 0.0 < float(stats.sampled_fraction) <= 1.0 and np.isfinite(float(stats.last_obs_mean))
+
+
+def test_the_ppo_profiles_products_are_the_networks_layers_in_order_counted_by_hand():
+    """``benchmarks/ppo_profile.py``: the products it runs alone are the actor's and the critic's
+    layers, in the order they apply, with backpropagation's products (none to the observations),
+    and its FLOPs those of a hand-worked case."""
+    import jax
+
+    from benchmarks.ppo_profile import network_shapes, products_alone
+    from obsjax.agents import TrainConfig
+    from obsjax.experiment import build_trainer
+
+    trainer = build_trainer(TrainConfig.create(env="CartPole-v1", scenario="none", algo="ppo"))
+    params = jax.eval_shape(jax.vmap(trainer.policy.init), jax.random.split(jax.random.PRNGKey(0), 3))
+    networks = network_shapes(params)
+    assert networks == [[(4, 64), (64, 64), (64, 2)], [(4, 64), (64, 64), (64, 1)]]  # actor, critic
+
+    run, flops = products_alone(networks[:1], seeds=2, rows=8, steps=3)
+    # 2 seeds x 8 rows x 3 steps x 2 FLOPs a multiply-add: 3 products of each layer, but the first
+    # layer's to its input
+    assert flops == 2 * 3 * 2 * 8 * (3 * (4 * 64 + 64 * 64 + 64 * 2) - 4 * 64) == 1_265_664
+    hlo = jax.jit(run).lower(jax.random.PRNGKey(0)).as_text()
+    assert hlo.count("stablehlo.dot_general") == 3 * 3 - 1
