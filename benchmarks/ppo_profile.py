@@ -9,7 +9,7 @@ batch in a call of its own:
 
     rollout   ``acting.collect``: 16 envs x 128 steps with sampled actions
     batch     ``Trainer.make_batch``: the critic's values and GAE
-    epochs    ``ppo.ppo_step``: 10 epochs of 8 minibatches, each a gradient of the clipped loss
+    epochs    ``ppo.update``: 10 epochs of 8 minibatches, each a gradient of the clipped loss
               and an Adam step
 
 and, for the epochs, the products alone: a scan of as many steps, each the dense layers' matrix
@@ -37,10 +37,9 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 from benchmarks.machine import summary  # noqa: E402
 from benchmarks.part import write  # noqa: E402
-from benchmarks.versus_rejax import CHOICES, ENVS, SETTINGS  # noqa: E402
-from obsjax.agents import TrainConfig  # noqa: E402
+from benchmarks.versus_rejax import ENVS, SETTINGS, obsjax_config  # noqa: E402
+from obsjax.agents import ppo  # noqa: E402
 from obsjax.agents.acting import collect  # noqa: E402
-from obsjax.agents.ppo import ppo_step  # noqa: E402
 from obsjax.experiment import build_trainer  # noqa: E402
 
 PHASES = ("rollout", "batch", "epochs")
@@ -106,15 +105,8 @@ def products_alone(networks, seeds: int, rows: int, steps: int):
 
 
 def profile(env: str, seeds: int, updates: int, reps: int) -> dict:
-    s = SETTINGS
-    batch_size = s["num_envs"] * s["num_steps"]
-    minibatch = batch_size // s["minibatches"]
-    config = TrainConfig.create(env=env, scenario="none", algo="ppo", num_envs=s["num_envs"],
-                                timesteps_per_batch=batch_size, total_timesteps=batch_size * updates,
-                                epochs=s["epochs"], minibatch=minibatch, lr=s["lr"], gamma=s["gamma"], lam=s["lam"],
-                                clip_eps=s["clip"], ent_coef=s["ent"], vf_coef=s["vf"],
-                                max_grad_norm=s["max_grad_norm"], hidden=s["hidden"])  # fmt: skip
-    config = config.replace(**CHOICES["rejax"]).validate()
+    batch_size = SETTINGS["num_envs"] * SETTINGS["num_steps"]
+    config = obsjax_config(env, batch_size * updates)  # rejax's update choices
     trainer = build_trainer(config)
     policy, hyper, algo = trainer.policy, trainer.hyper, config.algo_config
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
@@ -131,10 +123,7 @@ def profile(env: str, seeds: int, updates: int, reps: int) -> dict:
     def epochs(state, batch):
         def one(carry, key):
             params, opt_state = carry
-            params, opt_state, _ = ppo_step(policy, params, opt_state, batch, key, hyper.algo, epochs=algo.epochs,
-                                            minibatch=algo.minibatch, max_grad_norm=algo.max_grad_norm,
-                                            seq_len=algo.seq_len, grad_clip=algo.grad_clip,
-                                            vf_clip=algo.vf_clip)  # fmt: skip
+            params, opt_state, _ = ppo.update(policy, params, opt_state, batch, key, hyper.algo)
             return (params, opt_state), None
 
         return jax.lax.scan(one, (state.params, state.opt_state), jax.random.split(state.key, updates))[0]

@@ -123,13 +123,10 @@ def rejax_side(python: pathlib.Path, env_id: str, steps: int, seeds: int, repeat
     return json.loads(lines[-1].removeprefix("RESULT "))
 
 
-def obsjax_side(env_id: str, steps: int, seeds: int, repeats: int, choices: str = "rejax") -> dict:
-    import numpy as np
-
-    from obsjax import processes
+def obsjax_config(env_id: str, steps: int, choices: str = "rejax"):
+    """obsjax's PPO ``TrainConfig`` at ``SETTINGS`` with ``CHOICES[choices]``, for ``steps`` env-steps,
+    the original task (scenario ``none``)."""
     from obsjax.agents import TrainConfig
-    from obsjax.evaluation import make_evaluate
-    from obsjax.experiment import build_trainer
 
     s = SETTINGS
     batch = s["num_envs"] * s["num_steps"]
@@ -138,8 +135,17 @@ def obsjax_side(env_id: str, steps: int, seeds: int, repeats: int, choices: str 
                                 minibatch=batch // s["minibatches"], lr=s["lr"], gamma=s["gamma"], lam=s["lam"],
                                 clip_eps=s["clip"], ent_coef=s["ent"], vf_coef=s["vf"],
                                 max_grad_norm=s["max_grad_norm"], hidden=s["hidden"])  # fmt: skip
-    config = config.replace(**CHOICES[choices]).validate()
-    trainer = build_trainer(config)
+    return config.replace(**CHOICES[choices]).validate()
+
+
+def obsjax_side(env_id: str, steps: int, seeds: int, repeats: int, choices: str = "rejax") -> dict:
+    import numpy as np
+
+    from obsjax import processes
+    from obsjax.evaluation import make_evaluate
+    from obsjax.experiment import build_trainer
+
+    trainer = build_trainer(obsjax_config(env_id, steps, choices))
     evaluate = make_evaluate(trainer.env, trainer.policy, EVAL_EPISODES)
     out = {}
     for n in (1, seeds):
