@@ -182,6 +182,8 @@ TRAIN_ONLY = {
     "freeze_decision": "a python -m obsjax.train option (with --init-from): a sweep's learned families learn "
     "their decision",
     "init_parts": "a python -m obsjax.train option (with --init-from): a sweep's families start fresh",
+    "clock_prior": "a python -m obsjax.train option: a sweep's families are its baselines' schedules or learn "
+    "their decision from none",
 }
 
 

@@ -38,6 +38,7 @@ from obsjax.agents.policy import (
     INPUT_SCALINGS,
     NETWORKS,
     check_ar1_parts,
+    check_clock_prior,
     check_exploration,
     check_freeze_decision,
 )
@@ -182,6 +183,18 @@ class TrainConfig:
         "(mode, the decision a deterministic evaluation takes); with --init-from, a learned timing is kept while "
         "the control learns under it",
     )
+    clock_prior: int = setting(
+        0,
+        "scenario B with the age feature: a periodic schedule's timing added to the skip decision's logit, a "
+        "sample every K steps while the network's own logit is small (it starts so), which the network then "
+        "learns to change state by state (0: none, the paper; K <= --age-max; beyond the paper)",
+        low=0,
+    )
+    clock_prior_slope: float = setting(
+        4.0,
+        "clock_prior only: the prior's logit per step of age: -slope * (age - (K - 1.5)), so the steps next to "
+        "the clock's are taken with probability sigmoid(slope / 2) (0.88 at 4)",
+    )
     stepping: str = setting(
         "per-env",
         "how the rollout's envs draw their random numbers: per-env (a key per env per step, gymnax's way) or "
@@ -248,6 +261,21 @@ class TrainConfig:
             raise ValueError(f"unknown policy {self.policy!r}; valid: {', '.join(NETWORKS)}")
         check_exploration(self.exploration, self.policy)
         check_freeze_decision(self.freeze_decision, self.policy, self.exploration)
+        check_clock_prior(self.clock_prior, self.clock_prior_slope, self.policy, self.exploration)
+        if self.clock_prior:
+            scenario = get_scenario(self.scenario)
+            one_bit = scenario.decision_family == "bernoulli" and scenario.decision_shape(1) == ()
+            if not one_bit or "age" not in self.features:
+                raise ValueError(
+                    f"clock_prior adds to one skip bit's logit and reads the age feature: give a scenario whose "
+                    f"decision is one skip bit (B) and features with age (got scenario {self.scenario!r}, "
+                    f"features {list(self.features)})"
+                )
+        if self.clock_prior > self.age_max:
+            raise ValueError(
+                f"clock_prior {self.clock_prior} needs an age feature that counts that far: age_max >= "
+                f"{self.clock_prior}, got {self.age_max}"
+            )
         if self.init_parts not in INIT_PARTS:
             raise ValueError(f"unknown init_parts {self.init_parts!r}; valid: {', '.join(INIT_PARTS)}")
         if self.init_parts == "decision" and (self.freeze_decision == "off" or self.init_from is None):

@@ -196,6 +196,8 @@ def make_policy(
     reverse_mode_only: bool = False,
     weight_init: str = "orthogonal",
     freeze_decision: str = "off",
+    clock_prior: int = 0,
+    clock_prior_slope: float = 4.0,
 ) -> Policy:
     """The policy for any env with a Tuple (control, decision) action space (``CostlyObservation``).
 
@@ -212,6 +214,8 @@ def make_policy(
     the MLP networks a faster backward pass (``networks.MLP``); the parameters are the same.
     ``weight_init`` picks how the kernels start (``networks.WEIGHT_INITS``).
     ``freeze_decision`` (``FREEZES``) holds the decision at the starting actor's (``frozen_decision``).
+    ``clock_prior`` (a period, 0: none) adds a clock's timing to the skip decision (``clock_prior``),
+    read from the env's age feature (``observation.memory``: its ``obs_names`` and ``age_max``).
     """
     if network not in NETWORKS:
         raise ValueError(f"unknown network {network!r}; valid: {', '.join(NETWORKS)}")
@@ -224,14 +228,31 @@ def make_policy(
     obs_dim = int(obs_space.shape[0])
     scale = input_scaler(obs_space, input_scaling)
     check_freeze_decision(freeze_decision, network, exploration)
+    check_clock_prior(clock_prior, clock_prior_slope, network, exploration)
     if network == "gru":
         return _gru_policy(dist, to_env, obs_dim, tuple(hidden), int(gru_size), scale, weight_init)
     mlp = _mlp_policy(dist, to_env, obs_dim, tuple(hidden), scale, reverse_mode_only, weight_init)
+    if clock_prior:
+        mlp = clock_prior_policy(mlp, *_age_input(env), int(clock_prior), float(clock_prior_slope))
     if exploration == "gsde":
         return _gsde_policy(mlp, tuple(hidden), scale, int(sde_sample_freq), float(sde_log_std_init))
     if exploration == "ar1":
         return _ar1_policy(mlp, float(ar1_rho), ar1_parts)
     return mlp if freeze_decision == "off" else frozen_decision(mlp, freeze_decision)
+
+
+def check_clock_prior(period: int, slope: float = 4.0, network: str = "mlp", exploration: str = "white") -> None:
+    """A clock prior's period is a whole number >= 0 (0: none), its slope > 0, and it takes the mlp
+    network with white noise (``clock_prior_policy``)."""
+    if int(period) != period or period < 0:
+        raise ValueError(f"clock_prior must be a whole number of steps >= 0 (0: none), got {period}")
+    if not slope > 0:
+        raise ValueError(f"clock_prior_slope must be > 0, got {slope}")
+    if period and (network != "mlp" or exploration != "white"):
+        raise ValueError(
+            f"a clock prior takes the mlp policy with white exploration, got policy {network} and exploration "
+            f"{exploration}"
+        )
 
 
 def check_freeze_decision(freeze: str, network: str = "mlp", exploration: str = "white") -> None:
@@ -278,6 +299,54 @@ def frozen_decision(policy: Policy, how: str = "sampled") -> Policy:
         return carry, dist_params, (control, policy.dist.decision.mode(dist_params[1]))
 
     return policy._replace(init=init, actor=actor, explore=explore if how == "mode" else None)
+
+
+def _age_input(env) -> tuple[int, int]:
+    """(index, age_max) of the first sensor's scaled age in ``env``'s observation (``MemoryFeatures``)."""
+    names = tuple(getattr(env, "obs_names", ()))
+    ages = [i for i, n in enumerate(names) if n.startswith("age_")]
+    if not ages or not hasattr(env, "age_max"):
+        raise ValueError("a clock prior reads the age feature: give the env memory features with age (--features age)")
+    return ages[0], int(env.age_max)
+
+
+def clock_prior_policy(policy: Policy, age_index: int, age_max: int, period: int, slope: float = 4.0) -> Policy:
+    """``policy`` with a clock's timing added to its skip decision (beyond the paper): the skip
+    logit gets ``-slope * (age - (period - 1.5))``, age being the steps since the last fresh reading
+    (read back from the scaled age feature at ``age_index``, times ``age_max``). That is ``slope *
+    0.5`` or more while the reading is younger than ``period - 1`` steps and ``-slope * 0.5`` or less
+    from then on, so the mode skips ``period - 1`` steps and samples the next: a sample every
+    ``period`` steps, the periodic schedule's, while the network's own logit is small (a fresh one
+    is, its output layer scaled 0.01). The network learns what it adds to the clock, state by state:
+    residual learning on a fixed schedule. The prior has no parameters; log-probs, entropy, KL and
+    their gradients are of the whole logit.
+
+    For a memoryless actor with white noise whose decision is one skip bit: a Bernoulli (its logit
+    is of a skip) or a two-way categorical (take, skip; the prior goes on the skip's logit)."""
+    part = policy.dist.decision
+    if not (part.name == "bernoulli" and part.num_inputs == 1) and not (
+        part.name == "categorical" and part.num_inputs == 2
+    ):
+        raise ValueError(
+            f"a clock prior adds to one skip bit's logit (scenario B's decision as a bernoulli or a 2-way "
+            f"categorical); this decision is {part.name} with {part.num_inputs} output(s)"
+        )
+    if policy.recurrent or policy.explore is not None:
+        raise ValueError("a clock prior takes a memoryless policy with white noise")
+    if not 1 <= period <= age_max:
+        raise ValueError(f"the clock prior's period must be in 1..age_max ({age_max}), got {period}")
+
+    def actor(params, carry, obs):
+        carry, (control, decision) = policy.actor(params, carry, obs)
+        age = obs[..., age_index] * age_max
+        prior = -slope * (age - (period - 1.5))
+        if part.name == "bernoulli":
+            decision = decision + prior
+        else:
+            decision = decision.at[..., 1].add(prior)
+        return carry, (control, decision)
+
+    return policy._replace(actor=actor)
 
 
 def _mlp_policy(

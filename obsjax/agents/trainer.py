@@ -127,6 +127,8 @@ def make_trainer(config: TrainConfig, env, env_params, decision_family: str | No
         reverse_mode_only=algorithm.reverse_mode_only,
         weight_init=config.weight_init,
         freeze_decision=config.freeze_decision,
+        clock_prior=config.clock_prior,
+        clock_prior_slope=config.clock_prior_slope,
     )
     default_hyper = hyper_from_config(config, env_params)
     num_envs, num_steps = config.num_envs, config.num_steps
