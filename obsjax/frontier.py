@@ -485,12 +485,15 @@ def baseline_settings(name: str, learned: list[dict]) -> list[dict]:
 
 def family_name(base: str, config: TrainConfig) -> str:
     """A family's name (and folder): ``learned`` or a schedule's name, then ``+`` each memory
-    feature, the network if not the MLP and the fill if not hold (``learned+age+gru+predict``)."""
+    feature, the network if not the MLP, the fill if not hold (``learned+age+gru+predict``) and a
+    clock prior's period (``learned+age+clock-prior23``, a train run's)."""
     parts = [base, *config.features]
     if config.policy != "mlp":
         parts.append(config.policy)
     if config.fill != "hold":
         parts.append(config.fill)
+    if config.clock_prior:
+        parts.append(f"clock-prior{config.clock_prior}")
     return "+".join(parts)
 
 

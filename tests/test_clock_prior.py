@@ -94,3 +94,11 @@ def test_a_fresh_agent_with_the_prior_samples_when_the_periodic_schedule_does():
 def test_a_clock_prior_it_cannot_serve_is_refused_naming_why(settings, message):
     with pytest.raises(ValueError, match=message):
         TrainConfig.create(**{**MEMORY, **settings}).validate()
+
+
+def test_a_run_with_the_prior_is_its_own_family_in_the_frontiers_tables():
+    from obsjax.frontier import family_name
+
+    config = TrainConfig.create(**MEMORY, scenario="B", clock_prior=7).validate()
+    assert family_name("learned", config) == "learned+age+flag+last-action+clock-prior7"
+    assert family_name("learned", config.replace(clock_prior=0)) == "learned+age+flag+last-action"
