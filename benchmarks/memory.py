@@ -208,19 +208,39 @@ def goals(points: list[dict], env: str) -> list[str]:
             verdict = "met" if best[3] >= target else "missed"
             goal = f">= {target:g} at <= {fraction:.0%}"
             lines.append(f"- {goal}: {family} best {best[3]:.1f} at {best[4]:.1%} ({where}): {verdict}")
-    for family in dict.fromkeys(m[0] for m in means if m[0].startswith("learned")):
-        memory = family.removeprefix("learned")
-        learned = [m for m in means if m[0] == family]
-        clock = [m for m in means if m[0] == f"periodic{memory}"]
-        if not clock:
-            continue
-        beaten = [c for c in clock if any(m[4] <= c[4] + 1e-9 and m[3] >= c[3] for m in learned)]
-        unbeaten = "; ".join(
-            f"k = {c[2]:g} ({c[3]:.1f} at {c[4]:.1%}; {_margin(c, learned, errors)})" for c in clock if c not in beaten
-        )
-        verdict = "met" if not unbeaten else f"missed (not beaten: {unbeaten})"
-        lines.append(f"- {family} beats periodic{memory} at every fraction: {len(beaten)} of {len(clock)}: {verdict}")
+    families = list(dict.fromkeys(m[0] for m in means if m[0].startswith("learned")))
+    for family in families:
+        lines += _beats_clock(family, [m for m in means if m[0] == family], means, errors)
+    # a clock prior is the policy's, not memory: its families are checked against the clock with
+    # their memory alone, and then together with the same memory's other learned families
+    for memory in dict.fromkeys(_memory_of(f) for f in families):
+        together = [f for f in families if _memory_of(f) == memory]
+        if len(together) > 1:
+            who = "every learned family with this memory (" + ", ".join(together) + ") together"
+            lines += _beats_clock(who, [m for m in means if m[0] in together], means, errors, memory)
     return lines
+
+
+def _memory_of(family: str) -> str:
+    """A learned family's memory, as its clock's family names it: ``+age+flag`` of
+    ``learned+age+flag+clock-prior23`` (the clock prior is of the policy, the clock has none)."""
+    return "".join(f"+{p}" for p in family.split("+")[1:] if not p.startswith("clock-prior"))
+
+
+def _beats_clock(who: str, learned: list, means: list, errors: dict, memory: str | None = None) -> list[str]:
+    """The headline's line for the learned points ``learned`` (named ``who``) against the clock of
+    their memory: every periodic point dominated, or those that are not, with the nearest learned
+    point and the gap (``_margin``). Nothing if there is no clock of that memory."""
+    memory = _memory_of(learned[0][0]) if memory is None else memory
+    clock = [m for m in means if m[0] == f"periodic{memory}"]
+    if not clock:
+        return []
+    beaten = [c for c in clock if any(m[4] <= c[4] + 1e-9 and m[3] >= c[3] for m in learned)]
+    unbeaten = "; ".join(
+        f"k = {c[2]:g} ({c[3]:.1f} at {c[4]:.1%}; {_margin(c, learned, errors)})" for c in clock if c not in beaten
+    )
+    verdict = "met" if not unbeaten else f"missed (not beaten: {unbeaten})"
+    return [f"- {who} beats periodic{memory} at every fraction: {len(beaten)} of {len(clock)}: {verdict}"]
 
 
 def _earlier_points(path: pathlib.Path) -> list[dict]:

@@ -88,6 +88,27 @@ def test_the_memory_goals_say_which_periodic_points_a_learned_family_does_not_be
     assert any(x.endswith("at every fraction: 2 of 2: met") for x in goals(clock + learned, "CartPole-v1"))
 
 
+def test_a_clock_priors_family_is_checked_against_the_clock_of_its_memory_alone_and_together():
+    from benchmarks.memory import goals
+
+    def point(family, ret, frac, kappa=0.0, schedule=None):
+        return {"family": family, "kappa": kappa, "schedule": schedule, "task_return_mean": ret,
+                "observation_fraction": frac}  # fmt: skip
+
+    clock = [point("periodic+age", 499.0, 0.5, schedule=2), point("periodic+age", 490.0, 0.25, schedule=4)]
+    plain = [point("learned+age", 499.5, 0.45, 1.0)]
+    prior = [point("learned+age+clock-prior4", 491.0, 0.25, 2.0)]
+    lines = goals(clock + plain + prior, "CartPole-v1")
+    assert any(x.startswith("- learned+age beats periodic+age at every fraction: 1 of 2: missed") for x in lines)
+    assert any(
+        x.startswith("- learned+age+clock-prior4 beats periodic+age at every fraction: 1 of 2: missed") for x in lines
+    )
+    assert (
+        "- every learned family with this memory (learned+age, learned+age+clock-prior4) together beats "
+        "periodic+age at every fraction: 2 of 2: met"
+    ) in lines
+
+
 def test_two_train_runs_of_one_kappa_are_two_settings_not_averaged():
     """Train runs' points each name their run: two runs of one family and kappa (another warmup,
     say) are checked apart, where averaged together they would not beat the clock."""
