@@ -102,3 +102,11 @@ def test_a_run_with_the_prior_is_its_own_family_in_the_frontiers_tables():
     config = TrainConfig.create(**MEMORY, scenario="B", clock_prior=7).validate()
     assert family_name("learned", config) == "learned+age+flag+last-action+clock-prior7"
     assert family_name("learned", config.replace(clock_prior=0)) == "learned+age+flag+last-action"
+
+
+def test_the_papers_box_decision_is_refused_naming_the_head_that_serves():
+    """Pendulum's B bit under the paper's head is a Gaussian Box dimension, not a logit."""
+    config = TrainConfig.create(**{**MEMORY, "env": "Pendulum-v0"}, scenario="B", clock_prior=4).validate()
+    with pytest.raises(ValueError, match="this decision is diag_gaussian .* use policy_head factored"):
+        build_trainer(config)
+    assert build_trainer(config.replace(policy_head="factored")).policy.dist.decision.name == "bernoulli"

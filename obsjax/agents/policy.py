@@ -214,7 +214,7 @@ def make_policy(
     the MLP networks a faster backward pass (``networks.MLP``); the parameters are the same.
     ``weight_init`` picks how the kernels start (``networks.WEIGHT_INITS``).
     ``freeze_decision`` (``FREEZES``) holds the decision at the starting actor's (``frozen_decision``).
-    ``clock_prior`` (a period, 0: none) adds a clock's timing to the skip decision (``clock_prior``),
+    ``clock_prior`` (a period, 0: none) adds a clock's timing to the skip decision (``clock_prior_policy``),
     read from the env's age feature (``observation.memory``: its ``obs_names`` and ``age_max``).
     """
     if network not in NETWORKS:
@@ -329,7 +329,8 @@ def clock_prior_policy(policy: Policy, age_index: int, age_max: int, period: int
     ):
         raise ValueError(
             f"a clock prior adds to one skip bit's logit (scenario B's decision as a bernoulli or a 2-way "
-            f"categorical); this decision is {part.name} with {part.num_inputs} output(s)"
+            f"categorical); this decision is {part.name} with {part.num_inputs} output(s) (the paper's head makes "
+            f"a continuous control's skip bit a Box dimension: use policy_head factored)"
         )
     if policy.recurrent or policy.explore is not None:
         raise ValueError("a clock prior takes a memoryless policy with white noise")
