@@ -410,6 +410,7 @@ def clocked(run: pathlib.Path, periods: list[int], episodes: int) -> list[dict]:
     agent is its timing or its control. One point per seed and setting (``every`` None: the run's
     own decision), with the 0th, 5th, 50th, 95th and 100th percentiles of the steps between samples."""
     from obsjax import runs
+    from obsjax.agents.policy import age_input
     from obsjax.evaluation import make_evaluate, summarize
 
     config = runs.read_run_config(run)
@@ -423,7 +424,7 @@ def clocked(run: pathlib.Path, periods: list[int], episodes: int) -> list[dict]:
         raise SystemExit(f"--every must be in 1..{config.age_max} (the run's age counts to --age-max): got {wrong}")
     config, trainer, state = runs.load_run(run, config)
     env, policy = trainer.env, trainer.policy
-    age_index = list(env.obs_names).index(f"age_{env.sensors.names[0]}")  # B samples every sensor at once
+    age_index, _ = age_input(env)  # B samples every sensor at once: the first sensor's age is every one's
     names = list(env.sensors.names)
     points = []
     for every in [None, *periods]:

@@ -233,7 +233,7 @@ def make_policy(
         return _gru_policy(dist, to_env, obs_dim, tuple(hidden), int(gru_size), scale, weight_init)
     mlp = _mlp_policy(dist, to_env, obs_dim, tuple(hidden), scale, reverse_mode_only, weight_init)
     if clock_prior:
-        mlp = clock_prior_policy(mlp, *_age_input(env), int(clock_prior), float(clock_prior_slope))
+        mlp = clock_prior_policy(mlp, *age_input(env), int(clock_prior), float(clock_prior_slope))
     if exploration == "gsde":
         return _gsde_policy(mlp, tuple(hidden), scale, int(sde_sample_freq), float(sde_log_std_init))
     if exploration == "ar1":
@@ -301,7 +301,7 @@ def frozen_decision(policy: Policy, how: str = "sampled") -> Policy:
     return policy._replace(init=init, actor=actor, explore=explore if how == "mode" else None)
 
 
-def _age_input(env) -> tuple[int, int]:
+def age_input(env) -> tuple[int, int]:
     """(index, age_max) of the first sensor's scaled age in ``env``'s observation (``MemoryFeatures``)."""
     names = tuple(getattr(env, "obs_names", ()))
     ages = [i for i, n in enumerate(names) if n.startswith("age_")]
