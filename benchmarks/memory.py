@@ -54,9 +54,11 @@ from obsjax.experiment import build_trainer  # noqa: E402
 from obsjax.frontier import by_setting  # noqa: E402
 from obsjax.observation.memory import FEATURES  # noqa: E402
 
+MEMORY = ("age", "flag", "last-action")  # the memory agent's features (the `memory` preset's)
+
 AGENTS: dict[str, dict[str, Any]] = {
     "mlp (the paper's)": {},
-    "mlp + age, flag, last-action": {"features": FEATURES},
+    "mlp + age, flag, last-action": {"features": MEMORY},
     "gru (64 units)": {"policy": "gru"},
     "gru (64 units), --fisher gauss-newton": {"policy": "gru", "fisher": "gauss-newton"},  # TRPO's setting
 }
@@ -485,7 +487,7 @@ def main(argv=None) -> int:
     fp.add_argument("--scenario", default="B", choices=("B", "timer"))
     fp.add_argument("--seeds", type=int, default=5)
     fp.add_argument("--total-timesteps", type=int, default=1_000_000)
-    fp.add_argument("--features", nargs="*", default=list(FEATURES), choices=FEATURES)
+    fp.add_argument("--features", nargs="*", default=list(MEMORY), choices=FEATURES)
     fp.add_argument("--out", default="benchmarks/results/memory")
     gp = sub.add_parser(
         "goals", help="the goals checked on a finished sweep's folder (its sweep.json), or on finished train runs"

@@ -32,7 +32,7 @@ def make(env_id: str, scenario: str | Scenario | None = None, **overrides: Any):
     (a name in ``SCENARIOS`` or a ``Scenario`` object) the environment is wrapped in
     ``CostlyObservation`` with the paper's preset for ``env_id`` (``observation.PRESETS``); any
     of ``Q``, ``kappa``, ``lambda_``, ``sensors``, ``env_params`` in ``overrides`` replaces the
-    preset's value; ``features`` (``age``, ``flag``, ``last-action``) and ``age_max`` add memory
+    preset's value; ``features`` (``age``, ``flag``, ``last-action``, ``control-sum``) and ``age_max`` add memory
     features to the observation (``observation.memory``).
     """
     if scenario is None:

@@ -1,5 +1,5 @@
 """Memory and belief: the memory features (``observation.memory``: age, fresh/held flag, previous
-action), checked against plain Python bookkeeping of recorded steps, across resets and per
+action, the controls summed since a reading), checked against plain Python bookkeeping of recorded steps, across resets and per
 sensor; and the predict fill, checked against the env's own dynamics."""
 
 from __future__ import annotations
@@ -52,6 +52,38 @@ def test_age_and_flag_equal_a_plain_count_across_resets(env_id, scenario):
     assert (age_max * memory[:, :n]).max() == age_max  # ages reached the cap
 
 
+@pytest.mark.parametrize("env_id, scenario", [("CartPole-v1", "B"), ("Pendulum-v0", "component-skip")])
+def test_control_sum_equals_a_plain_sum_of_the_controls_since_each_reading_across_resets(env_id, scenario):
+    age_max = 8
+    env, params = obsjax.make(env_id, scenario, features=("age", "control-sum"), age_max=age_max)
+    n, d = env.n, env.obs_dim
+    assert env.feature_names[n:] == tuple(f"control_sum_{s}" for s in env.sensors.names)
+    first, (_, action, nobs, done, sampled, memory) = _record(env, params, 400)
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    assert type(state).__name__ == "ControlSumState" and state.control_sum.shape == (n, 1)
+    np.testing.assert_array_equal(np.asarray(first[d + n :]), np.zeros(n))  # a reset: nothing pushed yet
+    control = np.asarray(action[0], np.float64).reshape(len(done), -1)[:, 0]
+    # a push of CartPole as -1 / +1; Pendulum's torque clipped to [-2, 2] and scaled to [-1, 1]
+    push = 2.0 * control - 1.0 if env_id == "CartPole-v1" else np.clip(control, -2.0, 2.0) / 2.0
+    total = np.zeros(n)
+    for t in range(len(done)):
+        total = np.where(sampled[t], 0.0, total + push[t])
+        np.testing.assert_allclose(memory[t][n:], np.clip(total / age_max, -1, 1), atol=1e-6)
+        if done[t]:
+            total = np.zeros(n)  # the next episode starts fresh
+    assert done.sum() >= 2 and np.abs(memory[:, n:]).max() > 2 / age_max  # sums of several pushes
+    if scenario == "component-skip":  # each sensor's own sum
+        assert (memory[:, n] != memory[:, n + 1]).any()
+
+
+def test_a_state_without_control_sum_is_the_memory_state_it_always_was():
+    from obsjax.observation import MemoryState
+
+    env, params = obsjax.make("CartPole-v1", "B", features=("age", "flag", "last-action"))
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    assert type(state) is MemoryState  # so a checkpoint of such a run holds what it did before
+
+
 def test_previous_action_lags_one_step_and_resets_at_an_episode_start():
     env, params = obsjax.make("CartPole-v1", "B", features=("last-action",))
     assert env.feature_names == ("prev_control", "prev_decision")
@@ -82,7 +114,7 @@ def test_the_features_are_declared_and_everything_else_is_the_wrapped_envs():
     env, params = obsjax.make("Pendulum-v0", "B", features=FEATURES)
     plain, _ = obsjax.make("Pendulum-v0", "B")
     space = env.observation_space(params)
-    assert space.shape == (len(env.obs_names),) == (3 + 2 + 2 + 2,)
+    assert space.shape == (len(env.obs_names),) == (3 + 2 + 2 + 2 + 2,)
     assert env.obs_names[:3] == ("cos_theta", "sin_theta", "theta_dot") and env.obs_names[3] == "age_theta"
     assert env.decision_family == plain.decision_family and env.n == plain.n == 2
     assert env.scenario.name == "B" and env.sensors.names == plain.sensors.names
@@ -96,7 +128,7 @@ def test_the_features_are_declared_and_everything_else_is_the_wrapped_envs():
 @pytest.mark.parametrize(
     "settings, message",
     [
-        ({"features": ("age", "clock")}, "unknown memory features ['clock']; valid: age, flag, last-action"),
+        ({"features": ("age", "clock")}, "unknown memory features ['clock']; valid: age, flag, last-action, control-sum"),
         ({"features": ("age",), "age_max": 0}, "age_max must be >= 1"),
         ({"features": ("age", "age")}, "memory features repeated"),
     ],

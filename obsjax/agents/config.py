@@ -103,7 +103,8 @@ class TrainConfig:
     features: tuple[str, ...] = setting(
         (),
         "memory features appended to the observation (beyond the paper): any of age (steps since each "
-        "sensor's last fresh reading, scaled by --age-max), flag (fresh or held), last-action",
+        "sensor's last fresh reading, scaled by --age-max), flag (fresh or held), last-action, control-sum (the "
+        "controls taken since each sensor's last fresh reading, summed, over --age-max)",
     )
     age_max: int = setting(10, "memory feature age: the steps at which the scaled age reads 1", low=1)
     fill: str = setting(

@@ -12,9 +12,14 @@ al.'s observed flag):
 - ``last-action``: the previous step's action, control then decision: a ``Discrete(k)`` part
   one-hot (k = 2: the value itself, one number), a ``Box`` part clipped to its bounds and scaled
   to [-1, 1], a ``MultiBinary`` part as its bits.
+- ``control-sum``: per sensor, the controls taken since its last fresh reading, summed: what moved
+  the state away from the held reading (dead reckoning without a model). Each control is encoded
+  centred, a ``Discrete(2)`` push as -1 or +1 (``2a - 1``), a ``Discrete(k)`` as one-hot, a ``Box``
+  scaled to [-1, 1]; the sum is divided by ``age_max`` and clipped to [-1, 1]. 0 on a fresh
+  reading (the reading already shows the control that led to it).
 
 At an episode's start the observation is exact and free (see ``wrapper``): age 0, flag 1, and
-the previous action all zeros. The features come after the observation, in the order of
+the previous action and the control sums all zeros. The features come after the observation, in the order of
 ``FEATURES``, and are declared in ``observation_space`` (a Box with bounds) and named in
 ``obs_names``; ``info["memory"]`` holds them too, while ``info["true_obs"]``, the sensors and
 everything evaluation and the figures read stay the wrapped env's own (``sensors.read`` reads
@@ -36,7 +41,7 @@ from obsjax.observation.sensors import Sensors
 from obsjax.observation.spaces import MultiBinary
 from obsjax.observation.wrapper import CostlyObservation
 
-FEATURES = ("age", "flag", "last-action")
+FEATURES = ("age", "flag", "last-action", "control-sum")
 AGE_MAX = 10  # steps: the scaled age reads 1 from here on
 _AGE_CAP = 2**30  # the stored count saturates here rather than overflow int32
 
@@ -46,6 +51,14 @@ class MemoryState:
     inner: Any  # the wrapped CostlyObservation's state
     age: jax.Array  # (n,) int32: steps since each sensor's last fresh reading
     last_action: jax.Array  # (m,) float32: the previous action, encoded (zeros at an episode's start)
+
+
+@struct.dataclass
+class ControlSumState(MemoryState):
+    """``MemoryState`` with the ``control-sum`` feature's running sums (its own class, so that the
+    state, and so every checkpoint, of a run without that feature is what it always was)."""
+
+    control_sum: jax.Array  # (n, c) float32: each sensor's centred controls summed since its last fresh reading
 
 
 def check_features(features: Sequence[str], age_max: int = AGE_MAX) -> tuple[str, ...]:
@@ -89,6 +102,17 @@ def _encoder(space: spaces.Space, name: str):
     raise ValueError(f"last-action cannot encode a {type(space).__name__} action part ({name})")
 
 
+def _centred_encoder(space: spaces.Space):
+    """``(size, encode)`` of a control for ``control-sum``: a ``Discrete(2)`` as ``2a - 1``, a
+    ``Discrete(k)`` one-hot, a bounded ``Box`` scaled to [-1, 1] (``_encoder``'s)."""
+    if isinstance(space, spaces.Discrete) and int(space.n) == 2:
+        return 1, lambda a: (2.0 * jnp.clip(jnp.asarray(a, jnp.float32), 0, 1) - 1.0).reshape(1)
+    if isinstance(space, (spaces.Discrete, spaces.Box)):
+        size, encode, _ = _encoder(space, "control")
+        return size, encode
+    raise ValueError(f"control-sum cannot sum a {type(space).__name__} control")
+
+
 class MemoryFeatures(environment.Environment):
     """``env`` (a ``CostlyObservation``) with memory features appended to every observation.
 
@@ -118,6 +142,9 @@ class MemoryFeatures(environment.Environment):
         ]
         self._encoders = [p[1] for p in parts]
         self._action_size = sum(p[0] for p in parts)
+        self._sum_size, self._encode_sum = (
+            _centred_encoder(env.control_space()) if "control-sum" in self.features else (0, None)
+        )
         inner_names = getattr(env.unwrapped, "obs_names", tuple(f"o{i}" for i in range(env.obs_dim)))
         names = list(inner_names)
         low, high = [], []
@@ -135,6 +162,11 @@ class MemoryFeatures(environment.Environment):
                 names += list(p[2])
             low += [-1.0] * self._action_size
             high += [1.0] * self._action_size
+        if "control-sum" in self.features:
+            per = [""] if self._sum_size == 1 else [f"_{i}" for i in range(self._sum_size)]
+            names += [f"control_sum_{s}{i}" for s in sensors for i in per]
+            low += [-1.0] * (len(sensors) * self._sum_size)
+            high += [1.0] * (len(sensors) * self._sum_size)
         self.obs_names = tuple(names)
         self.feature_names = self.obs_names[len(inner_names) :]
         self._feature_low, self._feature_high = np.asarray(low, np.float32), np.asarray(high, np.float32)
@@ -150,7 +182,7 @@ class MemoryFeatures(environment.Environment):
         control, decision = action
         return jnp.concatenate([enc(a) for enc, a in zip(self._encoders, (control, decision))])
 
-    def _features(self, age: jax.Array, fresh: jax.Array, last_action: jax.Array) -> jax.Array:
+    def _features(self, age: jax.Array, fresh: jax.Array, last_action: jax.Array, control_sum=None) -> jax.Array:
         parts = []
         if "age" in self.features:
             parts.append(jnp.minimum(age, self.age_max).astype(jnp.float32) / self.age_max)
@@ -158,6 +190,8 @@ class MemoryFeatures(environment.Environment):
             parts.append(fresh.astype(jnp.float32))
         if "last-action" in self.features:
             parts.append(last_action)
+        if "control-sum" in self.features:
+            parts.append(jnp.clip(control_sum / self.age_max, -1.0, 1.0).reshape(-1))
         return jnp.concatenate(parts)
 
     def _observe(self, obs: jax.Array, features: jax.Array) -> jax.Array:
@@ -169,9 +203,14 @@ class MemoryFeatures(environment.Environment):
         fresh = jnp.asarray(info["sampled"], bool)
         age = jnp.where(fresh, 0, jnp.minimum(state.age + 1, _AGE_CAP)).astype(jnp.int32)
         last_action = self._encode_action(action)
-        features = self._features(age, fresh, last_action)
+        if "control-sum" in self.features:
+            pushed = state.control_sum + self._encode_sum(action[0])[None, :]
+            control_sum = jnp.where(fresh[:, None], 0.0, pushed)
+            new = ControlSumState(inner=inner, age=age, last_action=last_action, control_sum=control_sum)
+        else:
+            control_sum, new = None, MemoryState(inner=inner, age=age, last_action=last_action)
+        features = self._features(age, fresh, last_action, control_sum)
         info = {**info, "memory": features}
-        new = MemoryState(inner=inner, age=age, last_action=last_action)
         return self._observe(obs, features), new, reward, terminated, info
 
     def reset_env(self, key, params):
@@ -179,8 +218,13 @@ class MemoryFeatures(environment.Environment):
         n = self._env.n
         age = jnp.zeros(n, jnp.int32)
         last_action = jnp.zeros(self._action_size, jnp.float32)
-        features = self._features(age, jnp.ones(n, bool), last_action)
-        return self._observe(obs, features), MemoryState(inner=inner, age=age, last_action=last_action)
+        if "control-sum" in self.features:
+            control_sum = jnp.zeros((n, self._sum_size), jnp.float32)
+            state = ControlSumState(inner=inner, age=age, last_action=last_action, control_sum=control_sum)
+        else:
+            control_sum, state = None, MemoryState(inner=inner, age=age, last_action=last_action)
+        features = self._features(age, jnp.ones(n, bool), last_action, control_sum)
+        return self._observe(obs, features), state
 
     def is_truncated(self, state: MemoryState, params) -> jax.Array:
         return self._env.is_truncated(state.inner, params)

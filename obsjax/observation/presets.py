@@ -136,7 +136,7 @@ def wrap(
     ``sensor_preset`` names another of the env's sensor readings (``get_preset``). Any of ``Q``,
     ``kappa``, ``lambda_``, ``sensors``, ``env_params`` in ``overrides`` replaces the preset's value;
     ``fill`` (``wrapper.FILLS``: ``hold``, the default, ``predict`` or ``kalman``) is what the agent is shown.
-    ``features`` (any of ``memory.FEATURES``: ``age``, ``flag``, ``last-action``) wraps the
+    ``features`` (any of ``memory.FEATURES``: ``age``, ``flag``, ``last-action``, ``control-sum``) wraps the
     ``CostlyObservation`` in ``MemoryFeatures`` (beyond the paper; none by default).
     ``obsjax.make(env_id, scenario)`` is the public spelling.
     """
