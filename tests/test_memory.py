@@ -1,6 +1,6 @@
 """Memory and belief: the memory features (``observation.memory``: age, fresh/held flag, previous
-action, the controls summed since a reading), checked against plain Python bookkeeping of recorded steps, across resets and per
-sensor; and the predict fill, checked against the env's own dynamics."""
+action, the controls summed since a reading), checked against plain Python bookkeeping of recorded
+steps, across resets and per sensor; and the predict fill, checked against the env's own dynamics."""
 
 from __future__ import annotations
 
@@ -128,7 +128,10 @@ def test_the_features_are_declared_and_everything_else_is_the_wrapped_envs():
 @pytest.mark.parametrize(
     "settings, message",
     [
-        ({"features": ("age", "clock")}, "unknown memory features ['clock']; valid: age, flag, last-action, control-sum"),
+        (
+            {"features": ("age", "clock")},
+            "unknown memory features ['clock']; valid: age, flag, last-action, control-sum",
+        ),
         ({"features": ("age",), "age_max": 0}, "age_max must be >= 1"),
         ({"features": ("age", "age")}, "memory features repeated"),
     ],

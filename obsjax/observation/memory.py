@@ -142,9 +142,9 @@ class MemoryFeatures(environment.Environment):
         ]
         self._encoders = [p[1] for p in parts]
         self._action_size = sum(p[0] for p in parts)
-        self._sum_size, self._encode_sum = (
-            _centred_encoder(env.control_space()) if "control-sum" in self.features else (0, None)
-        )
+        self._sum_size, self._encode_sum = 0, None
+        if "control-sum" in self.features:
+            self._sum_size, self._encode_sum = _centred_encoder(env.control_space())
         inner_names = getattr(env.unwrapped, "obs_names", tuple(f"o{i}" for i in range(env.obs_dim)))
         names = list(inner_names)
         low, high = [], []
@@ -203,12 +203,15 @@ class MemoryFeatures(environment.Environment):
         fresh = jnp.asarray(info["sampled"], bool)
         age = jnp.where(fresh, 0, jnp.minimum(state.age + 1, _AGE_CAP)).astype(jnp.int32)
         last_action = self._encode_action(action)
+        new: MemoryState
+        control_sum = None
         if "control-sum" in self.features:
+            assert isinstance(state, ControlSumState) and self._encode_sum is not None  # reset_env made it so
             pushed = state.control_sum + self._encode_sum(action[0])[None, :]
             control_sum = jnp.where(fresh[:, None], 0.0, pushed)
             new = ControlSumState(inner=inner, age=age, last_action=last_action, control_sum=control_sum)
         else:
-            control_sum, new = None, MemoryState(inner=inner, age=age, last_action=last_action)
+            new = MemoryState(inner=inner, age=age, last_action=last_action)
         features = self._features(age, fresh, last_action, control_sum)
         info = {**info, "memory": features}
         return self._observe(obs, features), new, reward, terminated, info
@@ -218,11 +221,12 @@ class MemoryFeatures(environment.Environment):
         n = self._env.n
         age = jnp.zeros(n, jnp.int32)
         last_action = jnp.zeros(self._action_size, jnp.float32)
+        control_sum = None
         if "control-sum" in self.features:
             control_sum = jnp.zeros((n, self._sum_size), jnp.float32)
             state = ControlSumState(inner=inner, age=age, last_action=last_action, control_sum=control_sum)
         else:
-            control_sum, state = None, MemoryState(inner=inner, age=age, last_action=last_action)
+            state = MemoryState(inner=inner, age=age, last_action=last_action)
         features = self._features(age, jnp.ones(n, bool), last_action, control_sum)
         return self._observe(obs, features), state
 
