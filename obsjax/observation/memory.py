@@ -19,8 +19,8 @@ al.'s observed flag):
   reading (the reading already shows the control that led to it).
 
 At an episode's start the observation is exact and free (see ``wrapper``): age 0, flag 1, and
-the previous action and the control sums all zeros. The features come after the observation, in the order of
-``FEATURES``, and are declared in ``observation_space`` (a Box with bounds) and named in
+the previous action and the control sums all zeros. The features come after the observation, in
+the order of ``FEATURES``, and are declared in ``observation_space`` (a Box with bounds) and named in
 ``obs_names``; ``info["memory"]`` holds them too, while ``info["true_obs"]``, the sensors and
 everything evaluation and the figures read stay the wrapped env's own (``sensors.read`` reads
 the observation part; ``obs_dim`` is the wrapped env's observation size).
