@@ -50,11 +50,12 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 from benchmarks.machine import describe  # noqa: E402
 from obsjax.agents import TrainConfig  # noqa: E402
 from obsjax.agents.acting import POLICY_MODES  # noqa: E402
+from obsjax.agents.config import PRESETS  # noqa: E402
 from obsjax.experiment import build_trainer  # noqa: E402
 from obsjax.frontier import by_setting  # noqa: E402
 from obsjax.observation.memory import FEATURES  # noqa: E402
 
-MEMORY = ("age", "flag", "last-action")  # the memory agent's features (the `memory` preset's)
+MEMORY = PRESETS["memory"]["features"]  # the memory agent's features: age, flag, last-action
 
 AGENTS: dict[str, dict[str, Any]] = {
     "mlp (the paper's)": {},

@@ -198,37 +198,35 @@ class MemoryFeatures(environment.Environment):
         return jnp.concatenate([obs, features.astype(obs.dtype)])
 
     # ------------------------------------------------------------------ dynamics
+    @staticmethod
+    def _state(inner, age: jax.Array, last_action: jax.Array, control_sum: jax.Array | None) -> MemoryState:
+        """The wrapper's state: a ``ControlSumState`` where the control-sum feature keeps sums."""
+        if control_sum is None:
+            return MemoryState(inner=inner, age=age, last_action=last_action)
+        return ControlSumState(inner=inner, age=age, last_action=last_action, control_sum=control_sum)
+
     def step_env(self, key, state: MemoryState, action, params):
         obs, inner, reward, terminated, info = self._env.step_env(key, state.inner, action, params)
         fresh = jnp.asarray(info["sampled"], bool)
         age = jnp.where(fresh, 0, jnp.minimum(state.age + 1, _AGE_CAP)).astype(jnp.int32)
         last_action = self._encode_action(action)
-        new: MemoryState
         control_sum = None
-        if "control-sum" in self.features:
-            assert isinstance(state, ControlSumState) and self._encode_sum is not None  # reset_env made it so
+        if self._encode_sum is not None:  # the control-sum feature
+            assert isinstance(state, ControlSumState)  # reset_env made it so
             pushed = state.control_sum + self._encode_sum(action[0])[None, :]
             control_sum = jnp.where(fresh[:, None], 0.0, pushed)
-            new = ControlSumState(inner=inner, age=age, last_action=last_action, control_sum=control_sum)
-        else:
-            new = MemoryState(inner=inner, age=age, last_action=last_action)
         features = self._features(age, fresh, last_action, control_sum)
         info = {**info, "memory": features}
-        return self._observe(obs, features), new, reward, terminated, info
+        return self._observe(obs, features), self._state(inner, age, last_action, control_sum), reward, terminated, info
 
     def reset_env(self, key, params):
         obs, inner = self._env.reset_env(key, params)
         n = self._env.n
         age = jnp.zeros(n, jnp.int32)
         last_action = jnp.zeros(self._action_size, jnp.float32)
-        control_sum = None
-        if "control-sum" in self.features:
-            control_sum = jnp.zeros((n, self._sum_size), jnp.float32)
-            state = ControlSumState(inner=inner, age=age, last_action=last_action, control_sum=control_sum)
-        else:
-            state = MemoryState(inner=inner, age=age, last_action=last_action)
+        control_sum = jnp.zeros((n, self._sum_size), jnp.float32) if self._encode_sum is not None else None
         features = self._features(age, jnp.ones(n, bool), last_action, control_sum)
-        return self._observe(obs, features), state
+        return self._observe(obs, features), self._state(inner, age, last_action, control_sum)
 
     def is_truncated(self, state: MemoryState, params) -> jax.Array:
         return self._env.is_truncated(state.inner, params)
