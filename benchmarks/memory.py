@@ -273,7 +273,41 @@ def _points_of_run(folder: pathlib.Path) -> list[dict]:
         "observation_fraction": seed["observation_fraction"], "run": folder.name,
         "episodes": seed.get("episodes", result.get("episodes")),
         "mean_beta_all": float(np.mean(list(seed.get("mean_beta", {}).values()) or [0.0])),
+        "seed_set": config.seed, "settings": _settings_of(config),
     } for seed in result["seeds"]]  # fmt: skip
+
+
+# what may differ between runs pooled into one setting: the seed set, and how the run was cut into
+# compiled chunks (which changes nothing that is computed: tests/test_train_cli.py)
+POOLED_APART = ("seed", "chunk_updates")
+
+
+def _settings_of(config) -> str:
+    """A run's settings but its seed set, canonical (what ``pool_seed_sets`` compares)."""
+    return json.dumps({k: v for k, v in config.to_dict().items() if k not in POOLED_APART}, sort_keys=True)
+
+
+def pool_seed_sets(points: list[dict]) -> list[dict]:
+    """Runs whose settings are the same but for their seed set (``--seed``) pooled into one setting:
+    each of their points named by the runs together (``a + b``), so a setting's mean and standard
+    error are over all its seeds. Runs of one setting that share a seed set are refused (their seeds
+    would count twice). Points from an earlier table written before runs recorded their settings
+    stay their own run's."""
+    names: dict[str, list[str]] = {}  # settings -> its runs, in order
+    seed_sets: dict[tuple[str, int], str] = {}  # (settings, seed set) -> the run that holds it
+    for p in points:
+        if p.get("settings") is None:
+            continue
+        runs_of = names.setdefault(p["settings"], [])
+        if p["run"] not in runs_of:
+            runs_of.append(p["run"])
+        holder = seed_sets.setdefault((p["settings"], p["seed_set"]), p["run"])
+        if holder != p["run"]:
+            raise SystemExit(
+                f"runs {holder} and {p['run']} have the same settings and the same seed set (--seed "
+                f"{p['seed_set']}): pooled, their seeds would count twice; give one of them"
+            )
+    return [{**p, "run": " + ".join(names[p["settings"]])} if p.get("settings") is not None else p for p in points]
 
 
 def run_points(paths: list[pathlib.Path]) -> list[dict]:
@@ -299,11 +333,14 @@ def _write_table(out: pathlib.Path, lines: list[str], points: Any) -> None:
     out.with_suffix(".json").write_text(json.dumps(points, indent=1))
 
 
-def check_runs(paths: list[pathlib.Path], out: pathlib.Path | None = None) -> None:
+def check_runs(paths: list[pathlib.Path], out: pathlib.Path | None = None, pool: bool = False) -> None:
     """The goals on finished train runs (``run_points``), with a table of the runs, printed and, with
     ``out``, written there, the runs' points beside it (.json, which a later call takes back in place
-    of the folders) and drawn on the frontier (.png)."""
+    of the folders) and drawn on the frontier (.png). With ``pool``, runs that differ only in their
+    seed set are one setting (``pool_seed_sets``)."""
     points = run_points(paths)
+    if pool:
+        points = pool_seed_sets(points)
     envs = sorted({p["env"] for p in points})
     if len(envs) != 1:
         raise SystemExit(f"the runs are of several envs ({', '.join(envs)}); give runs of one")
@@ -505,6 +542,12 @@ def main(argv=None) -> int:
         help="train runs: also write the table and the goals to this file (.md), the points "
         "beside it (.json) and the frontier figure (.png)",
     )
+    gp.add_argument(
+        "--pool",
+        action="store_true",
+        help="train runs: runs whose settings differ only in --seed are one setting, its mean and "
+        "standard error over all their seeds (each setting is otherwise its own run's)",
+    )
     mp = sub.add_parser("modes", help="a finished sweep's families evaluated again in each policy mode")
     mp.add_argument("folder")
     mp.add_argument("--modes", nargs="+", default=["stochastic", "deterministic-control", "deterministic"],
@@ -526,9 +569,11 @@ def main(argv=None) -> int:
     elif args.part == "goals":
         folders = [pathlib.Path(f) for f in args.folder]
         if len(folders) == 1 and (folders[0] / "sweep.json").exists():
+            if args.pool:
+                parser.error("--pool is for train runs; a sweep's seeds are one set already")
             check(folders[0], args.env)
         else:
-            check_runs(folders, pathlib.Path(args.out) if args.out else None)
+            check_runs(folders, pathlib.Path(args.out) if args.out else None, pool=args.pool)
     elif args.part == "modes":
         if args.episodes < 1:
             parser.error("--episodes must be >= 1")

@@ -232,6 +232,48 @@ def test_the_memory_goals_of_train_runs_name_each_run_by_its_family(tmp_path, ca
     assert "1 of 1: met" in capsys.readouterr().out
 
 
+def test_pooled_runs_of_one_setting_are_one_mean_over_both_seed_sets(tmp_path, capsys):
+    """``goals --pool``: runs that differ only in their seed set (``--seed``) are one setting, its
+    mean and standard error over every seed; another kappa stays apart, and the same seed set twice
+    is refused."""
+    from benchmarks.memory import check_runs, main
+    from obsjax.agents import TrainConfig
+
+    def run(name, returns_at, **settings):
+        folder = tmp_path / name
+        folder.mkdir()
+        config = TrainConfig(env="CartPole-v1", features=("age",), **settings).validate()
+        (folder / "config.json").write_text(json.dumps(config.to_dict()))
+        seeds = [{"task_return_mean": r, "observation_fraction": f} for r, f in returns_at]
+        (folder / "eval.json").write_text(json.dumps({"seeds": seeds}))
+        return folder
+
+    first = run("k16", [(500.0, 0.040), (498.0, 0.040)], scenario="B", kappa=16.0)
+    second = run("k16_seed1", [(470.0, 0.040), (480.0, 0.040)], scenario="B", kappa=16.0, seed=1, chunk_updates=5)
+    other = run("k20", [(300.0, 0.030), (310.0, 0.030)], scenario="B", kappa=20.0, seed=1)
+    clock = run("clock", [(490.0, 0.040), (492.0, 0.040)], scenario="periodic", kappa=0.0, schedule=25)
+    check_runs([first, second, other, clock])  # apart: the first seed set alone beats the clock
+    apart = capsys.readouterr().out
+    assert "CartPole-v1, 4 runs:" in apart and "1 of 1: met" in apart
+    check_runs([first, second, other, clock], tmp_path / "pooled.md", pool=True)
+    pooled = (tmp_path / "pooled.md").read_text()
+    assert pooled.startswith("CartPole-v1, 3 runs:")
+    row = "| k16 + k16_seed1 | learned+age | 16 | - | 487.0 +- 12.5 | 4.00% | 500.0 at 4.00%, 498.0 at 4.00%, 470.0"
+    assert row in pooled
+    assert "| k20 | learned+age | 20 | - |" in pooled
+    # the four seeds' mean 487.0 (standard error 7.2) against the clock's 491.0 (1.0)
+    assert "below it 487.0 at 4.0% (kappa 16, k16 + k16_seed1), 4.0 behind: 0.5 standard errors" in pooled
+    # the pooled table's points, taken back, pool with a third seed set of the same setting
+    third = run("k16_seed2", [(499.0, 0.040), (499.0, 0.040)], scenario="B", kappa=16.0, seed=2)
+    check_runs([tmp_path / "pooled.json", third], pool=True)
+    assert "| k16 + k16_seed1 + k16_seed2 | learned+age | 16 |" in capsys.readouterr().out
+    again = run("k16_again", [(499.0, 0.040)], scenario="B", kappa=16.0, seed=1)
+    with pytest.raises(SystemExit, match="runs k16_seed1 and k16_again have the same settings and the same seed set"):
+        check_runs([first, second, again], pool=True)
+    assert main(["goals", str(first), str(second), str(clock), "--pool"]) == 0
+    assert "| k16 + k16_seed1 |" in capsys.readouterr().out
+
+
 def test_the_scenario_a_goal_needs_the_return_at_a_higher_mean_beta_than_the_papers_agent():
     from benchmarks.memory import goals_a
 
