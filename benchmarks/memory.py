@@ -36,6 +36,7 @@ whether the learned agent trails a clock for its timing or for its control.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import pathlib
 import sys
@@ -283,8 +284,10 @@ POOLED_APART = ("seed", "chunk_updates")
 
 
 def _settings_of(config) -> str:
-    """A run's settings but its seed set, canonical (what ``pool_seed_sets`` compares)."""
-    return json.dumps({k: v for k, v in config.to_dict().items() if k not in POOLED_APART}, sort_keys=True)
+    """A run's settings but its seed set (what ``pool_seed_sets`` compares): the SHA-256 of their
+    canonical JSON, short enough to sit in every point of a table's .json."""
+    settings = json.dumps({k: v for k, v in config.to_dict().items() if k not in POOLED_APART}, sort_keys=True)
+    return hashlib.sha256(settings.encode()).hexdigest()
 
 
 def pool_seed_sets(points: list[dict]) -> list[dict]:

@@ -272,6 +272,11 @@ def test_pooled_runs_of_one_setting_are_one_mean_over_both_seed_sets(tmp_path, c
         check_runs([first, second, again], pool=True)
     assert main(["goals", str(first), str(second), str(clock), "--pool"]) == 0
     assert "| k16 + k16_seed1 |" in capsys.readouterr().out
+    (tmp_path / "sweep").mkdir()
+    (tmp_path / "sweep" / "sweep.json").write_text("{}")
+    with pytest.raises(SystemExit):
+        main(["goals", str(tmp_path / "sweep"), "--pool"])
+    assert "--pool is for train runs" in capsys.readouterr().err
 
 
 def test_the_scenario_a_goal_needs_the_return_at_a_higher_mean_beta_than_the_papers_agent():
