@@ -3,6 +3,7 @@ packages absent: it must say so, run obsjax's side, and write its JSON, markdown
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
 
@@ -176,20 +177,26 @@ def test_the_clocked_decision_samples_every_kth_step_and_keeps_the_policys_contr
             clocked(folder, [3, 9], 10)
 
 
+def _finished_run(root, name, returns_at, **settings):
+    """A finished train run's folder as ``memory.py goals`` reads it: its config (CartPole with the
+    age feature, ``settings`` on top) and an eval.json of one (return, fraction) per seed."""
+    from obsjax.agents import TrainConfig
+
+    folder = root / name
+    folder.mkdir()
+    config = TrainConfig(env="CartPole-v1", features=("age",), **settings).validate()
+    (folder / "config.json").write_text(json.dumps(config.to_dict()))
+    seeds = [{"task_return_mean": r, "observation_fraction": f} for r, f in returns_at]
+    (folder / "eval.json").write_text(json.dumps({"seeds": seeds}))
+    return folder
+
+
 def test_the_memory_goals_of_train_runs_name_each_run_by_its_family(tmp_path, capsys):
     """``goals RUN RUN ...``: each finished train run's seeds are points of the family the sweep
     would name (B: learned, periodic: its clock, each with the run's memory), checked as a sweep is."""
     from benchmarks.memory import check_runs, main
-    from obsjax.agents import TrainConfig
 
-    def run(name, returns_at, **settings):
-        folder = tmp_path / name
-        folder.mkdir()
-        config = TrainConfig(env="CartPole-v1", features=("age",), **settings).validate()
-        (folder / "config.json").write_text(json.dumps(config.to_dict()))
-        seeds = [{"task_return_mean": r, "observation_fraction": f} for r, f in returns_at]
-        (folder / "eval.json").write_text(json.dumps({"seeds": seeds}))
-        return folder
+    run = functools.partial(_finished_run, tmp_path)
 
     learned = run("learned", [(500.0, 0.045), (498.0, 0.047)], scenario="B", kappa=16.0)
     clock = run("clock", [(452.0, 0.048), (144.0, 0.046)], scenario="periodic", kappa=0.0, schedule=21)
@@ -237,16 +244,8 @@ def test_pooled_runs_of_one_setting_are_one_mean_over_both_seed_sets(tmp_path, c
     mean and standard error over every seed; another kappa stays apart, and the same seed set twice
     is refused."""
     from benchmarks.memory import check_runs, main
-    from obsjax.agents import TrainConfig
 
-    def run(name, returns_at, **settings):
-        folder = tmp_path / name
-        folder.mkdir()
-        config = TrainConfig(env="CartPole-v1", features=("age",), **settings).validate()
-        (folder / "config.json").write_text(json.dumps(config.to_dict()))
-        seeds = [{"task_return_mean": r, "observation_fraction": f} for r, f in returns_at]
-        (folder / "eval.json").write_text(json.dumps({"seeds": seeds}))
-        return folder
+    run = functools.partial(_finished_run, tmp_path)
 
     first = run("k16", [(500.0, 0.040), (498.0, 0.040)], scenario="B", kappa=16.0)
     second = run("k16_seed1", [(470.0, 0.040), (480.0, 0.040)], scenario="B", kappa=16.0, seed=1, chunk_updates=5)
