@@ -267,6 +267,7 @@ def _points_of_run(folder: pathlib.Path) -> list[dict]:
         raise SystemExit(f"{folder}: a {config.scenario} run; the goals of runs take B, timer and periodic ones")
     result = runs.read_json(folder / "eval.json")
     base = "periodic" if config.scenario == "periodic" else "learned"
+    settings = _settings_of(config)  # the run's, the same for each of its seeds
     return [{
         "family": family_name(base, config), "kappa": config.kappa if base == "learned" else 0.0,
         "schedule": config.schedule if base == "periodic" else None, "env": config.env,
@@ -274,7 +275,7 @@ def _points_of_run(folder: pathlib.Path) -> list[dict]:
         "observation_fraction": seed["observation_fraction"], "run": folder.name,
         "episodes": seed.get("episodes", result.get("episodes")),
         "mean_beta_all": float(np.mean(list(seed.get("mean_beta", {}).values()) or [0.0])),
-        "seed_set": config.seed, "settings": _settings_of(config),
+        "seed_set": config.seed, "settings": settings,
     } for seed in result["seeds"]]  # fmt: skip
 
 
