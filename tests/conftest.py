@@ -42,9 +42,14 @@ os.environ["OBSJAX_COMPILATION_CACHE"] = _CACHE  # the commands' cache, in tests
 # no program cache (obsjax.program_cache): its key sees the code on disk, and tests patch code at run
 # time; the tests of the program cache turn it on themselves
 os.environ["OBSJAX_PROGRAM_CACHE"] = "off"
-# the commands' lowering of jax.random's hash (unrolled on the CPU), in every test: a test that runs
-# a command in-process and compares it with programs it built itself sees one lowering
-unroll_jax_threefry_on_cpu()
+# jax.random's hash lowered as JAX lowers it (a rolled loop), not unrolled as the commands lower it
+# (envs.random_bits.unroll_jax_threefry_on_cpu): the same words (tests/test_random_bits.py checks
+# both lowerings), and a sixth less CPU time for the whole suite (user time 13m20s -> 11m29s, pytest
+# 444 -> 385 s, measured 2026-12-24, AMD EPYC, 2 cores). The variable makes the commands' call a
+# no-op, in this process and in the commands tests start, so a test that runs a command in-process
+# and compares it with programs it built itself sees one lowering
+os.environ["OBSJAX_THREEFRY_LOWERING"] = "rolled"
+unroll_jax_threefry_on_cpu()  # a no-op under the variable, as in the commands
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)

@@ -160,8 +160,8 @@ def test_initial_states_are_the_old_eager_keys_traced_and_what_the_key_leaves_ou
     assert texts[0] == texts[1]
     assert runs.program_settings(base.replace(hidden=(16,))) != program
     # how jax.random's hash is lowered changes the program, not the code on disk: the key holds it
-    assert program["threefry_unrolled"] is True  # as in the commands (conftest)
-    monkeypatch.setattr(random_bits, "_unrolled", False)
+    assert program["threefry_unrolled"] is random_bits.jax_threefry_unrolled()  # rolled in tests (conftest)
+    monkeypatch.setattr(random_bits, "_unrolled", not program["threefry_unrolled"])
     assert runs.program_settings(base) != program
 
 

@@ -91,11 +91,12 @@ def test_keys_that_are_not_threefry_are_refused():
         random_bits.bits(jnp.zeros(3, jnp.uint32), (4,))
 
 
-def test_jax_random_lowered_unrolled_draws_what_the_rolled_loop_draws():
-    """``unroll_jax_threefry_on_cpu`` (on in every test, as in the commands) changes how jax.random's
-    hash is lowered, not what it draws: keys, words, uniforms and normals equal those of JAX's own
-    rolled CPU lowering, in both of JAX's layouts, small draws (unrolled: no loop left) and large
-    ones (its own loop)."""
+def test_jax_random_lowered_unrolled_draws_what_the_rolled_loop_draws(monkeypatch):
+    """``unroll_jax_threefry_on_cpu`` (which the commands call; the other tests run JAX's own rolled
+    lowering, conftest) changes how jax.random's hash is lowered, not what it draws: keys, words,
+    uniforms and normals equal those of JAX's own rolled CPU lowering, in both of JAX's layouts,
+    small draws (unrolled: no loop left) and large ones (its own loop). Under
+    ``OBSJAX_THREEFRY_LOWERING=rolled`` the call leaves JAX's lowering alone."""
     from jax._src.random import threefry2x32 as jax_threefry  # JAX's own CPU rule, to compare with
     from jax.extend.random import threefry2x32_p
     from jax.interpreters import mlir
@@ -107,12 +108,21 @@ def test_jax_random_lowered_unrolled_draws_what_the_rolled_loop_draws():
 
     key = jax.random.PRNGKey(11)
     out, loops = {}, {}
+    session = random_bits.jax_threefry_unrolled()
     try:
         for lowering in ("rolled", "unrolled"):
             if lowering == "rolled":
                 mlir.register_lowering(threefry2x32_p, jax_threefry._threefry2x32_cpu_lowering_rule, platform="cpu")
             else:
+                monkeypatch.setenv("OBSJAX_THREEFRY_LOWERING", "rolled")
+                random_bits.unroll_jax_threefry_on_cpu()  # a no-op under the variable
+                assert not random_bits.jax_threefry_unrolled()
+                monkeypatch.setenv("OBSJAX_THREEFRY_LOWERING", "loop")
+                with pytest.raises(ValueError, match="must be 'unrolled' or 'rolled', got 'loop'"):
+                    random_bits.unroll_jax_threefry_on_cpu()
+                monkeypatch.setenv("OBSJAX_THREEFRY_LOWERING", "unrolled")
                 random_bits.unroll_jax_threefry_on_cpu()
+                assert random_bits.jax_threefry_unrolled()
             for partitionable in (True, False):
                 with jax.threefry_partitionable(partitionable):
                     fn = jax.jit(lambda k: draws(k))  # a new function: lowered now, under this rule
@@ -120,8 +130,12 @@ def test_jax_random_lowered_unrolled_draws_what_the_rolled_loop_draws():
                     small = jax.jit(lambda k: jax.random.normal(jax.random.split(k)[1], (2, 3)))
                     big = jax.jit(lambda k: jax.random.bits(k, (4 * random_bits.UNROLLED_UP_TO,)))
                     loops[lowering, partitionable] = ["while" in f.lower(key).as_text() for f in (small, big)]
-    finally:
-        random_bits.unroll_jax_threefry_on_cpu()
+    finally:  # the session's lowering back
+        if session:
+            random_bits.unroll_jax_threefry_on_cpu()
+        else:
+            mlir.register_lowering(threefry2x32_p, jax_threefry._threefry2x32_cpu_lowering_rule, platform="cpu")
+            random_bits._unrolled = False
     for partitionable in (True, False):
         for a, b in zip(jax.tree.leaves(out["rolled", partitionable]), jax.tree.leaves(out["unrolled", partitionable])):
             np.testing.assert_array_equal(a, b)

@@ -24,6 +24,7 @@ summed 7x slower a word. XLA does not fuse across a conditional, and its CPU pip
 from __future__ import annotations
 
 import math
+import os
 
 import jax
 import jax.numpy as jnp
@@ -209,11 +210,20 @@ def unroll_jax_threefry_on_cpu() -> None:
     the programs around them fuse otherwise, so floating-point results can differ in the last bit
     from a program lowered without it (Pendulum A's did; CartPole's and Mountain Car's B were bit
     for bit the same). Not done on ``import obsjax``, which should not change the lowering of a
-    user's own programs; a library user may call it too."""
+    user's own programs; a library user may call it too.
+
+    Under the environment variable ``OBSJAX_THREEFRY_LOWERING=rolled`` it does nothing (JAX's own
+    lowering stays: the same words, compiled about a sixth faster into a tiny training program; the
+    test suite runs so, ``tests/conftest.py``); ``unrolled`` or unset unrolls."""
     from jax.extend.random import threefry2x32_p
     from jax.interpreters import mlir
 
     global _unrolled
+    lowering = os.environ.get("OBSJAX_THREEFRY_LOWERING", "unrolled")
+    if lowering not in ("unrolled", "rolled"):
+        raise ValueError(f"OBSJAX_THREEFRY_LOWERING must be 'unrolled' or 'rolled', got {lowering!r}")
+    if lowering == "rolled":
+        return
     mlir.register_lowering(threefry2x32_p, mlir.lower_fun(_threefry2x32_rule, multiple_results=True), platform="cpu")
     _unrolled = True
 
