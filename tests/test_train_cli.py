@@ -341,7 +341,9 @@ def test_the_persistent_compilation_cache_changes_nothing_but_compile_time(tmp_p
     (whole executables by config, code and machine, so a repeated run skips tracing too)."""
     cache = tmp_path / "cache"
     args = [sys.executable, "-m", "obsjax.train", *TINY, "--scenario", "A", "--total-timesteps", "128"]
-    env = {**os.environ, "OBSJAX_PROGRAM_CACHE": ""}  # on, as for a user (the suite turns it off)
+    # the program cache on and jax.random's hash unrolled, as for a user (the suite turns off the one
+    # and lowers the other JAX's way, conftest): the commands' own lowering, end to end
+    env = {**os.environ, "OBSJAX_PROGRAM_CACHE": "", "OBSJAX_THREEFRY_LOWERING": "unrolled"}
     outs, printed = {}, {}
     # the cold run compiles as a run without a cache does (and fills both caches); the warm one loads
     for name, setting in (("cold", str(cache)), ("warm", str(cache))):

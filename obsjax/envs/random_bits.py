@@ -212,9 +212,9 @@ def unroll_jax_threefry_on_cpu() -> None:
     for bit the same). Not done on ``import obsjax``, which should not change the lowering of a
     user's own programs; a library user may call it too.
 
-    Under the environment variable ``OBSJAX_THREEFRY_LOWERING=rolled`` it does nothing (JAX's own
-    lowering stays: the same words, compiled about a sixth faster into a tiny training program; the
-    test suite runs so, ``tests/conftest.py``); ``unrolled`` or unset unrolls."""
+    Under the environment variable ``OBSJAX_THREEFRY_LOWERING=rolled`` it does nothing: JAX's own
+    lowering stays, the same words, compiled faster (the test suite runs so, ``tests/conftest.py``:
+    a sixth less CPU time for the whole suite); ``unrolled`` or unset unrolls."""
     from jax.extend.random import threefry2x32_p
     from jax.interpreters import mlir
 
