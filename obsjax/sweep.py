@@ -64,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="*",
         help="fixed schedules to compare (default: the scenario's: "
         + "; ".join(f"{s}: {' '.join(get_scenario(s).baselines)}" for s in SWEEPABLE)
-        + ")",
+        + "); --baselines with no names: none, the learned family alone",
     )
     parser.add_argument(
         "--features",
