@@ -28,21 +28,23 @@ def test_a_replayed_sequence_equals_acting_step_by_step(hidden):
     """The replay (``networks.recurrent_mlp_sequence``: the layers that do not read the state applied
     to the whole sequence at once) gives what the actor gives one step at a time."""
     env, params, policy = _gru("Pendulum-v0", "B", hidden)
-    net = policy.init(jax.random.PRNGKey(0))["actor"]
+    net = jax.jit(policy.init)(jax.random.PRNGKey(0))["actor"]
     T, B = 12, 3
-    obs = jax.random.normal(jax.random.PRNGKey(1), (T, B, 3))
-    starts = jax.random.bernoulli(jax.random.PRNGKey(2), 0.25, (T, B))
-    carry0 = jax.random.normal(jax.random.PRNGKey(3), (B, 8))
-    replay = policy.sequence_actor(net, carry0, obs, starts)
-    carry, actor = carry0, jax.jit(policy.actor)
+    rng = np.random.default_rng(1)  # numpy's data and jitted steps: no eager jax op compiles on its own
+    obs = jnp.asarray(rng.standard_normal((T, B, 3)), jnp.float32)
+    starts = jnp.asarray(rng.random((T, B)) < 0.25)
+    carry0 = jnp.asarray(rng.standard_normal((B, 8)), jnp.float32)
+    sequence = jax.jit(policy.sequence_actor)
+    replay = jax.tree.map(np.asarray, sequence(net, carry0, obs, starts))
+    carry, actor, reset = carry0, jax.jit(policy.actor), jax.jit(policy.reset_carry)
     for t in range(T):  # one step at a time, zeroing the carry where an episode starts
-        carry = policy.reset_carry(carry, starts[t])
+        carry = reset(carry, starts[t])
         carry, step = actor(net, carry, obs[t])
         for a, b in zip(jax.tree.leaves(step), jax.tree.leaves(jax.tree.map(lambda x, t=t: x[t], replay))):
-            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-6)
+            np.testing.assert_allclose(np.asarray(a), b, rtol=1e-6, atol=1e-6)
     # the carry matters: a replay from another carry differs before the first reset
-    other = policy.sequence_actor(net, jnp.zeros_like(carry0), obs, starts)
-    assert not np.allclose(np.asarray(jax.tree.leaves(other)[0][0]), np.asarray(jax.tree.leaves(replay)[0][0]))
+    other = sequence(net, jnp.zeros_like(carry0), obs, starts)
+    assert not np.allclose(np.asarray(jax.tree.leaves(other)[0][0]), jax.tree.leaves(replay)[0][0])
 
 
 def _replay_losses(policy, obs, starts, weights):
@@ -75,14 +77,18 @@ def test_the_replays_derivatives_equal_those_of_the_actor_stepped():
     and under vmap over seeds."""
     env, params, policy = _gru("Pendulum-v0", "B", (16, 12))
     T, B = 40, 3
-    obs = jax.random.normal(jax.random.PRNGKey(1), (T, B, 3))
-    starts = jax.random.bernoulli(jax.random.PRNGKey(2), 0.1, (T, B))
-    nets = jax.vmap(lambda k: policy.init(k)["actor"])(jax.random.split(jax.random.PRNGKey(0), 2))
-    carry0 = jax.random.normal(jax.random.PRNGKey(3), (2, B, 8))
-    out = policy.sequence_actor(jax.tree.map(lambda x: x[0], nets), carry0[0], obs, starts)
-    weights = [jax.random.normal(jax.random.PRNGKey(4 + i), x.shape) for i, x in enumerate(jax.tree.leaves(out))]
+    # the data from numpy, the networks from one jitted init: eager jax ops would compile one tiny
+    # program each (docs/benchmarks.md, the test suite's compile time)
+    rng = np.random.default_rng(1)
+    normal = lambda shape, scale=1.0: jnp.asarray(scale * rng.standard_normal(shape), jnp.float32)  # noqa: E731
+    obs, starts = normal((T, B, 3)), jnp.asarray(rng.random((T, B)) < 0.1)
+    nets = jax.jit(jax.vmap(lambda k: policy.init(k)["actor"]))(jax.random.split(jax.random.PRNGKey(0), 2))
+    carry0 = normal((2, B, 8))
+    first = lambda tree: jax.tree.map(lambda x: x[0], tree)  # noqa: E731
+    out = jax.eval_shape(lambda n, c: policy.sequence_actor(first(n), first(c), obs, starts), nets, carry0)
+    weights = [normal(x.shape) for x in jax.tree.leaves(out)]
     replay, stepwise = _replay_losses(policy, obs, starts, weights)
-    tangent = jax.tree.map(lambda x: 0.3 * jax.random.normal(jax.random.PRNGKey(9), x.shape), (nets, carry0))
+    tangent = jax.tree.map(lambda x: normal(x.shape, 0.3), (nets, carry0))
 
     def derivatives(loss):
         def one(net, c0, v):
@@ -104,9 +110,11 @@ def test_the_carry_resets_on_done_and_the_batch_replays_the_collected_log_probs(
     config = TrainConfig.create(policy="gru", gru_size=8, hidden=(16,), num_envs=4, timesteps_per_batch=48,
                                 vf_minibatch=16, total_timesteps=48)  # fmt: skip
     trainer = make_trainer(config, env, params)
-    state = trainer.init(jax.random.PRNGKey(0))
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))  # each piece jitted: no eager op compiles alone
     policy = trainer.policy
-    runner, traj = collect(policy, env, state.params["actor"], state.runner, jax.random.PRNGKey(1), params, 12)
+    runner, traj = jax.jit(lambda actor, runner, key: collect(policy, env, actor, runner, key, params, 12))(
+        state.params["actor"], state.runner, jax.random.PRNGKey(1)
+    )
     done = np.asarray(traj.terminated | traj.truncated)
     carry = np.asarray(traj.carry)  # (T, N, H): before each step
     assert done.sum() == 4 * 4  # every third step of each env
@@ -114,13 +122,20 @@ def test_the_carry_resets_on_done_and_the_batch_replays_the_collected_log_probs(
     assert np.all(np.abs(carry[1:][~done[:-1]]).sum(-1) > 0)  # and carried otherwise
     np.testing.assert_array_equal(np.asarray(runner.carry), 0.0)  # the batch ended with every episode
     # the whole-sequence replay from the stored first carry gives back the collected log-probs
-    batch = trainer.make_batch(state.params, traj, trainer.hyper)
-    replayed = policy.dist.log_prob(batch_dist_params(policy, state.params["actor"], batch), batch.actions)
+    batch = jax.jit(trainer.make_batch)(state.params, traj, trainer.hyper)
+    replay = jax.jit(lambda actor, b: policy.dist.log_prob(batch_dist_params(policy, actor, b), b.actions))
+    replayed = replay(state.params["actor"], batch)
     np.testing.assert_allclose(np.asarray(replayed), np.asarray(batch.log_prob), rtol=1e-5, atol=1e-5)
     # and so does each segment replayed from its own stored first carry (PPO's minibatches)
-    seg = segments(batch.sequences, 4)
-    p = policy.sequence_actor(state.params["actor"], seg.carry, seg.obs, seg.starts)
-    np.testing.assert_allclose(np.asarray(policy.dist.log_prob(p, seg.actions)), np.asarray(seg.log_prob), atol=1e-5)
+
+    @jax.jit
+    def by_segment(actor, sequences):
+        seg = segments(sequences, 4)
+        p = policy.sequence_actor(actor, seg.carry, seg.obs, seg.starts)
+        return policy.dist.log_prob(p, seg.actions), seg.log_prob
+
+    replayed, collected = by_segment(state.params["actor"], batch.sequences)
+    np.testing.assert_allclose(np.asarray(replayed), np.asarray(collected), atol=1e-5)
 
 
 @pytest.mark.slow
