@@ -20,22 +20,26 @@ def _policy(env_id="Pendulum-v0", scenario="A", **kw):
 
 def test_gsde_samples_have_the_marginal_its_distribution_states():
     env, params, policy = _policy(sde_log_std_init=-0.5)
-    p = policy.init(jax.random.PRNGKey(0))
+    p = jax.jit(policy.init)(jax.random.PRNGKey(0))  # each piece jitted: no eager op compiles alone
     n = 20_000
-    obs = jnp.broadcast_to(env.reset(jax.random.PRNGKey(1), params)[0], (n, env.observation_space(params).shape[0]))
-    carry, dist_params, sample = policy.explore(p["actor"], policy.initial_carry(n), obs, jax.random.PRNGKey(2))
-    assert jnp.all(carry.age == 1)
+    first = jax.jit(env.reset)(jax.random.PRNGKey(1), params)[0]
+    obs = jnp.broadcast_to(first, (n, env.observation_space(params).shape[0]))
+    explore, actor = jax.jit(policy.explore), jax.jit(policy.actor)
+    carry, dist_params, sample = explore(p["actor"], policy.initial_carry(n), obs, jax.random.PRNGKey(2))
+    carry, dist_params, sample = jax.tree.map(np.asarray, (carry, dist_params, sample))
+    assert np.all(carry.age == 1)
     for part, (mean, logstd) in zip(sample, dist_params):  # control (1,), beta (2,): both Gaussian
-        assert np.allclose(np.mean(part, 0), mean[0], atol=4 * float(jnp.exp(logstd).max()) / np.sqrt(n))
-        assert np.allclose(np.var(part, 0), jnp.exp(2 * logstd[0]), rtol=0.05)
-        assert np.all(np.asarray(logstd) == np.asarray(logstd[:1]))  # the same state: the same std
+        assert np.allclose(np.mean(part, 0), mean[0], atol=4 * float(np.exp(logstd).max()) / np.sqrt(n))
+        assert np.allclose(np.var(part, 0), np.exp(2 * logstd[0]), rtol=0.05)
+        assert np.all(logstd == logstd[:1])  # the same state: the same std
     # the std depends on the state (white noise's does not)
-    other = jnp.full_like(obs[:1], 0.7)
-    assert not np.allclose(policy.actor(p["actor"], (), other)[1][0][1], dist_params[0][1][:1])
+    other = jnp.full((1, obs.shape[1]), 0.7, obs.dtype)
+    assert not np.allclose(actor(p["actor"], (), other)[1][0][1], dist_params[0][1][:1])
     # and the record is the log-prob of that distribution
-    act = policy_actor(policy, p["actor"])
+    act = jax.jit(policy_actor(policy, p["actor"]))
     _, _, (action, log_prob) = act(policy.initial_carry(4), obs[:4], jax.random.PRNGKey(3))
-    assert np.allclose(log_prob, policy.dist.log_prob(policy.actor(p["actor"], (), obs[:4])[1], action))
+    recorded = jax.jit(lambda o, a: policy.dist.log_prob(policy.actor(p["actor"], (), o)[1], a))(obs[:4], action)
+    assert np.allclose(log_prob, recorded)
 
 
 def test_gsde_holds_its_noise_in_an_episode_and_draws_it_again_at_a_start_and_every_k_steps():
