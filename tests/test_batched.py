@@ -233,9 +233,10 @@ def test_under_vmap_each_lane_steps_as_it_would_alone():
     x = jnp.stack([jnp.where(jnp.arange(n) < 2, 2.45, 0.0), jnp.full(n, 2.45)])  # lane 0 pooled, lane 1 every env
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
     actions = jnp.ones(n, jnp.int32)
-    lanes = jax.vmap(lambda k, x: batch_step(env, k, _cartpole_states(n, x), actions, params))(keys, x)
+    step = jax.jit(lambda k, x: batch_step(env, k, _cartpole_states(n, x), actions, params))  # jitted, not eager
+    lanes = jax.jit(jax.vmap(step))(keys, x)
     for i in range(2):
-        alone = batch_step(env, keys[i], _cartpole_states(n, x[i]), actions, params)
+        alone = step(keys[i], x[i])
         for lane, one in zip(jax.tree.leaves(lanes), jax.tree.leaves(alone), strict=True):
             np.testing.assert_array_equal(np.asarray(lane)[i], np.asarray(one))
 
