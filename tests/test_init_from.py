@@ -152,14 +152,14 @@ def test_the_held_decision_has_no_gradient_and_is_drawn_as_asked(how):
     decision is the mode, in training's stochastic acting too; held as sampled, it is drawn."""
     trainer = build_trainer(runs.TrainConfig.create(scenario="B", features=("age", "last-action")))
     policy = frozen_decision(trainer.policy, how)
-    params = policy.init(jax.random.PRNGKey(1))
-    params["actor"]["decision"] = jax.tree.map(lambda x: x * 50.0, params["actor"]["decision"])  # a sharp decision
-    obs = jax.random.normal(jax.random.PRNGKey(2), (64, _obs_dim(trainer)))
+    params = jax.jit(policy.init)(jax.random.PRNGKey(1))  # each piece jitted: no eager op compiles alone
+    params["actor"]["decision"] = jax.jit(lambda d: jax.tree.map(lambda x: x * 50.0, d))(params["actor"]["decision"])
+    obs = jnp.asarray(np.random.default_rng(2).standard_normal((64, _obs_dim(trainer))), jnp.float32)
     act = policy_actor(policy, params["actor"], "stochastic")
     keys = jax.random.split(jax.random.PRNGKey(4), 64)
-    _, _, (action, _) = jax.vmap(act, in_axes=(None, 0, 0))((), obs, keys)
-    modes = policy.dist.mode(policy.actor(params["actor"], (), obs)[1])
-    same = np.asarray(action[1] == modes[1])
+    _, _, (action, _) = jax.jit(jax.vmap(act, in_axes=(None, 0, 0)))((), obs, keys)
+    modes = jax.jit(lambda actor, o: policy.dist.mode(policy.actor(actor, (), o)[1]))(params["actor"], obs)
+    same = np.asarray(action[1]) == np.asarray(modes[1])
     assert same.all() if how == "mode" else not same.all()
     assert not np.array_equal(action[0], modes[0])  # the control is drawn in both
 
@@ -167,7 +167,7 @@ def test_the_held_decision_has_no_gradient_and_is_drawn_as_asked(how):
         dist = policy.actor(actor, (), obs)[1]
         return jnp.sum(policy.dist.entropy(dist)) + jnp.sum(jax.tree.leaves(dist)[-1] ** 2)
 
-    grad = jax.grad(loss)(params["actor"])
+    grad = jax.jit(jax.grad(loss))(params["actor"])
     assert all(np.all(np.asarray(g) == 0) for g in jax.tree.leaves(grad["decision"]))
     assert any(np.any(np.asarray(g) != 0) for g in jax.tree.leaves(grad["live"]))
 
