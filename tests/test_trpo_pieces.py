@@ -300,12 +300,17 @@ def test_the_minibatch_permutation_is_a_permutation_and_repeats_for_its_key(n):
 def test_the_minibatch_permutation_is_uniform():
     """All 24 orders of 4 items equally often (chi-square over 48,000 vmapped draws), and at 2048 items
     (two rounds, 1000 draws) each item lands anywhere on average and as often before its neighbour as after it."""
-    perms = np.asarray(jax.vmap(lambda k: algorithm.permutation(k, 4))(jax.random.split(jax.random.PRNGKey(0), 48000)))
+    # one program a size (eager, each op would compile on its own)
+    draws = jax.jit(
+        lambda key, n, d: jax.vmap(lambda k: algorithm.permutation(k, n))(jax.random.split(key, d)),
+        static_argnums=(1, 2),
+    )
+    perms = np.asarray(draws(jax.random.PRNGKey(0), 4, 48000))
     _, counts = np.unique(perms @ np.array([64, 16, 4, 1]), return_counts=True)
     assert len(counts) == 24
     chi2 = ((counts - 2000.0) ** 2 / 2000.0).sum()
     assert chi2 < 49.7  # the 0.999 quantile of chi-square with 23 degrees of freedom
-    big = np.asarray(jax.vmap(lambda k: algorithm.permutation(k, 2048))(jax.random.split(jax.random.PRNGKey(1), 1000)))
+    big = np.asarray(draws(jax.random.PRNGKey(1), 2048, 1000))
     position = np.argsort(big, axis=1)  # where each item went
     assert abs((position[:, :-1] < position[:, 1:]).mean() - 0.5) < 0.003  # 2M pairs, standard error 0.00035
     assert np.abs(position.mean(axis=0) - 1023.5).max() < 6 * 591.2 / np.sqrt(1000)  # 6 standard errors
