@@ -216,11 +216,14 @@ def test_without_auto_reset_batched_steps_as_the_per_env_keys_would():
     """Evaluation's step (no reset): an env that draws gets split(key, N), gymnax's keys, so
     evaluation is bit for bit what it was with a key per env."""
     env, params = obsjax.make("CartPole-v1", "A")
-    obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.PRNGKey(0), 64), params)
+    obs, state = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(jax.random.split(jax.random.PRNGKey(0), 64), params)
     act = lambda carry, o, k: (carry, (jnp.ones(64, jnp.int32), jnp.full((64, 4), 0.3)), None)  # noqa: E731
     key = jax.random.PRNGKey(5)
-    per_env = act_and_step(env, params, act, (), obs, state, key, jax.random.split(key, 64), auto_reset=False)[2]
-    batched = act_and_step(env, params, act, (), obs, state, key, key, auto_reset=False, stepping="batched")[2]
+    # each side one program (eager, each op would compile on its own)
+    per_env = jax.jit(lambda o, s, k: act_and_step(env, params, act, (), o, s, k, jax.random.split(k, 64),
+                                                   auto_reset=False)[2])(obs, state, key)  # fmt: skip
+    batched = jax.jit(lambda o, s, k: act_and_step(env, params, act, (), o, s, k, k, auto_reset=False,
+                                                   stepping="batched")[2])(obs, state, key)  # fmt: skip
     for x, y in zip(jax.tree.leaves(per_env), jax.tree.leaves(batched), strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
