@@ -136,30 +136,34 @@ def test_ar1_at_rho_0_samples_exactly_what_white_noise_samples():
 def test_ar1_noise_has_white_noise_marginal_and_the_asked_correlation_and_restarts_with_an_episode():
     rho, n = 0.9, 20_000
     env, params, policy = _ar1(rho=rho)
-    p = policy.init(jax.random.PRNGKey(0))
+    p = jax.jit(policy.init)(jax.random.PRNGKey(0))  # each piece jitted: no eager op compiles alone
     p["actor"]["logstd"] = (jnp.full((1,), -0.5), jnp.full((2,), 0.3))
-    obs = jnp.broadcast_to(env.reset(jax.random.PRNGKey(1), params)[0], (n, env.observation_space(params).shape[0]))
+    first = jax.jit(env.reset)(jax.random.PRNGKey(1), params)[0]
+    obs = jnp.broadcast_to(first, (n, env.observation_space(params).shape[0]))
+    explore = jax.jit(policy.explore)
     carry, samples = policy.initial_carry(n), []
     for t in range(3):
-        carry, dist_params, sample = policy.explore(p["actor"], carry, obs, jax.random.PRNGKey(2 + t))
+        carry, dist_params, sample = explore(p["actor"], carry, obs, jax.random.PRNGKey(2 + t))
         samples.append(sample)
         for part, (mean, logstd) in zip(sample, dist_params):  # control (1,), beta (2,): both Gaussian
-            assert np.allclose(np.mean(part, 0), mean[0], atol=4 * float(jnp.exp(logstd).max()) / np.sqrt(n))
-            assert np.allclose(np.var(part, 0), jnp.exp(2 * logstd[0]), rtol=0.05)  # the same at every step
+            part, mean, logstd = np.asarray(part), np.asarray(mean), np.asarray(logstd)
+            assert np.allclose(np.mean(part, 0), mean[0], atol=4 * float(np.exp(logstd).max()) / np.sqrt(n))
+            assert np.allclose(np.var(part, 0), np.exp(2 * logstd[0]), rtol=0.05)  # the same at every step
     for i in range(2):
         lag1 = np.corrcoef(np.asarray(samples[0][i][:, 0]), np.asarray(samples[1][i][:, 0]))[0, 1]
         lag2 = np.corrcoef(np.asarray(samples[0][i][:, 0]), np.asarray(samples[2][i][:, 0]))[0, 1]
         assert abs(lag1 - rho) < 0.02 and abs(lag2 - rho**2) < 0.02
     # the log-prob recorded is of white noise's distribution, the one the algorithms are told of
     head = jax.tree.map(lambda x: x[:4], carry)
-    _, _, (action, log_prob) = policy_actor(policy, p["actor"])(head, obs[:4], jax.random.PRNGKey(9))
-    assert np.allclose(log_prob, policy.dist.log_prob(policy.actor(p["actor"], (), obs[:4])[1], action))
+    _, _, (action, log_prob) = jax.jit(policy_actor(policy, p["actor"]))(head, obs[:4], jax.random.PRNGKey(9))
+    recorded = jax.jit(lambda o, a: policy.dist.log_prob(policy.actor(p["actor"], (), o)[1], a))(obs[:4], action)
+    assert np.allclose(log_prob, recorded)
     # an episode ends for env 0: its noise is drawn anew (what a fresh policy draws with that key),
     # the others' carried on
-    reset = policy.reset_carry(carry, jnp.arange(n) == 0)
-    new, _, _ = policy.explore(p["actor"], reset, obs, jax.random.PRNGKey(7))
-    fresh, _, _ = policy.explore(p["actor"], policy.initial_carry(n), obs, jax.random.PRNGKey(7))
-    for a, b, c in zip(new.eps, fresh.eps, carry.eps):
+    reset = jax.jit(policy.reset_carry)(carry, jnp.arange(n) == 0)
+    new, _, _ = explore(p["actor"], reset, obs, jax.random.PRNGKey(7))
+    fresh, _, _ = explore(p["actor"], policy.initial_carry(n), obs, jax.random.PRNGKey(7))
+    for a, b, c in zip(*(jax.tree.map(np.asarray, x.eps) for x in (new, fresh, carry))):
         np.testing.assert_array_equal(a[0], b[0])
         assert not np.allclose(a[1:], b[1:]) and np.allclose(np.corrcoef(a[1:, 0], c[1:, 0])[0, 1], rho, atol=0.02)
 
