@@ -18,12 +18,24 @@ def _policy(env_id="Pendulum-v0", scenario="A", **kw):
     return env, params, make_policy(env, params, (8, 8), head="paper", exploration="gsde", **kw)
 
 
+def _fresh(env, params, policy, n):
+    """A fresh policy's parameters and ``n`` copies of the env's first observation, each from one
+    jitted program (eager, each of their ops would compile on its own)."""
+    p = jax.jit(policy.init)(jax.random.PRNGKey(0))
+    first = jax.jit(env.reset)(jax.random.PRNGKey(1), params)[0]
+    return p, jnp.broadcast_to(first, (n, env.observation_space(params).shape[0]))
+
+
+def _actors_log_prob(policy, actor, obs, action):
+    """The log-prob of ``action`` under the actor's own distribution at ``obs`` (the one the
+    algorithms are told of), jitted."""
+    return jax.jit(lambda o, a: policy.dist.log_prob(policy.actor(actor, (), o)[1], a))(obs, action)
+
+
 def test_gsde_samples_have_the_marginal_its_distribution_states():
     env, params, policy = _policy(sde_log_std_init=-0.5)
-    p = jax.jit(policy.init)(jax.random.PRNGKey(0))  # each piece jitted: no eager op compiles alone
     n = 20_000
-    first = jax.jit(env.reset)(jax.random.PRNGKey(1), params)[0]
-    obs = jnp.broadcast_to(first, (n, env.observation_space(params).shape[0]))
+    p, obs = _fresh(env, params, policy, n)
     explore, actor = jax.jit(policy.explore), jax.jit(policy.actor)
     carry, dist_params, sample = explore(p["actor"], policy.initial_carry(n), obs, jax.random.PRNGKey(2))
     carry, dist_params, sample = jax.tree.map(np.asarray, (carry, dist_params, sample))
@@ -38,8 +50,7 @@ def test_gsde_samples_have_the_marginal_its_distribution_states():
     # and the record is the log-prob of that distribution
     act = jax.jit(policy_actor(policy, p["actor"]))
     _, _, (action, log_prob) = act(policy.initial_carry(4), obs[:4], jax.random.PRNGKey(3))
-    recorded = jax.jit(lambda o, a: policy.dist.log_prob(policy.actor(p["actor"], (), o)[1], a))(obs[:4], action)
-    assert np.allclose(log_prob, recorded)
+    assert np.allclose(log_prob, _actors_log_prob(policy, p["actor"], obs[:4], action))
 
 
 def test_gsde_holds_its_noise_in_an_episode_and_draws_it_again_at_a_start_and_every_k_steps():
@@ -136,10 +147,8 @@ def test_ar1_at_rho_0_samples_exactly_what_white_noise_samples():
 def test_ar1_noise_has_white_noise_marginal_and_the_asked_correlation_and_restarts_with_an_episode():
     rho, n = 0.9, 20_000
     env, params, policy = _ar1(rho=rho)
-    p = jax.jit(policy.init)(jax.random.PRNGKey(0))  # each piece jitted: no eager op compiles alone
+    p, obs = _fresh(env, params, policy, n)
     p["actor"]["logstd"] = (jnp.full((1,), -0.5), jnp.full((2,), 0.3))
-    first = jax.jit(env.reset)(jax.random.PRNGKey(1), params)[0]
-    obs = jnp.broadcast_to(first, (n, env.observation_space(params).shape[0]))
     explore = jax.jit(policy.explore)
     carry, samples = policy.initial_carry(n), []
     for t in range(3):
@@ -156,8 +165,7 @@ def test_ar1_noise_has_white_noise_marginal_and_the_asked_correlation_and_restar
     # the log-prob recorded is of white noise's distribution, the one the algorithms are told of
     head = jax.tree.map(lambda x: x[:4], carry)
     _, _, (action, log_prob) = jax.jit(policy_actor(policy, p["actor"]))(head, obs[:4], jax.random.PRNGKey(9))
-    recorded = jax.jit(lambda o, a: policy.dist.log_prob(policy.actor(p["actor"], (), o)[1], a))(obs[:4], action)
-    assert np.allclose(log_prob, recorded)
+    assert np.allclose(log_prob, _actors_log_prob(policy, p["actor"], obs[:4], action))
     # an episode ends for env 0: its noise is drawn anew (what a fresh policy draws with that key),
     # the others' carried on
     reset = jax.jit(policy.reset_carry)(carry, jnp.arange(n) == 0)
