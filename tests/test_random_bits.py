@@ -106,13 +106,17 @@ def test_jax_random_lowered_unrolled_draws_what_the_rolled_loop_draws(monkeypatc
         return (jax.random.split(b, 3), jax.random.bits(a, (5, 7)), jax.random.uniform(b, (1001,)),
                 jax.random.normal(a, (3, 4)), jax.random.randint(b, (9,), 0, 100))  # fmt: skip
 
+    def roll():  # JAX's own CPU rule back, and the module told so
+        mlir.register_lowering(threefry2x32_p, jax_threefry._threefry2x32_cpu_lowering_rule, platform="cpu")
+        random_bits._unrolled = False
+
     key = jax.random.PRNGKey(11)
     out, loops = {}, {}
     session = random_bits.jax_threefry_unrolled()
     try:
         for lowering in ("rolled", "unrolled"):
             if lowering == "rolled":
-                mlir.register_lowering(threefry2x32_p, jax_threefry._threefry2x32_cpu_lowering_rule, platform="cpu")
+                roll()
             else:
                 monkeypatch.setenv("OBSJAX_THREEFRY_LOWERING", "rolled")
                 random_bits.unroll_jax_threefry_on_cpu()  # a no-op under the variable
@@ -134,8 +138,7 @@ def test_jax_random_lowered_unrolled_draws_what_the_rolled_loop_draws(monkeypatc
         if session:
             random_bits.unroll_jax_threefry_on_cpu()
         else:
-            mlir.register_lowering(threefry2x32_p, jax_threefry._threefry2x32_cpu_lowering_rule, platform="cpu")
-            random_bits._unrolled = False
+            roll()
     for partitionable in (True, False):
         for a, b in zip(jax.tree.leaves(out["rolled", partitionable]), jax.tree.leaves(out["unrolled", partitionable])):
             np.testing.assert_array_equal(a, b)
