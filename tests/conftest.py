@@ -28,8 +28,6 @@ os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + FAST_COMPILE)
 
 import jax  # noqa: E402
 
-from obsjax.envs.random_bits import unroll_jax_threefry_on_cpu  # noqa: E402
-
 # one folder for the whole session: pytest-xdist's controller loads this file before it starts its
 # workers, which inherit the folder through the environment, so a program compiled by one worker
 # is loaded by the others (identical tiny programs recur across test files, which worksteal spreads
@@ -49,7 +47,6 @@ os.environ["OBSJAX_PROGRAM_CACHE"] = "off"
 # no-op, in this process and in the commands tests start, so a test that runs a command in-process
 # and compares it with programs it built itself sees one lowering
 os.environ["OBSJAX_THREEFRY_LOWERING"] = "rolled"
-unroll_jax_threefry_on_cpu()  # a no-op under the variable, as in the commands
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
