@@ -23,6 +23,12 @@ def _gru(env_id="CartPole-v1", scenario="B", hidden=(16,)):
     return env, params, make_policy(env, params, hidden, head="paper", network="gru", gru_size=8)
 
 
+def _normal(rng, shape, scale=1.0):
+    """float32 normal data from numpy: drawn with jax.random outside a jit, each shape would compile
+    a program of its own (docs/benchmarks.md, the test suite's compile time)."""
+    return jnp.asarray(scale * rng.standard_normal(shape), jnp.float32)
+
+
 @pytest.mark.parametrize("hidden", [(16,), (16, 12, 10)], ids=["no-layer-after", "two-layers-after"])
 def test_a_replayed_sequence_equals_acting_step_by_step(hidden):
     """The replay (``networks.recurrent_mlp_sequence``: the layers that do not read the state applied
@@ -31,9 +37,7 @@ def test_a_replayed_sequence_equals_acting_step_by_step(hidden):
     net = jax.jit(policy.init)(jax.random.PRNGKey(0))["actor"]
     T, B = 12, 3
     rng = np.random.default_rng(1)  # numpy's data and jitted steps: no eager jax op compiles on its own
-    obs = jnp.asarray(rng.standard_normal((T, B, 3)), jnp.float32)
-    starts = jnp.asarray(rng.random((T, B)) < 0.25)
-    carry0 = jnp.asarray(rng.standard_normal((B, 8)), jnp.float32)
+    obs, starts, carry0 = _normal(rng, (T, B, 3)), jnp.asarray(rng.random((T, B)) < 0.25), _normal(rng, (B, 8))
     sequence = jax.jit(policy.sequence_actor)
     replay = jax.tree.map(np.asarray, sequence(net, carry0, obs, starts))
     carry, actor, reset = carry0, jax.jit(policy.actor), jax.jit(policy.reset_carry)
@@ -78,17 +82,16 @@ def test_the_replays_derivatives_equal_those_of_the_actor_stepped():
     env, params, policy = _gru("Pendulum-v0", "B", (16, 12))
     T, B = 40, 3
     # the data from numpy, the networks from one jitted init: eager jax ops would compile one tiny
-    # program each (docs/benchmarks.md, the test suite's compile time)
+    # program each
     rng = np.random.default_rng(1)
-    normal = lambda shape, scale=1.0: jnp.asarray(scale * rng.standard_normal(shape), jnp.float32)  # noqa: E731
-    obs, starts = normal((T, B, 3)), jnp.asarray(rng.random((T, B)) < 0.1)
+    obs, starts = _normal(rng, (T, B, 3)), jnp.asarray(rng.random((T, B)) < 0.1)
     nets = jax.jit(jax.vmap(lambda k: policy.init(k)["actor"]))(jax.random.split(jax.random.PRNGKey(0), 2))
-    carry0 = normal((2, B, 8))
+    carry0 = _normal(rng, (2, B, 8))
     first = lambda tree: jax.tree.map(lambda x: x[0], tree)  # noqa: E731
     out = jax.eval_shape(lambda n, c: policy.sequence_actor(first(n), first(c), obs, starts), nets, carry0)
-    weights = [normal(x.shape) for x in jax.tree.leaves(out)]
+    weights = [_normal(rng, x.shape) for x in jax.tree.leaves(out)]
     replay, stepwise = _replay_losses(policy, obs, starts, weights)
-    tangent = jax.tree.map(lambda x: normal(x.shape, 0.3), (nets, carry0))
+    tangent = jax.tree.map(lambda x: _normal(rng, x.shape, 0.3), (nets, carry0))
 
     def derivatives(loss):
         def one(net, c0, v):
