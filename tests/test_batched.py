@@ -15,13 +15,16 @@ from obsjax.agents.acting import act_and_step
 from obsjax.agents.config import TrainConfig
 from obsjax.envs import cartpole
 from obsjax.envs.batched import (
+    LARGE_BATCH,
     RESET_POOL_DIVISOR,
     Uniforms,
     batch_step,
     default_reset_pool,
     draws_per_step,
+    pooled_resets_from,
     reset_draws,
     reset_pool_divisor,
+    reset_pool_size,
     reset_states,
     step_uses_key,
 )
@@ -263,6 +266,31 @@ def test_each_env_declares_its_reset_pool_and_the_wrappers_pass_it_on():
             assert reset_pool_divisor(obsjax.make(env_id, scenario)[0]) == divisor
     with pytest.raises(ValueError, match="reset_pool_divisor must be >= 1, got 0"):
         reset_pool_divisor(type("Env", (), {"reset_pool_divisor": 0})())
+
+
+def test_scenario_a_pools_its_resets_from_a_large_batch_on():
+    """Scenario A declares ``pooled_resets_from`` (from LARGE_BATCH envs its resets come from the
+    default pool, over any env: faster there, docs/benchmarks.md); other scenarios and smaller batches
+    keep the env's divisor. ``reset_states`` with no pool given takes that size: at LARGE_BATCH
+    envs CartPole A's resets equal those of the explicit pool, and not those of a draw for every env."""
+    for env_id in ("CartPole-v1", "MountainCarContinuous-v0", "Pendulum-v0"):
+        a, b = obsjax.make(env_id, "A")[0], obsjax.make(env_id, "B")[0]
+        assert pooled_resets_from(a) == LARGE_BATCH and pooled_resets_from(b) is None
+        assert reset_pool_size(a, LARGE_BATCH) == LARGE_BATCH // RESET_POOL_DIVISOR
+        assert reset_pool_size(b, LARGE_BATCH) == default_reset_pool(LARGE_BATCH, reset_pool_divisor(b))
+        assert reset_pool_size(a, LARGE_BATCH - 1) == default_reset_pool(LARGE_BATCH - 1, reset_pool_divisor(a))
+    assert reset_pool_size(obsjax.make("CartPole-v1", "A")[0], LARGE_BATCH - 1) == LARGE_BATCH - 1
+    with pytest.raises(ValueError, match="pooled_resets_from must be >= 1 or None, got 0"):
+        pooled_resets_from(type("Env", (), {"pooled_resets_from": 0})())
+
+    env, params = obsjax.make("CartPole-v1", "A")
+    done = jnp.arange(LARGE_BATCH) % 500 == 0  # 66 episodes end, fewer than the pool holds
+    resets = jax.jit(
+        lambda key: [reset_states(env, key, params, done, pool) for pool in (None, LARGE_BATCH // 16, LARGE_BATCH)]
+    )(jax.random.PRNGKey(3))
+    (default, _), (pooled, _), (own, _) = resets
+    np.testing.assert_array_equal(np.asarray(default)[np.asarray(done)], np.asarray(pooled)[np.asarray(done)])
+    assert not np.array_equal(np.asarray(default)[np.asarray(done)], np.asarray(own)[np.asarray(done)])
 
 
 def test_reset_pool_and_stepping_names_are_checked():

@@ -28,6 +28,10 @@ with the randomness drawn once for the batch:
   An env whose ``reset_env`` takes its numbers drawn ahead (``reset_draws(env)`` = k: ours, and a
   wrapper over them) gets them as ``Uniforms`` drawn by ``random_bits.packed_uniform`` in one call, (k,
   pool), in place of a key split per pool state (which, at 8192 envs, was half of CartPole's step).
+  Scenario A declares ``pooled_resets_from`` = ``LARGE_BATCH``: from 32768 envs on it takes the
+  default pool even over CartPole and Mountain Car (at 65536 envs CartPole A 1.19-1.28x and Mountain
+  Car A 1.22x the rate of a reset for every env, side by side; at 8192 the pool lost or tied, and it
+  did not help levels, docs/benchmarks.md).
   When more episodes end in one step than the pool holds, that step draws a state for every env
   instead (``lax.cond``): no env ever shares a reset state, so each new episode starts from its
   own independent draw of the env's reset distribution, exactly as with gymnax's step.
@@ -54,6 +58,7 @@ from obsjax.envs import random_bits
 
 STEPPINGS = ("per-env", "batched")
 RESET_POOL_DIVISOR = 16  # the default pool: one reset state per 16 envs per step
+LARGE_BATCH = 32768  # Scenario A's resets come from the default pool from this many envs on
 
 
 class Uniforms(NamedTuple):
@@ -108,6 +113,26 @@ def default_reset_pool(num_envs: int, divisor: int = RESET_POOL_DIVISOR) -> int:
     return max(1, num_envs // divisor)
 
 
+def pooled_resets_from(env: Any) -> int | None:
+    """From how many envs a batch's resets come from a pool of one per ``RESET_POOL_DIVISOR`` envs even
+    where ``reset_pool_divisor`` says 1: what the env declares as ``pooled_resets_from`` (None, an env
+    that does not say: never)."""
+    m = getattr(env, "pooled_resets_from", None)
+    if m is not None and int(m) < 1:
+        raise ValueError(f"pooled_resets_from must be >= 1 or None, got {m}")
+    return None if m is None else int(m)
+
+
+def reset_pool_size(env: Any, num_envs: int) -> int:
+    """The reset pool of a batch of ``num_envs`` envs: one state per ``reset_pool_divisor(env)`` envs,
+    or per ``RESET_POOL_DIVISOR`` from ``pooled_resets_from(env)`` envs on if that is larger."""
+    divisor = reset_pool_divisor(env)
+    large = pooled_resets_from(env)
+    if large is not None and num_envs >= large:
+        divisor = max(divisor, RESET_POOL_DIVISOR)
+    return default_reset_pool(num_envs, divisor)
+
+
 def _step_keys(env, key: jax.Array, n: int, ahead: bool):
     """The keys of the batch's envs, and their vmap axis: ``Uniforms`` of shape (k, n) drawn in one call
     if ``ahead`` and the env takes them, else ``split(key, n)`` if the env draws, else ``key`` for all."""
@@ -131,7 +156,7 @@ def reset_states(env, key: jax.Array, params: Any, done: jax.Array, reset_pool: 
     among the done envs, or, when more than ``reset_pool`` are done, a draw of its own. Where not
     ``done`` the values are some valid reset state, to be discarded by the caller."""
     n = done.shape[0]
-    pool = default_reset_pool(n, reset_pool_divisor(env)) if reset_pool is None else int(reset_pool)
+    pool = reset_pool_size(env, n) if reset_pool is None else int(reset_pool)
     if pool < 1:
         raise ValueError(f"reset_pool must be >= 1, got {reset_pool}")
     k = reset_draws(env)

@@ -61,7 +61,7 @@ import jax.numpy as jnp
 import numpy as np
 from gymnax.environments import spaces as gspaces
 
-from obsjax.envs.batched import Uniforms, drawn
+from obsjax.envs.batched import LARGE_BATCH, Uniforms, drawn
 from obsjax.observation.costs import CostModel, get_cost_model
 from obsjax.observation.noise import NoiseModel, get_noise_model
 from obsjax.observation.sensors import Sensors, mean_over_sensors
@@ -110,6 +110,9 @@ class Scenario:
     # (``obsjax.envs.batched.Uniforms``) in place of its key; None: it needs a key. The batched
     # stepping draws a whole batch's in one call (docs/benchmarks.md)
     draws: Callable[[int], int] | None = None
+    # the batched stepping's resets from a pool (one per ``batched.RESET_POOL_DIVISOR`` envs) from this
+    # many envs on, whatever the env's ``reset_pool_divisor`` (None: the env's divisor at every size)
+    pooled_resets_from: int | None = None
     # whether ``acquire`` reads ``t``: the wrapped env's state must then count steps (``time``)
     needs_step_count: bool = False
     # (raw decision, params) -> whether it is a decision this scenario defines (e.g. a bit in {0, 1});
@@ -283,6 +286,9 @@ def continuous(
         baselines=("fixed-beta",),
         valid=_finite,
         draws=_one_per_sensor(noise),
+        # measured: at 65536 envs CartPole A and Mountain Car A stepped 1.19-1.28x faster with a pool
+        # than with a reset for every env; at 8192 the pool lost or tied (docs/benchmarks.md)
+        pooled_resets_from=LARGE_BATCH,
     )
 
 

@@ -38,7 +38,7 @@ from flax import struct
 from gymnax.environments import environment, spaces
 from jax.experimental import checkify
 
-from obsjax.envs.batched import Uniforms, reset_draws, reset_pool_divisor, step_uses_key
+from obsjax.envs.batched import Uniforms, pooled_resets_from, reset_draws, reset_pool_divisor, step_uses_key
 from obsjax.observation.scenarios import Scenario, get_scenario
 from obsjax.observation.sensors import Sensors, identity
 
@@ -399,6 +399,13 @@ class CostlyObservation(environment.Environment):
         """The batched stepping's reset pool, one state per this many envs: the inner env's (the
         wrapper's reset adds no draw of its own)."""
         return reset_pool_divisor(self._env)
+
+    @property
+    def pooled_resets_from(self) -> int | None:
+        """From how many envs the batched stepping pools resets whatever the divisor: the scenario's
+        (Scenario A's, ``batched.LARGE_BATCH``), else the inner env's."""
+        own = self.scenario.pooled_resets_from
+        return own if own is not None else pooled_resets_from(self._env)
 
     @property
     def draws_per_step(self) -> int | None:
