@@ -29,9 +29,9 @@ with the randomness drawn once for the batch:
   wrapper over them) gets them as ``Uniforms`` drawn by ``random_bits.packed_uniform`` in one call, (k,
   pool), in place of a key split per pool state (which, at 8192 envs, was half of CartPole's step).
   Scenario A declares ``pooled_resets_from`` = ``LARGE_BATCH``: from 32768 envs on it takes the
-  default pool even over CartPole and Mountain Car (at 65536 envs CartPole A 1.19-1.28x and Mountain
-  Car A 1.22x the rate of a reset for every env, side by side; at 8192 the pool lost or tied, and it
-  did not help levels, docs/benchmarks.md).
+  default pool even over CartPole and Mountain Car (at 65536 envs, side by side, CartPole A 1.00-1.28x
+  the rate of a reset for every env over nine runs, seven of them 1.14x or more, and Mountain Car A
+  1.15-1.22x; at 8192 the pool lost or tied, and it did not help levels; docs/benchmarks.md).
   When more episodes end in one step than the pool holds, that step draws a state for every env
   instead (``lax.cond``): no env ever shares a reset state, so each new episode starts from its
   own independent draw of the env's reset distribution, exactly as with gymnax's step.

@@ -286,8 +286,9 @@ def continuous(
         baselines=("fixed-beta",),
         valid=_finite,
         draws=_one_per_sensor(noise),
-        # measured: at 65536 envs CartPole A and Mountain Car A stepped 1.19-1.28x faster with a pool
-        # than with a reset for every env; at 8192 the pool lost or tied (docs/benchmarks.md)
+        # measured: at 65536 envs CartPole A stepped 1.00-1.28x faster with a pool than with a reset
+        # for every env (nine runs), Mountain Car A 1.15-1.22x; at 8192 the pool lost or tied
+        # (docs/benchmarks.md)
         pooled_resets_from=LARGE_BATCH,
     )
 
