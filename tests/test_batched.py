@@ -286,7 +286,10 @@ def test_scenario_a_pools_its_resets_from_a_large_batch_on():
     env, params = obsjax.make("CartPole-v1", "A")
     done = jnp.arange(LARGE_BATCH) % 500 == 0  # 66 episodes end, fewer than the pool holds
     resets = jax.jit(
-        lambda key: [reset_states(env, key, params, done, pool) for pool in (None, LARGE_BATCH // 16, LARGE_BATCH)]
+        lambda key: [
+            reset_states(env, key, params, done, pool)
+            for pool in (None, LARGE_BATCH // RESET_POOL_DIVISOR, LARGE_BATCH)
+        ]
     )(jax.random.PRNGKey(3))
     (default, _), (pooled, _), (own, _) = resets
     np.testing.assert_array_equal(np.asarray(default)[np.asarray(done)], np.asarray(pooled)[np.asarray(done)])
