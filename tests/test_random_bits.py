@@ -30,6 +30,35 @@ def test_the_words_are_jaxs_own_threefry_words(shape):
     np.testing.assert_array_equal(jnp.concatenate([x0, x1]), threefry_2x32(k, words))
 
 
+def test_a_blocks_two_words_keep_every_bit_through_their_complex_pair():
+    """``bits`` carries each block's two words as one complex64 number (so XLA hashes a block once):
+    every word comes back bit for bit, NaN patterns (signalling and quiet, either sign), infinities,
+    subnormals and zeros included, eagerly, under jit and behind the draw's conditional; and a
+    whole step's draw of (3, 65536) words, jitted as the batched stepping draws it, is jax's."""
+    special = [0x7F800001, 0x7FBFFFFF, 0xFF800001, 0xFFBFFFFF, 0x7FC00000, 0xFFC00001, 0x7FFFFFFF, 0xFFFFFFFF,
+               0x7F800000, 0xFF800000, 0x00000001, 0x807FFFFF, 0x00000000, 0x80000000, 0x3F800000]  # fmt: skip
+    rng = np.random.default_rng(0)
+    words = np.concatenate([special, rng.integers(0, 2**32, 4096, dtype=np.uint64)]).astype(np.uint32)
+    first, second = jnp.asarray(words), jnp.asarray(words[::-1].copy())
+
+    def round_trip(a, b):
+        return random_bits._unpaired(random_bits._paired(a, b))
+
+    def behind_the_conditional(a, b):
+        pairs = random_bits._written_once(lambda k: random_bits._paired(a, b), jnp.ones(2, jnp.uint32), a.shape,
+                                          jnp.complex64)  # fmt: skip
+        return random_bits._unpaired(pairs)
+
+    for f in (round_trip, jax.jit(round_trip), jax.jit(behind_the_conditional)):
+        got_first, got_second = f(first, second)
+        np.testing.assert_array_equal(np.asarray(got_first), words)
+        np.testing.assert_array_equal(np.asarray(got_second), words[::-1])
+    key = jax.random.key(11)
+    with jax.threefry_partitionable(False):
+        expected = jax.random.bits(key, (3, 65536))
+    np.testing.assert_array_equal(jax.jit(lambda k: random_bits.bits(k, (3, 65536)))(key), expected)
+
+
 def test_uniforms_are_uniform_and_lanes_draw_as_alone():
     """200,000 numbers on [-1, 1) pass a KS test, neighbours are uncorrelated; vmapped over keys, each
     lane's words are the ones its key gives alone (nothing leaks between seeds)."""

@@ -19,6 +19,11 @@ the unrolled hash into every reader of the words, and recomputes it in each: Sce
 whose noise is read in several places, ran 16% slower than with ``jax.random``, and two draws
 summed 7x slower a word. XLA does not fuse across a conditional, and its CPU pipeline drops
 ``lax.optimization_barrier`` before fusion can see it.
+
+Inside the conditional each block's two words leave the hash as one complex64 number
+(``_paired``): XLA's CPU backend emits a fusion element by element, and written as the
+concatenation of the blocks' first and second words each block was hashed twice, once for each
+word. A draw of (3, 65536) words is 1.6x faster so (docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -86,13 +91,33 @@ def bits(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
         high = lax.iota(np.uint32, size - half) + np.uint32(half)
         if size % 2:
             high = jnp.concatenate([high, jnp.zeros((1,), jnp.uint32)])
-        first, second = threefry2x32(k[0], k[1], count, high)
-        return jnp.concatenate([first, second])[:size].reshape(shape)
+        return _paired(*threefry2x32(k[0], k[1], count, high))
 
-    return _written_once(hashed, key_words(key), shape)
+    first, second = _unpaired(_written_once(hashed, key_words(key), (half,), jnp.complex64))
+    return jnp.concatenate([first, second])[:size].reshape(shape)
 
 
-def _written_once(make, k: jax.Array, shape: tuple[int, ...]) -> jax.Array:
+def _paired(first: jax.Array, second: jax.Array) -> jax.Array:
+    """A block's two words as one complex64 number, their bits as its real and imaginary parts.
+
+    XLA's CPU backend emits a fusion element by element: asked for ``concatenate([first, second])``
+    it computes word j from block j and word m + j from block j again, the whole 20 rounds each
+    time, so each block was hashed twice. One number holding both words is one element, whose two
+    parts come from one evaluation of the rounds: a draw of (3, 65536) words 1.6x faster, (3, 8192)
+    1.6x (2026-12-24, AMD EPYC; docs/benchmarks.md). Only bits move (bitcasts, a complex number
+    made and taken apart, no arithmetic), so every word, a NaN's bit pattern included, is kept
+    (tested)."""
+    as_float = lambda x: lax.bitcast_convert_type(x, jnp.float32)  # noqa: E731
+    return lax.complex(as_float(first), as_float(second))
+
+
+def _unpaired(pairs: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The two words of each of ``_paired``'s numbers."""
+    as_word = lambda x: lax.bitcast_convert_type(x, jnp.uint32)  # noqa: E731
+    return as_word(lax.real(pairs)), as_word(lax.imag(pairs))
+
+
+def _written_once(make, k: jax.Array, shape: tuple[int, ...], dtype=jnp.uint32) -> jax.Array:
     """``make(k)``, computed in one branch of a conditional whose predicate reads the key (true for
     every key, which XLA cannot know), so XLA cannot remove it, and does not fuse across it: the
     words are written to memory once and their readers load them. (Under vmap it is still computed
@@ -100,7 +125,7 @@ def _written_once(make, k: jax.Array, shape: tuple[int, ...]) -> jax.Array:
     and copied on every draw: at 65536 envs, three more passes over a (4, 65536) array a step
     (CartPole A with a reset pool, 65536 envs: 36.5M -> 41.7M env-steps/s, docs/benchmarks.md)."""
     once = (k[0] | np.uint32(1)) != np.uint32(0)  # true for every key
-    return lax.cond(once, make, lambda k: jnp.zeros(shape, jnp.uint32), k)
+    return lax.cond(once, make, lambda k: jnp.zeros(shape, dtype), k)
 
 
 def _from_mantissas(mantissas: jax.Array, minval: float, maxval: float) -> jax.Array:
