@@ -29,9 +29,14 @@ from benchmarks.machine import describe  # noqa: E402
 from obsjax.envs import batched, random_bits  # noqa: E402
 
 VARIANTS = ("random_bits", "jax.random")
+# every function of random_bits that the batched stepping and the random policy call, from jax.random
+# (a word a number; ``packed_uniform``'s axis changes nothing there; tests/test_benchmarks.py checks the names)
 JAX_RANDOM = types.SimpleNamespace(
     bits=lambda key, shape: jax.random.bits(key, shape, jnp.uint32),
     uniform=lambda key, shape, minval=0.0, maxval=1.0: jax.random.uniform(key, shape, minval=minval, maxval=maxval),
+    packed_uniform=lambda key, shape, minval=0.0, maxval=1.0, axis=0: jax.random.uniform(
+        key, shape, minval=minval, maxval=maxval
+    ),
 )
 
 

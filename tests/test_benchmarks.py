@@ -351,3 +351,24 @@ def test_the_ppo_profiles_products_are_the_networks_layers_in_order_counted_by_h
     assert flops == 2 * 3 * 2 * 8 * (3 * (4 * 64 + 64 * 64 + 64 * 2) - 4 * 64) == 1_265_664
     hlo = jax.jit(run).lower(jax.random.PRNGKey(0)).as_text()
     assert hlo.count("stablehlo.dot_general") == 3 * 3 - 1
+
+
+def test_the_random_words_benchmarks_jax_random_side_has_every_function_the_stepping_calls():
+    """``benchmarks/random_words.py`` swaps ``random_bits`` for ``jax.random`` in the batched stepping
+    and the random policy: its stand-in must offer every ``random_bits`` function they call (it lacked
+    ``packed_uniform`` once, and the benchmark failed on its first draw), with the shapes they ask."""
+    import pathlib
+    import re
+
+    import jax
+
+    from benchmarks import random_words
+
+    root = pathlib.Path(__file__).resolve().parent.parent
+    called = set()
+    for path in ("obsjax/envs/batched.py", "benchmarks/random_policy.py"):
+        called |= set(re.findall(r"random_bits\.(\w+)\(", (root / path).read_text()))
+    assert called and called <= set(vars(random_words.JAX_RANDOM)), called - set(vars(random_words.JAX_RANDOM))
+    key = jax.random.PRNGKey(0)
+    assert random_words.JAX_RANDOM.packed_uniform(key, (3, 5), -1.0, 1.0).shape == (3, 5)
+    assert random_words.JAX_RANDOM.packed_uniform(key, (5, 3), axis=-1).shape == (5, 3)
