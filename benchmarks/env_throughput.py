@@ -35,6 +35,7 @@ import pathlib
 import sys
 import time
 import tracemalloc
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -44,7 +45,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 import obsjax  # noqa: E402
 from benchmarks import part  # noqa: E402
-from benchmarks.machine import describe  # noqa: E402
+from benchmarks.machine import describe, summary  # noqa: E402
 from benchmarks.random_policy import make_random_rollout  # noqa: E402
 from obsjax.observation import LEARNED  # noqa: E402
 
@@ -169,6 +170,50 @@ def best_rates(timers: dict[str, Any], rounds: int = REPEATS) -> dict[str, float
         for name, timer in timers.items():
             best[name] = min(best[name], timer.once())
     return {name: timers[name].work / best[name] for name in timers}
+
+
+def side_by_side(env_id: str, modes, sizes, sides, rollout: Callable[..., Any], rounds: int = REPEATS, log=print):
+    """Two (or more) ways of stepping each mode, side by side: for each size, ``rollout(env_id, mode,
+    n, side)`` compiled for every mode and side, then all of them and gymnasium's vector env timed in
+    turn (``best_rates``), logged as a markdown table of env-steps/s, each side's ratio to gymnasium
+    and the first side's to the second (``benchmarks/reset_pool.py``, ``benchmarks/paired_words.py``)."""
+    gym = _gym()
+    log(f"{summary()}; {env_id}, random actions, sides timed in turn, best of {rounds} runs\n")
+    log("| mode | envs | " + " | ".join(f"{side} (M env-steps/s, x gymnasium)" for side in sides) + " | ratio |")
+    log("|---|---|" + "---|" * len(sides) + "---|")
+    for n in sizes:
+        timers: dict[str, Any] = {f"{m}/{s}": rollout(env_id, m, n, s) for m in modes for s in sides}
+        vector = GymnasiumVector(gym, env_id, n, 500_000) if gym is not None else None
+        if vector is not None and vector.env is not None:
+            timers["gymnasium"] = vector
+        rates = best_rates(timers, rounds=rounds)
+        for mode in modes:
+            cells = []
+            for side in sides:
+                r = rates[f"{mode}/{side}"]
+                cells.append(f"{r / 1e6:.1f}" + (f" ({r / rates['gymnasium']:.2f}x)" if "gymnasium" in rates else ""))
+            ratio = rates[f"{mode}/{sides[0]}"] / rates[f"{mode}/{sides[1]}"]
+            log(f"| {mode} | {n} | " + " | ".join(cells) + f" | {ratio:.2f}x |")
+        if vector is not None:
+            vector.close()
+
+
+def side_by_side_main(description: str, sides, rollout: Callable[..., Any], modes, argv=None) -> int:
+    """The command line of a side-by-side script: ``--env``, ``--modes`` (default ``modes``), ``--sizes``,
+    ``--rounds``; jax.random's hash lowered as the commands lower it; then ``side_by_side``."""
+    import argparse
+
+    from obsjax.envs import random_bits
+
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--env", default="CartPole-v1")
+    parser.add_argument("--modes", nargs="+", default=list(modes))
+    parser.add_argument("--sizes", nargs="+", type=int, default=[8192, 65536])
+    parser.add_argument("--rounds", type=int, default=REPEATS)
+    args = parser.parse_args(argv)
+    random_bits.unroll_jax_threefry_on_cpu()
+    side_by_side(args.env, args.modes, args.sizes, sides, rollout, args.rounds)
+    return 0
 
 
 def run(quick: bool = False, envs=None, sizes=None, modes=None, log=print) -> dict:

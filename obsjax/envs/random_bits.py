@@ -87,14 +87,20 @@ def bits(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
     half = -(-size // 2)
 
     def hashed(k: jax.Array) -> jax.Array:
-        count = lax.iota(np.uint32, half)
-        high = lax.iota(np.uint32, size - half) + np.uint32(half)
-        if size % 2:
-            high = jnp.concatenate([high, jnp.zeros((1,), jnp.uint32)])
-        return _paired(*threefry2x32(k[0], k[1], count, high))
+        return _paired(*threefry2x32(k[0], k[1], *block_counters(size)))
 
     first, second = _unpaired(_written_once(hashed, key_words(key), (half,), jnp.complex64))
     return jnp.concatenate([first, second])[:size].reshape(shape)
+
+
+def block_counters(size: int) -> tuple[jax.Array, jax.Array]:
+    """The counter blocks (j, m + j) of ``bits``' m = ceil(size / 2) blocks, the last (m - 1, 0) for an odd size."""
+    half = -(-size // 2)
+    count = lax.iota(np.uint32, half)
+    high = lax.iota(np.uint32, size - half) + np.uint32(half)
+    if size % 2:
+        high = jnp.concatenate([high, jnp.zeros((1,), jnp.uint32)])
+    return count, high
 
 
 def _paired(first: jax.Array, second: jax.Array) -> jax.Array:
