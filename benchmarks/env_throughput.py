@@ -31,6 +31,7 @@ Mountain Car unwrapped >= 1.5x their per-env-keys rate (issue 12; ``goals`` belo
 
 from __future__ import annotations
 
+import argparse
 import pathlib
 import sys
 import time
@@ -47,6 +48,7 @@ import obsjax  # noqa: E402
 from benchmarks import part  # noqa: E402
 from benchmarks.machine import describe, summary  # noqa: E402
 from benchmarks.random_policy import make_random_rollout  # noqa: E402
+from obsjax.envs import random_bits  # noqa: E402
 from obsjax.observation import LEARNED  # noqa: E402
 
 GYM_IDS = {"Pendulum-v0": "Pendulum-v1", "MountainCarContinuousVertical-v0": "MountainCarContinuous-v0"}
@@ -201,10 +203,6 @@ def side_by_side(env_id: str, modes, sizes, sides, rollout: Callable[..., Any], 
 def side_by_side_main(description: str, sides, rollout: Callable[..., Any], modes, argv=None) -> int:
     """The command line of a side-by-side script: ``--env``, ``--modes`` (default ``modes``), ``--sizes``,
     ``--rounds``; jax.random's hash lowered as the commands lower it; then ``side_by_side``."""
-    import argparse
-
-    from obsjax.envs import random_bits
-
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--env", default="CartPole-v1")
     parser.add_argument("--modes", nargs="+", default=list(modes))
