@@ -115,3 +115,49 @@ def test_the_reverse_mode_layers_give_autodiffs_gradients_and_refuse_forward_mod
     with pytest.raises(TypeError, match="forward-mode"):
         jax.jvp(lambda p: fast.apply(p, x), (params,), (params,))
     assert ALGORITHMS["ppo"].reverse_mode_only and not ALGORITHMS["trpo"].reverse_mode_only
+
+
+def test_a_narrow_layers_weight_gradient_is_a_sum_over_rows_when_vmapped_over_seeds(monkeypatch):
+    """Vmapped over 2 or more seeds, a layer with at most ``NARROW_OUTPUT`` outputs takes its weight
+    gradient as a sum over the rows (XLA's CPU backend runs a batched product that narrow slowly),
+    the same values as autodiff's, under one vmap and two nested (kappas x seeds); one seed, and the
+    wider layers, keep the product."""
+    from obsjax.agents import networks
+
+    assert networks.NARROW_OUTPUT >= 3
+    plain = networks.MLP((16, 8), 3, 1.0)  # kernels 5x16, 16x8, 8x3: the last narrow
+    fast = networks.MLP((16, 8), 3, 1.0, reverse_mode_only=True)
+    x = jax.random.normal(jax.random.PRNGKey(0), (2, 7, 5))
+
+    def grads(net, levels):
+        g = jax.grad(lambda p: (net.apply(p, x) ** 2 * np.arange(1, 4)).sum())
+        for _ in range(levels):
+            g = jax.vmap(g)
+        return g
+
+    def products(levels: int, params, narrow: int) -> int:
+        """How many dot_generals the gradient's program has with ``NARROW_OUTPUT`` at ``narrow``."""
+        monkeypatch.setattr(networks, "NARROW_OUTPUT", narrow)
+        jaxpr = jax.make_jaxpr(grads(fast, levels))(params).jaxpr
+        monkeypatch.undo()
+
+        def count(jaxpr) -> int:  # with the sub-programs' (jitted helpers, custom rules)
+            subs = [getattr(v, "jaxpr", v) for e in jaxpr.eqns for v in e.params.values()]
+            return sum(e.primitive.name == "dot_general" for e in jaxpr.eqns) + sum(
+                count(j) for j in subs if isinstance(j, jax.extend.core.Jaxpr)
+            )
+
+        return count(jaxpr)
+
+    for shape in ((1,), (3,), (2, 3)):  # 1 seed; 3 seeds; 2 kappas x 3 seeds
+        keys = jax.random.split(jax.random.PRNGKey(1), int(np.prod(shape)))
+        params = jax.jit(jax.vmap(plain.init, in_axes=(0, None)))(keys, x)
+        params = jax.tree.map(lambda a, shape=shape: a.reshape(*shape, *a.shape[1:]), params)
+        g_fast, g_plain = (jax.jit(grads(n, len(shape)))(params) for n in (fast, plain))
+        for a, b in zip(jax.tree.leaves(g_fast), jax.tree.leaves(g_plain)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+        # one product fewer than with no layer counted narrow: the 8x3 layer's weight gradient
+        # (the 16x8 and 5x16 layers' stay products); one seed keeps every product
+        every = products(len(shape), params, 0)
+        assert products(len(shape), params, 4) == every - (shape != (1,))
+        assert products(len(shape), params, 8) == every - 2 * (shape != (1,))

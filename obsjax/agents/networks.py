@@ -51,14 +51,44 @@ def _matmul_fwd(x, w):
     return _matmul(x, w), (x, w)
 
 
+def _weight_gradient_product(x: jax.Array, g: jax.Array) -> jax.Array:
+    """``x.T @ g`` for activations ``x`` (rows, k) and output gradients ``g`` (rows, n), with ``x``
+    transposed first, behind a barrier: left to itself XLA folds the transpose into the product, a
+    contraction over both operands' row axis, which its CPU backend does not hand to YNNPACK
+    (measured: 51-58 against 88-90 GFLOP/s)."""
+    return jax.lax.optimization_barrier(x.T) @ g
+
+
+# The widest layer output whose weight gradient, vmapped over seeds, is a sum over the rows of
+# products rather than a batched matrix product. XLA's CPU backend runs a batched product with a
+# narrow output, [seeds, k, rows] @ [seeds, rows, n], slowly: 16 seeds x 256 rows x 64 inputs, one
+# call in a scan, took 263 / 350 / 330 / 440 / 359 / 317 us for n = 1 / 2 / 3 / 4 / 6 / 8 as a
+# product and 106 / 95 / 130 / 200 / 246 / 354 us as the sum (2026-12-24, AMD EPYC, 2 cores). The
+# networks' output layers are that narrow (a value, a few logits or Gaussian means).
+NARROW_OUTPUT = 4
+
+
+@jax.custom_batching.custom_vmap
+def _weight_gradient(x: jax.Array, g: jax.Array) -> jax.Array:
+    return _weight_gradient_product(x, g)
+
+
+@_weight_gradient.def_vmap
+def _weight_gradient_vmapped(axis_size, in_batched, x, g):
+    """Under vmap (seeds, kappas: each with its own weights): a narrow output's weight gradient as a
+    sum over the rows, the same values to float rounding; a single seed (a batch of 1) and wider
+    outputs keep the product, so their numbers are the product's to the bit."""
+    x, g = (a if batched else jnp.broadcast_to(a, (axis_size, *a.shape)) for a, batched in zip((x, g), in_batched))
+    n = g.shape[-1]
+    if axis_size < 2 or n > NARROW_OUTPUT:
+        return jax.vmap(_weight_gradient_product)(x, g), True
+    return jnp.stack([jnp.sum(x * g[..., i : i + 1], axis=-2) for i in range(n)], axis=-1), True
+
+
 def _matmul_bwd(residuals, g):
     x, w = residuals
     k, n = w.shape
-    # the weight gradient from the activations transposed first, behind a barrier: left to itself
-    # XLA folds the transpose into the product, a contraction over both operands' row axis, which
-    # its CPU backend does not hand to YNNPACK (measured: 51-58 against 88-90 GFLOP/s)
-    xt = jax.lax.optimization_barrier(x.reshape(-1, k).T)
-    dw = xt @ g.reshape(-1, n)
+    dw = _weight_gradient(x.reshape(-1, k), g.reshape(-1, n))
     dx = jax.lax.dot_general(g, w, (((g.ndim - 1,), (1,)), ((), ())))
     return dx, dw
 
