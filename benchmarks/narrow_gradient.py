@@ -2,7 +2,7 @@
 (``networks.NARROW_OUTPUT``, now) or a batched matrix product (before 2026-12-24).
 
     python benchmarks/narrow_gradient.py [--envs CartPole-v1 Pendulum-v1] [--seeds 1 4 16] [--reps 11]
-                                         [--out benchmarks/results/rejax_amd]
+                                         [--out benchmarks/results/rejax_amd_narrow]
 
 Two tables. The weight gradient alone, ``x.T @ g`` for 16 seeds x 256 rows x 64 inputs and n outputs,
 one call a step of a scan, each way. And obsjax's PPO epochs at ``versus_rejax.py``'s settings (10
@@ -154,7 +154,7 @@ def main(argv=None) -> int:
     parser.add_argument("--envs", nargs="+", choices=ENVS, default=list(ENVS))
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 4, 16], help="seed counts (vmapped)")
     parser.add_argument("--reps", type=int, default=11, help="rounds of the two sides timed in turn; the median")
-    parser.add_argument("--out", default="benchmarks/results/rejax_amd", help="folder for the JSON and markdown")
+    parser.add_argument("--out", default="benchmarks/results/rejax_amd_narrow", help="folder for the JSON and markdown")
     args = parser.parse_args(argv)
     if any(s < 1 for s in args.seeds) or args.reps < 1:
         parser.error("--seeds and --reps must be positive")
