@@ -63,8 +63,9 @@ def _weight_gradient_product(x: jax.Array, g: jax.Array) -> jax.Array:
 # products rather than a batched matrix product. XLA's CPU backend runs a batched product with a
 # narrow output, [seeds, k, rows] @ [seeds, rows, n], slowly: 16 seeds x 256 rows x 64 inputs, one
 # call in a scan, took 263 / 350 / 330 / 440 / 359 / 317 us for n = 1 / 2 / 3 / 4 / 6 / 8 as a
-# product and 106 / 95 / 130 / 200 / 246 / 354 us as the sum (2026-12-24, AMD EPYC, 2 cores). The
-# networks' output layers are that narrow (a value, a few logits or Gaussian means).
+# product and 106 / 95 / 130 / 200 / 246 / 354 us as the sum (2026-12-24, AMD EPYC, 2 cores;
+# benchmarks/narrow_gradient.py measures it, and the PPO epochs both ways). The networks' output
+# layers are that narrow (a value, a few logits or Gaussian means).
 NARROW_OUTPUT = 4
 
 
