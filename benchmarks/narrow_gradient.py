@@ -29,8 +29,9 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 from benchmarks.machine import summary  # noqa: E402
 from benchmarks.part import write  # noqa: E402
+from benchmarks.ppo_profile import scanned_epochs  # noqa: E402
 from benchmarks.versus_rejax import ENVS, SETTINGS, obsjax_config  # noqa: E402
-from obsjax.agents import networks, ppo  # noqa: E402
+from obsjax.agents import networks  # noqa: E402
 from obsjax.agents.acting import collect  # noqa: E402
 from obsjax.experiment import build_trainer  # noqa: E402
 
@@ -52,18 +53,12 @@ def _alternated(calls: dict, reps: int) -> dict:
 
 
 def weight_gradient_alone(reps: int, seeds: int = 16, rows: int = 256, inputs: int = 64, steps: int = 200) -> list:
-    def product(x, g):
-        return networks._weight_gradient_product(x, g)
-
-    def summed(x, g):
-        return jnp.stack([jnp.sum(x * g[:, i : i + 1], axis=0) for i in range(g.shape[1])], axis=-1)
-
     rows_out = []
     for n in WIDTHS:
         x = jax.random.normal(jax.random.PRNGKey(0), (seeds, rows, inputs))
         g = jax.random.normal(jax.random.PRNGKey(1), (seeds, rows, n))
         calls = {}
-        for name, f in (("product", product), ("sum", summed)):
+        for name, f in (("product", networks._weight_gradient_product), ("sum", networks._weight_gradient_sum)):
 
             def run(x, g, f=f):
                 def step(acc, _):  # each step's input moved by the last result, so none is hoisted
@@ -94,15 +89,8 @@ def _epochs(env: str, seeds: int, narrow: int):
     traj = jax.jit(jax.vmap(rollout))(state)
     batch = jax.jit(jax.vmap(lambda st, tr: trainer.make_batch(st.params, tr, hyper)))(state, traj)
 
-    def epochs(state, batch):
-        def one(carry, key):
-            params, opt_state = carry
-            params, opt_state, _ = ppo.update(policy, params, opt_state, batch, key, hyper.algo)
-            return (params, opt_state), None
-
-        return jax.lax.scan(one, (state.params, state.opt_state), jax.random.split(state.key, UPDATES))[0][0]
-
-    return jax.jit(jax.vmap(epochs)).lower(state, batch).compile(), state, batch
+    epochs = scanned_epochs(policy, hyper, UPDATES)
+    return jax.jit(jax.vmap(lambda st, b: epochs(st, b)[0])).lower(state, batch).compile(), state, batch
 
 
 def ppo_epochs(env: str, seeds: int, reps: int) -> dict:

@@ -104,6 +104,21 @@ def products_alone(networks, seeds: int, rows: int, steps: int):
     return run, flops
 
 
+def scanned_epochs(policy, hyper, updates: int):
+    """``epochs(state, batch)``: ``updates`` PPO updates' epochs on the one batch, in a scan, each
+    from the key the last left; returns ``(params, opt_state)``."""
+
+    def epochs(state, batch):
+        def one(carry, key):
+            params, opt_state = carry
+            params, opt_state, _ = ppo.update(policy, params, opt_state, batch, key, hyper.algo)
+            return (params, opt_state), None
+
+        return jax.lax.scan(one, (state.params, state.opt_state), jax.random.split(state.key, updates))[0]
+
+    return epochs
+
+
 def profile(env: str, seeds: int, updates: int, reps: int) -> dict:
     batch_size = SETTINGS["num_envs"] * SETTINGS["num_steps"]
     config = obsjax_config(env, batch_size * updates)  # rejax's update choices
@@ -120,15 +135,7 @@ def profile(env: str, seeds: int, updates: int, reps: int) -> dict:
         runner, trajs = jax.lax.scan(one, state.runner, jax.random.split(state.key, updates))
         return runner, jax.tree.map(lambda x: x[-1], trajs)
 
-    def epochs(state, batch):
-        def one(carry, key):
-            params, opt_state = carry
-            params, opt_state, _ = ppo.update(policy, params, opt_state, batch, key, hyper.algo)
-            return (params, opt_state), None
-
-        return jax.lax.scan(one, (state.params, state.opt_state), jax.random.split(state.key, updates))[0]
-
-    jrollouts, jepochs = jax.jit(jax.vmap(rollouts)), jax.jit(jax.vmap(epochs))
+    jrollouts, jepochs = jax.jit(jax.vmap(rollouts)), jax.jit(jax.vmap(scanned_epochs(policy, hyper, updates)))
     jbatch = jax.jit(jax.vmap(lambda st, tr: trainer.make_batch(st.params, tr, hyper)))
     _, traj = jrollouts(state)
     batch = jbatch(state, traj)

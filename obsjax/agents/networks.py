@@ -80,10 +80,15 @@ def _weight_gradient_vmapped(axis_size, in_batched, x, g):
     sum over the rows, the same values to float rounding; a single seed (a batch of 1) and wider
     outputs keep the product, so their numbers are the product's to the bit."""
     x, g = (a if batched else jnp.broadcast_to(a, (axis_size, *a.shape)) for a, batched in zip((x, g), in_batched))
-    n = g.shape[-1]
-    if axis_size < 2 or n > NARROW_OUTPUT:
+    if axis_size < 2 or g.shape[-1] > NARROW_OUTPUT:
         return jax.vmap(_weight_gradient_product)(x, g), True
-    return jnp.stack([jnp.sum(x * g[..., i : i + 1], axis=-2) for i in range(n)], axis=-1), True
+    return _weight_gradient_sum(x, g), True
+
+
+def _weight_gradient_sum(x: jax.Array, g: jax.Array) -> jax.Array:
+    """``x.T @ g`` as a sum over the rows (the second-last axis, after any leading ones) of
+    elementwise products, one output column at a time: for a narrow ``g``."""
+    return jnp.stack([jnp.sum(x * g[..., i : i + 1], axis=-2) for i in range(g.shape[-1])], axis=-1)
 
 
 def _matmul_bwd(residuals, g):
