@@ -11,6 +11,7 @@ from obsjax.agents import TrainConfig
 from obsjax.agents.networks import orthogonal
 from obsjax.agents.policy import make_policy
 from obsjax.experiment import build_trainer
+from tests import exact
 
 
 @pytest.mark.parametrize("shape", [(4, 64), (64, 64), (64, 6), (64, 1)])
@@ -161,3 +162,36 @@ def test_a_narrow_layers_weight_gradient_is_a_sum_over_rows_when_vmapped_over_se
         every = products(len(shape), params, 0)
         assert products(len(shape), params, 4) == every - (shape != (1,))
         assert products(len(shape), params, 8) == every - 2 * (shape != (1,))
+
+
+@pytest.mark.parametrize("network", ["mlp", "gru"])
+def test_a_policys_kernels_are_drawn_in_one_hash_and_are_the_kernels_drawn_one_by_one(network, monkeypatch):
+    """``init_drawing_once``: the policy's orthogonal kernels come from one ``jax.random.normal``-like
+    draw (one erf_inv in the program, where each kernel shape drawn apart has its own), and the parameters
+    are those of the kernels drawn one by one, bit for bit (``tests/exact.py``), for one seed and vmapped."""
+    import obsjax.agents.policy as policy_module
+
+    env, params = obsjax.make("CartPole-v1", "B")
+    keys = jax.random.split(jax.random.PRNGKey(5), 3)
+
+    def init_and_erf_invs():
+        policy = make_policy(env, params, network=network)
+        jaxpr = str(jax.make_jaxpr(policy.init)(keys[0]))
+        return exact.jit(policy.init)(keys[0]), exact.jit(jax.vmap(policy.init))(keys), jaxpr.count("erf_inv")
+
+    one, many, erf_invs = init_and_erf_invs()
+    assert erf_invs == 1
+    monkeypatch.setattr(policy_module, "init_drawing_once", lambda init: init())
+    one_apart, many_apart, erf_invs_apart = init_and_erf_invs()
+    assert erf_invs_apart > 1  # a draw of each kernel shape (jax.random.normal is one sub-program a shape)
+    for a, b in zip(jax.tree.leaves((one, many)), jax.tree.leaves((one_apart, many_apart)), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_drawing_once_refuses_an_init_that_does_not_return_its_kernels():
+    from obsjax.agents.networks import MLP, init_drawing_once
+
+    net, x = MLP((8,), 2, 1.0), np.zeros((3,), np.float32)
+    init_drawing_once(lambda: net.init(jax.random.PRNGKey(0), x))
+    with pytest.raises(RuntimeError, match="kernels not found"):
+        init_drawing_once(lambda: jax.tree.map(lambda p: p + 0.0, net.init(jax.random.PRNGKey(0), x)))

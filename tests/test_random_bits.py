@@ -10,6 +10,7 @@ from jax.extend.random import threefry_2x32
 from scipy import stats
 
 from obsjax.envs import random_bits
+from tests import exact
 
 
 @pytest.mark.parametrize("shape", [(1,), (7,), (8,), (3, 5), (4, 1024)])
@@ -172,3 +173,26 @@ def test_jax_random_lowered_unrolled_draws_what_the_rolled_loop_draws(monkeypatc
         for a, b in zip(jax.tree.leaves(out["rolled", partitionable]), jax.tree.leaves(out["unrolled", partitionable])):
             np.testing.assert_array_equal(a, b)
         assert loops["rolled", partitionable] == [True, True] and loops["unrolled", partitionable] == [False, True]
+
+
+def test_normals_drawn_together_are_jax_random_normals_each_under_its_key():
+    """``normals`` hashes every draw's counters in one call; each draw equals ``jax.random.normal`` of
+    its key and shape (odd and even sizes, one number, typed and raw keys, vmapped), to the bit under
+    XLA's default emitters (``tests/exact.py``)."""
+    shapes = ((64, 3), (1,), (7, 5), (64, 64), (3,))
+    keys = jax.random.split(jax.random.key(11), len(shapes))
+    expected = exact.jit(lambda ks: [jax.random.normal(k, s) for k, s in zip(ks, shapes)])(keys)
+    together = exact.jit(lambda ks: random_bits.normals(ks, shapes))
+    for got in (together(keys), together(jax.vmap(jax.random.key_data)(keys))):
+        for e, g in zip(expected, got, strict=True):
+            np.testing.assert_array_equal(g, e)
+    lanes = jax.random.split(jax.random.key(12), 3)
+    split = lambda k: jax.random.split(k, 2)  # noqa: E731
+    drawn = exact.jit(jax.vmap(lambda k: random_bits.normals(split(k), [(5,), (2, 3)])))(lanes)
+    alone = exact.jit(
+        jax.vmap(lambda k: [jax.random.normal(split(k)[0], (5,)), jax.random.normal(split(k)[1], (2, 3))])
+    )
+    for d, a in zip(drawn, alone(lanes), strict=True):
+        np.testing.assert_array_equal(d, a)
+    with pytest.raises(ValueError, match="one key a shape"):
+        random_bits.normals(keys[:2], shapes)

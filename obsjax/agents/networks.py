@@ -6,12 +6,18 @@ policy's output layer uses scale 0.01 and the value's scale 1, as stable-baselin
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextvars
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple, TypeVar
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from obsjax.envs import random_bits
+
+T = TypeVar("T")
 
 
 def orthogonal(scale: float = 1.0):
@@ -21,25 +27,82 @@ def orthogonal(scale: float = 1.0):
     QR: under ``jax.vmap`` over seeds a batched QR runs through jaxlib's CPU ``ParallelBatchMap``,
     which was seen to deadlock on this 2-core machine (both pool threads waiting on each other).
     Gram-Schmidt's R has a positive diagonal, so Q has the same distribution as a sign-corrected QR.
+    Inside ``init_drawing_once`` the kernel's normal numbers are drawn with every other kernel's.
     """
 
     def init(key, shape, dtype=jnp.float32):
         n_rows, n_cols = int(np.prod(shape[:-1])), shape[-1]
-        m, n = max(n_rows, n_cols), min(n_rows, n_cols)
-        a = jax.random.normal(key, (m, n), jnp.float32)
-
-        def column(j, q):
-            v = a[:, j]
-            for _ in range(2):  # unfilled columns of q are zero, so q q^T v projects on the filled ones
-                v = v - q @ (q.T @ v)
-            return q.at[:, j].set(v / jnp.linalg.norm(v))
-
-        q = jax.lax.fori_loop(0, n, column, jnp.zeros((m, n), jnp.float32))
-        if n_rows < n_cols:
-            q = q.T
-        return (scale * q).reshape(shape).astype(dtype)
+        draw = (max(n_rows, n_cols), min(n_rows, n_cols))
+        pending = _DEFERRED.get()
+        if pending is not None:  # filled in by init_drawing_once, from numbers drawn with the others'
+            placeholder = jnp.zeros(shape, dtype)
+            pending.append(_Pending(placeholder, key, draw, scale, tuple(shape), dtype))
+            return placeholder
+        return _orthogonal_from(jax.random.normal(key, draw, jnp.float32), tuple(shape), scale, dtype)
 
     return init
+
+
+def _orthogonal_from(a: jax.Array, shape: tuple[int, ...], scale: float, dtype) -> jax.Array:
+    """``orthogonal``'s kernel of ``shape`` from its standard normal numbers ``a`` (m, n), m >= n."""
+    m, n = a.shape
+
+    def column(j, q):
+        v = a[:, j]
+        for _ in range(2):  # unfilled columns of q are zero, so q q^T v projects on the filled ones
+            v = v - q @ (q.T @ v)
+        return q.at[:, j].set(v / jnp.linalg.norm(v))
+
+    q = jax.lax.fori_loop(0, n, column, jnp.zeros((m, n), jnp.float32))
+    if int(np.prod(shape[:-1])) < shape[-1]:
+        q = q.T
+    return (scale * q).reshape(shape).astype(dtype)
+
+
+class _Pending(NamedTuple):
+    placeholder: jax.Array
+    key: jax.Array
+    draw: tuple[int, int]
+    scale: float
+    shape: tuple[int, ...]
+    dtype: Any
+
+
+_DEFERRED: contextvars.ContextVar[list[_Pending] | None] = contextvars.ContextVar("obsjax_deferred", default=None)
+
+
+def init_drawing_once(init: Callable[[], T]) -> T:
+    """``init()`` (flax ``Module.init`` calls, returning their parameters), with the normal numbers of
+    every ``orthogonal`` kernel it makes drawn in one call (``random_bits.normals``), each from the
+    key flax gave it: the same parameters, bit for bit, as ``init()`` alone (under XLA's default
+    emitters; tested). XLA compiles each ``jax.random`` draw of another shape as a program part of
+    its own: a ``TrainState``'s init (CartPole B, Pendulum A, the commands' threefry lowering) took
+    4.0 s of XLA's compile with its kernels drawn one by one and 2.0 s so (median of 6 compiles a
+    side, 2026-12-25, AMD EPYC, 2 cores)."""
+    token = _DEFERRED.set([])
+    try:
+        params = init()
+        pending = _DEFERRED.get() or []
+    finally:
+        _DEFERRED.reset(token)
+    if not pending:
+        return params
+    draws = random_bits.normals([p.key for p in pending], [p.draw for p in pending])
+    kernels = {id(p.placeholder): _orthogonal_from(a, p.shape, p.scale, p.dtype) for p, a in zip(pending, draws)}
+    filled: list[int] = []
+
+    def fill(leaf):
+        if id(leaf) in kernels:
+            filled.append(id(leaf))
+            return kernels[id(leaf)]
+        return leaf
+
+    params = jax.tree.map(fill, params)
+    if sorted(filled) != sorted(kernels):
+        raise RuntimeError(
+            f"init_drawing_once: {len(kernels) - len(filled)} of {len(kernels)} kernels not found in the parameters"
+        )
+    return params
 
 
 @jax.custom_vjp

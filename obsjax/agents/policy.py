@@ -54,7 +54,7 @@ import jax
 import jax.numpy as jnp
 
 from obsjax.agents.distributions import ActionDist, categorical, categoricals, diag_gaussian, empty, part_for_space
-from obsjax.agents.networks import MLP, RecurrentMLP, check_weight_init, recurrent_mlp_sequence
+from obsjax.agents.networks import MLP, RecurrentMLP, check_weight_init, init_drawing_once, recurrent_mlp_sequence
 
 HEADS = ("paper", "factored")
 NETWORKS = ("mlp", "gru")
@@ -364,10 +364,12 @@ def _mlp_policy(
         ka, kc = jax.random.split(key)
         dummy = jnp.zeros((obs_dim,))
         logstd = tuple(jnp.zeros((d,)) for d in dist.logstd_dims)
-        return {
-            "actor": {"net": actor_net.init(ka, dummy), "logstd": logstd},
-            "critic": critic_net.init(kc, dummy),
-        }
+        return init_drawing_once(
+            lambda: {
+                "actor": {"net": actor_net.init(ka, dummy), "logstd": logstd},
+                "critic": critic_net.init(kc, dummy),
+            }
+        )
 
     def actor(params, carry, obs):
         out = actor_net.apply(params["net"], scale(obs))[..., : dist.num_outputs]
@@ -403,10 +405,12 @@ def _gru_policy(
     def init(key):
         ka, kc = jax.random.split(key)
         logstd = tuple(jnp.zeros((d,)) for d in dist.logstd_dims)
-        return {
-            "actor": {"net": actor_net.init(ka, jnp.zeros((gru_size,)), jnp.zeros((obs_dim,))), "logstd": logstd},
-            "critic": critic_net.init(kc, jnp.zeros((obs_dim + gru_size,))),
-        }
+        return init_drawing_once(
+            lambda: {
+                "actor": {"net": actor_net.init(ka, jnp.zeros((gru_size,)), jnp.zeros((obs_dim,))), "logstd": logstd},
+                "critic": critic_net.init(kc, jnp.zeros((obs_dim + gru_size,))),
+            }
+        )
 
     def actor(params, carry, obs):
         carry, out = actor_net.apply(params["net"], carry, scale(obs))

@@ -149,6 +149,37 @@ def uniform(key: jax.Array, shape: tuple[int, ...], minval: float = 0.0, maxval:
     return _from_mantissas(lax.shift_right_logical(bits(key, shape), np.uint32(9)), minval, maxval)
 
 
+def normals(keys, shapes) -> list[jax.Array]:
+    """``[jax.random.normal(key, shape) for key, shape in zip(keys, shapes)]`` (float32), the same numbers
+    from one threefry hash of every draw's counters, each under its own key.
+
+    Under jax's default ``jax_threefry_partitionable`` a draw of n words hashes the counter blocks
+    (0, i), i < n, under its key, and each word is the xor of its block's two outputs: a word
+    depends on its key and index alone, so the draws concatenated are one elementwise hash, its key
+    a per-element array. XLA compiles each ``jax.random`` draw of another shape as a program part of
+    its own: seven draws of a policy's kernel shapes took 1.6 s of XLA's compile one by one and 0.7 s
+    in one hash (2026-12-25, AMD EPYC; ``networks.init_drawing_once``). Without the partitionable
+    layout (jax's older one) the draws are ``jax.random.normal``'s, one by one."""
+    shapes = [tuple(int(d) for d in shape) for shape in shapes]
+    if len(keys) != len(shapes):
+        raise ValueError(f"one key a shape: {len(keys)} keys for {len(shapes)} shapes")
+    if not jax.config.jax_threefry_partitionable:  # type: ignore[attr-defined]
+        return [jax.random.normal(key, shape, jnp.float32) for key, shape in zip(keys, shapes)]
+    sizes = [math.prod(shape) for shape in shapes]
+    if max(sizes, default=0) >= 2**32:
+        raise ValueError(f"at most 2^32 - 1 numbers a draw, asked for {max(sizes)}")
+    words = [key_words(key) for key in keys]
+    k0, k1 = (jnp.concatenate([jnp.broadcast_to(w[i], (n,)) for w, n in zip(words, sizes)]) for i in (0, 1))
+    counts = jnp.asarray(np.concatenate([np.arange(n, dtype=np.uint32) for n in sizes]))
+    first, second = threefry2x32(k0, k1, jnp.zeros_like(counts), counts)
+    # jax.random.normal: sqrt(2) erfinv(u), u uniform on [nextafter(-1, 0), 1) from the word's top 23 bits
+    lowest = float(np.nextafter(np.float32(-1.0), np.float32(0.0)))
+    u = _from_mantissas(lax.shift_right_logical(first ^ second, np.uint32(9)), lowest, 1.0)
+    z = np.float32(np.sqrt(2.0)) * lax.erf_inv(u)
+    ends = np.cumsum(sizes)
+    return [z[end - n : end].reshape(shape) for end, n, shape in zip(ends, sizes, shapes)]
+
+
 def packed_uniform(
     key: jax.Array, shape: tuple[int, ...], minval: float = 0.0, maxval: float = 1.0, axis: int = 0
 ) -> jax.Array:
