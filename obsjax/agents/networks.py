@@ -76,9 +76,9 @@ def init_drawing_once(init: Callable[[], T]) -> T:
     every ``orthogonal`` kernel it makes drawn in one call (``random_bits.normals``), each from the
     key flax gave it: the same parameters, bit for bit, as ``init()`` alone (under XLA's default
     emitters; tested). XLA compiles each ``jax.random`` draw of another shape as a program part of
-    its own: a ``TrainState``'s init (CartPole B, Pendulum A, the commands' threefry lowering) took
-    4.0 s of XLA's compile with its kernels drawn one by one and 2.0 s so (median of 6 compiles a
-    side, 2026-12-25, AMD EPYC, 2 cores)."""
+    its own: a ``TrainState``'s init, with the commands' threefry lowering, took 2.6-2.8 s of XLA's
+    compile for CartPole B and 4.3-4.6 s for Pendulum A drawn kernel by kernel, 1.9 s and 1.6-1.7 s
+    so (``benchmarks/init_compile.py``, two runs, 2026-12-25, AMD EPYC, 2 cores)."""
     token = _DEFERRED.set([])
     try:
         params = init()
