@@ -168,7 +168,7 @@ def test_a_narrow_layers_weight_gradient_is_a_sum_over_rows_when_vmapped_over_se
 def test_a_policys_kernels_are_drawn_in_one_hash_and_are_the_kernels_drawn_one_by_one(network, monkeypatch):
     """``init_drawing_once``: the policy's orthogonal kernels come from one ``jax.random.normal``-like
     draw (one erf_inv in the program, where each kernel shape drawn apart has its own), and the parameters
-    are those of the kernels drawn one by one, bit for bit (``tests/exact.py``), for one seed and vmapped."""
+    are those of the kernels drawn one by one, bit for bit (``tests/exact.py``), for one seed (and vmapped, the MLP)."""
     import obsjax.agents.policy as policy_module
 
     env, params = obsjax.make("CartPole-v1", "B")
@@ -177,7 +177,8 @@ def test_a_policys_kernels_are_drawn_in_one_hash_and_are_the_kernels_drawn_one_b
     def init_and_erf_invs():
         policy = make_policy(env, params, network=network)
         jaxpr = str(jax.make_jaxpr(policy.init)(keys[0]))
-        return exact.jit(policy.init)(keys[0]), exact.jit(jax.vmap(policy.init))(keys), jaxpr.count("erf_inv")
+        many = exact.jit(jax.vmap(policy.init))(keys) if network == "mlp" else ()  # vmapped: normals' own test too
+        return exact.jit(policy.init)(keys[0]), many, jaxpr.count("erf_inv")
 
     one, many, erf_invs = init_and_erf_invs()
     assert erf_invs == 1
