@@ -194,5 +194,8 @@ def test_normals_drawn_together_are_jax_random_normals_each_under_its_key():
     )
     for d, a in zip(drawn, alone(lanes), strict=True):
         np.testing.assert_array_equal(d, a)
+    rbg = jax.random.split(jax.random.key(13, impl="rbg"), 2)  # another implementation: jax's own draws
+    for got, k, shape in zip(random_bits.normals(rbg, [(4,), (2, 3)]), rbg, [(4,), (2, 3)], strict=True):
+        np.testing.assert_array_equal(got, jax.random.normal(k, shape))
     with pytest.raises(ValueError, match="one key a shape"):
         random_bits.normals(keys[:2], shapes)

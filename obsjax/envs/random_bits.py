@@ -12,7 +12,8 @@ The words are exactly jax's: ``threefry2x32`` is jax's ``threefry_2x32`` hash, a
 shape)`` equals ``jax.random.bits(key, shape)`` under ``jax.threefry_partitionable(False)`` (jax's
 original layout), ``uniform`` equals ``jax.random.uniform`` there (tested). A different key gives
 an independent stream, as with ``jax.random``, and the words are a pure function of the key, so
-vmapped over keys each lane gets what it would get alone.
+vmapped over keys each lane gets what it would get alone. ``normals`` is several
+``jax.random.normal`` draws, in jax's default (partitionable) layout, from one hash.
 
 The words are computed inside a conditional XLA cannot resolve (``_written_once``). Left to itself XLA fuses
 the unrolled hash into every reader of the words, and recomputes it in each: Scenario A's step,
@@ -149,6 +150,14 @@ def uniform(key: jax.Array, shape: tuple[int, ...], minval: float = 0.0, maxval:
     return _from_mantissas(lax.shift_right_logical(bits(key, shape), np.uint32(9)), minval, maxval)
 
 
+def _is_threefry(key: jax.Array) -> bool:
+    """Whether ``jax.random`` draws from ``key`` with threefry: a typed threefry key, or a raw one of two
+    words while threefry is jax's default implementation."""
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        return "threefry" in str(jax.random.key_impl(key))
+    return key.shape == (2,) and key.dtype == jnp.uint32 and "threefry" in str(jax.config.jax_default_prng_impl)  # type: ignore[attr-defined]
+
+
 def normals(keys, shapes) -> list[jax.Array]:
     """``[jax.random.normal(key, shape) for key, shape in zip(keys, shapes)]`` (float32), the same numbers
     from one threefry hash of every draw's counters, each under its own key.
@@ -159,11 +168,12 @@ def normals(keys, shapes) -> list[jax.Array]:
     a per-element array. XLA compiles each ``jax.random`` draw of another shape as a program part of
     its own: seven draws of a policy's kernel shapes took 1.6 s of XLA's compile one by one and 0.7 s
     in one hash (2026-12-25, AMD EPYC; ``networks.init_drawing_once``). Without the partitionable
-    layout (jax's older one) the draws are ``jax.random.normal``'s, one by one."""
+    layout (jax's older one), or with keys of another implementation than threefry, the draws are
+    ``jax.random.normal``'s, one by one."""
     shapes = [tuple(int(d) for d in shape) for shape in shapes]
     if len(keys) != len(shapes):
         raise ValueError(f"one key a shape: {len(keys)} keys for {len(shapes)} shapes")
-    if not jax.config.jax_threefry_partitionable:  # type: ignore[attr-defined]
+    if not jax.config.jax_threefry_partitionable or not all(_is_threefry(k) for k in keys):  # type: ignore[attr-defined]
         return [jax.random.normal(key, shape, jnp.float32) for key, shape in zip(keys, shapes)]
     sizes = [math.prod(shape) for shape in shapes]
     if max(sizes, default=0) >= 2**32:
