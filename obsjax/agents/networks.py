@@ -31,16 +31,20 @@ def orthogonal(scale: float = 1.0):
     """
 
     def init(key, shape, dtype=jnp.float32):
-        n_rows, n_cols = int(np.prod(shape[:-1])), shape[-1]
-        draw = (max(n_rows, n_cols), min(n_rows, n_cols))
         pending = _DEFERRED.get()
         if pending is not None:  # filled in by init_drawing_once, from numbers drawn with the others'
             placeholder = jnp.zeros(shape, dtype)
-            pending.append(_Pending(placeholder, key, draw, scale, tuple(shape), dtype))
+            pending.append(_Pending(placeholder, key, scale, tuple(shape), dtype))
             return placeholder
-        return _orthogonal_from(jax.random.normal(key, draw, jnp.float32), tuple(shape), scale, dtype)
+        return _orthogonal_from(jax.random.normal(key, _draw_shape(shape), jnp.float32), tuple(shape), scale, dtype)
 
     return init
+
+
+def _draw_shape(shape) -> tuple[int, int]:
+    """The (m, n), m >= n, standard normal numbers ``orthogonal`` makes a kernel of ``shape`` from."""
+    rows, cols = int(np.prod(shape[:-1])), shape[-1]
+    return max(rows, cols), min(rows, cols)
 
 
 def _orthogonal_from(a: jax.Array, shape: tuple[int, ...], scale: float, dtype) -> jax.Array:
@@ -62,7 +66,6 @@ def _orthogonal_from(a: jax.Array, shape: tuple[int, ...], scale: float, dtype) 
 class _Pending(NamedTuple):
     placeholder: jax.Array
     key: jax.Array
-    draw: tuple[int, int]
     scale: float
     shape: tuple[int, ...]
     dtype: Any
@@ -87,18 +90,18 @@ def init_drawing_once(init: Callable[[], T]) -> T:
         _DEFERRED.reset(token)
     if not pending:
         return params
-    draws = random_bits.normals([p.key for p in pending], [p.draw for p in pending])
+    draws = random_bits.normals([p.key for p in pending], [_draw_shape(p.shape) for p in pending])
     kernels = {id(p.placeholder): _orthogonal_from(a, p.shape, p.scale, p.dtype) for p, a in zip(pending, draws)}
-    filled: list[int] = []
+    filled: set[int] = set()
 
     def fill(leaf):
         if id(leaf) in kernels:
-            filled.append(id(leaf))
+            filled.add(id(leaf))
             return kernels[id(leaf)]
         return leaf
 
     params = jax.tree.map(fill, params)
-    if sorted(filled) != sorted(kernels):
+    if len(filled) != len(kernels):
         raise RuntimeError(
             f"init_drawing_once: {len(kernels) - len(filled)} of {len(kernels)} kernels not found in the parameters"
         )
