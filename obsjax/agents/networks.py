@@ -80,8 +80,8 @@ def init_drawing_once(init: Callable[[], T]) -> T:
     key flax gave it: the same parameters, bit for bit, as ``init()`` alone (under XLA's default
     emitters; tested). XLA compiles each ``jax.random`` draw of another shape as a program part of
     its own: a ``TrainState``'s init, with the commands' threefry lowering, took 2.6-2.8 s of XLA's
-    compile for CartPole B and 4.3-4.6 s for Pendulum A drawn kernel by kernel, 1.9 s and 1.6-1.7 s
-    so (``benchmarks/init_compile.py``, two runs, 2026-12-25, AMD EPYC, 2 cores)."""
+    compile for CartPole B and 4.3-4.6 s for Pendulum A drawn kernel by kernel, 1.8-1.9 s and 1.6-1.8 s
+    so (``benchmarks/init_compile.py``, three runs, 2026-12-25, AMD EPYC, 2 cores)."""
     token = _DEFERRED.set([])
     try:
         params = init()
