@@ -512,6 +512,7 @@ def sweep(
     log=print,
     memory: dict[str, Any] | None = None,
     tensorboard: bool = False,
+    paper_agent: bool = True,
 ) -> dict:
     """Train and evaluate the learned family over ``kappas`` and each baseline; write the outputs.
     Each family's folder gets metrics.csv, its learning curves and, with ``tensorboard``, event files.
@@ -520,7 +521,9 @@ def sweep(
     an agent with memory, trained over the same kappas beside the paper's memoryless one (family
     ``learned+age``, ``learned+gru``, ...); the baselines then get the same memory (``periodic+age``,
     ...), matched to both learned families' observation rates, so that learned and fixed schedules
-    see the same inputs. ``out`` is locked for the call (one writer at a time)."""
+    see the same inputs. ``paper_agent=False`` (with ``memory``) leaves the paper's agent out: the
+    agent with memory alone, and the baselines matched to its rates only. ``out`` is locked for the
+    call (one writer at a time)."""
     unknown = sorted(set(memory or {}) - set(MEMORY_SETTINGS))
     if unknown:
         raise ValueError(f"unknown memory settings {unknown}; valid: {', '.join(MEMORY_SETTINGS)}")
@@ -530,33 +533,42 @@ def sweep(
         memory = {}
     if any(getattr(config, k) != getattr(defaults, k) for k in MEMORY_SETTINGS):
         raise ValueError("sweep's config is the paper's memoryless agent; pass an agent's memory as memory=")
+    if not paper_agent and not memory:
+        raise ValueError(
+            "without the paper's agent a sweep needs an agent with memory to train: give features, a policy "
+            "other than mlp or a fill other than hold"
+        )
     with FolderLock(out):
-        return _sweep_locked(config, kappas, out, baselines, episodes, mode, log, memory, tensorboard)
+        return _sweep_locked(config, kappas, out, baselines, episodes, mode, log, memory, tensorboard, paper_agent)
 
 
 MEMORY_SETTINGS = ("features", "age_max", "policy", "gru_size", "fill")
 
 
-def _sweep_locked(config, kappas, out, baselines, episodes, mode, log, memory, tensorboard=False) -> dict:
+def _sweep_locked(
+    config, kappas, out, baselines, episodes, mode, log, memory, tensorboard=False, paper_agent=True
+) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     baselines = get_scenario(config.scenario).baselines if baselines is None else tuple(baselines)
     t0 = time.perf_counter()
-    prior = out / "learned" / "points.json"
-    if prior.exists():
-        evaluated = {(p.get("policy_mode"), p.get("episodes")) for p in read_json(prior)}
-        if evaluated != {(mode, episodes)}:
+    learned: list[dict[str, Any]] = [{"kappa": float(k), "schedule": None} for k in kappas]
+    families = [Family("learned", config, learned)] if paper_agent else []
+    if memory:  # the agent with memory, on the same kappa grid (beside the paper's)
+        remembering = config.replace(**memory).validate()
+        families.append(Family(family_name("learned", remembering), remembering, learned))
+        config = remembering  # the baselines get the same inputs: only the observing decision differs
+    for family in families:  # before anything trains: the baselines are matched to these points as evaluated
+        prior = out / family.name / "points.json"
+        evaluated = {(p.get("policy_mode"), p.get("episodes")) for p in read_json(prior)} if prior.exists() else set()
+        if evaluated and evaluated != {(mode, episodes)}:
             was = ", ".join(f"--mode {m} --episodes {e}" for m, e in sorted(evaluated, key=str))
             raise RunFolderError(
                 f"{out} was evaluated with {was}; its baselines are matched to the learned points as evaluated, "
                 f"so rerun it with those, or use another --out"
             )
-    learned: list[dict[str, Any]] = [{"kappa": float(k), "schedule": None} for k in kappas]
-    points = run_family(Family("learned", config, learned), out, episodes, mode, log, tensorboard)
-    if memory:  # the agent with memory, on the same kappa grid, beside the paper's
-        remembering = config.replace(**memory).validate()
-        name = family_name("learned", remembering)
-        points += run_family(Family(name, remembering, learned), out, episodes, mode, log, tensorboard)
-        config = remembering  # the baselines get the same inputs: only the observing decision differs
+    points: list[dict[str, Any]] = []
+    for family in families:
+        points += run_family(family, out, episodes, mode, log, tensorboard)
     learned_points = list(points)
     for name in baselines:
         settings = baseline_settings(name, learned_points)
@@ -565,6 +577,7 @@ def _sweep_locked(config, kappas, out, baselines, episodes, mode, log, memory, t
         points += run_family(family, out, episodes, mode, log, tensorboard)
     meta = {
         "memory": {k: list(v) if isinstance(v, tuple) else v for k, v in memory.items()},
+        "paper_agent": paper_agent,
         "env": config.env,
         "scenario": config.scenario,
         "seeds": config.seeds,

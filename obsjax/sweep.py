@@ -74,6 +74,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="also train an agent with these memory features (beyond the paper) over the same kappas; the "
         "baselines then get them too (default: none, the paper's memoryless agent only)",
     )
+    parser.add_argument(
+        "--memory-only",
+        action="store_true",
+        help="with --features, --policy gru or --fill predict/kalman: train that agent and the baselines matched "
+        "to its rates only, not the paper's memoryless agent beside it (default: both)",
+    )
     defaults = TrainConfig()
     parser.add_argument(
         "--age-max",
@@ -270,6 +276,12 @@ def main(argv=None) -> int:
         # the agent with memory: every setting the sweep's memory takes, each from its flag
         memory = {name: getattr(args, name) for name in MEMORY_SETTINGS} | {"features": tuple(args.features)}
         check_buildable(config.replace(**memory).validate())  # the agent with memory's settings, checked now
+        if args.memory_only and not (args.features or args.policy != "mlp" or args.fill != "hold"):
+            raise ValueError(
+                "--memory-only trains only the agent with memory: give it --features (any of "
+                f"{' '.join(FEATURES)}), --policy {' or '.join(n for n in NETWORKS if n != 'mlp')} or --fill "
+                f"{' or '.join(f for f in FILLS if f != 'hold')}"
+            )
     except ValueError as error:
         parser.error(str(error))
     try:
@@ -295,6 +307,7 @@ def main(argv=None) -> int:
             log=processes.say,
             memory=memory,
             tensorboard=args.tensorboard,
+            paper_agent=not args.memory_only,
         )
     except KeyboardInterrupt:
         print("\ninterrupted; finished chunks are saved. Rerun the same command to continue.", file=sys.stderr)

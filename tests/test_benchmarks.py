@@ -372,3 +372,22 @@ def test_the_random_words_benchmarks_jax_random_side_has_every_function_the_step
     key = jax.random.PRNGKey(0)
     assert random_words.JAX_RANDOM.packed_uniform(key, (3, 5), -1.0, 1.0).shape == (3, 5)
     assert random_words.JAX_RANDOM.packed_uniform(key, (5, 3), axis=-1).shape == (5, 3)
+
+
+def test_table1_reference_evaluates_a_fixed_share_of_episodes_by_their_task_return():
+    """The sb3 side's evaluation (``benchmarks/table1_reference.py``) with a stand-in for a model:
+    a fixed action. Every env plays its share of the episodes, beta is the one applied, and the
+    task return is the env's, apart from the shaping (Pendulum A: + kappa_A x mean beta a step)."""
+    import numpy as np
+
+    from benchmarks.table1_reference import sb3_evaluate
+
+    class Fixed:
+        def predict(self, obs, deterministic=False):
+            return np.tile(np.float32([0.5, 0.25, 0.75]), (len(obs), 1)), None  # torque, beta per sensor
+
+    row = sb3_evaluate(Fixed(), "Pendulum-v0", "A", 7, "stochastic", seed=0, num_envs=3)
+    assert row["episodes"] == 7  # shares 3, 2, 2: not a whole number of rounds
+    assert row["mean_beta"] == pytest.approx([0.25, 0.75])
+    assert row["shaped_return_mean"] - row["task_return_mean"] == pytest.approx(200 * 1.0 * 0.5, rel=1e-4)
+    assert -1700 < row["task_return_mean"] < -100  # a pendulum pushed one way, not balanced

@@ -319,10 +319,59 @@ def test_sweep_rejects_bad_input_before_writing(tmp_path):
     bad_inputs = (["--baselines", "fixed-beta"], ["--kappas", "-1"], ["--scenario", "levels"], ["--features", "clock"])
     memory = (["--policy", "lstm"], ["--fill", "kalmann"], ["--features", "age", "--age-max", "0"])
     memory += (["--set", "age_max=3"],)  # the sweep's own flag sets it
+    memory += (["--memory-only"], ["--memory-only", "--age-max", "20"])  # no agent with memory to train
     for bad in (*bad_inputs, *memory):
         with pytest.raises(SystemExit):
             sweep.main(["--out", str(tmp_path / "x"), *bad])
     assert not (tmp_path / "x").exists()
+
+
+def test_memory_only_trains_the_agent_with_memory_and_baselines_matched_to_it_alone(tmp_path, monkeypatch):
+    """``paper_agent=False`` (``--memory-only``): no memoryless family, and the clock's schedules are
+    those of the memory family's rates only. Training is replaced by made-up points (the families'
+    own training is tested above), so what is checked is which families the sweep asks for."""
+    from obsjax.agents import TrainConfig
+
+    rates = {"learned": 0.5, "learned+age": 0.1}  # each family's observation fraction, every kappa and seed
+    asked: list[tuple[str, list]] = []
+
+    def made_up(family, out, episodes, mode, log=print, tensorboard=False):
+        asked.append((family.name, [s["schedule"] for s in family.settings]))
+        rate = rates.get(family.name, 0.3)
+        return [
+            {"family": family.name, "scenario": family.config.scenario, **setting, "seed": seed,
+             "task_return_mean": 400.0, "task_return_std": 1.0, "observation_fraction": rate, "mean_beta_all": 0.0,
+             "policy_mode": mode, "episodes": episodes}
+            for setting in family.settings for seed in range(family.config.seeds)
+        ]  # fmt: skip
+
+    monkeypatch.setattr(frontier, "run_family", made_up)
+    config = TrainConfig.create(env="CartPole-v1", scenario="B", seeds=2, total_timesteps=1024).validate()
+    result = frontier.sweep(
+        config, [0.04, 0.4], tmp_path / "only", ["random-skip"], 4, log=lambda s: None, memory={"features": ("age",)},
+        paper_agent=False,
+    )  # fmt: skip
+    assert asked == [("learned+age", [None, None]), ("random-skip+age", [0.9])]  # matched to 10% alone
+    assert {p["family"] for p in result["points"]} == {"learned+age", "random-skip+age"}
+    assert result["meta"]["paper_agent"] is False
+    assert (tmp_path / "only" / "frontier.png").stat().st_size > 10_000  # plotted without the paper's agent
+    asked.clear()
+    frontier.sweep(config, [0.04, 0.4], tmp_path / "both", ["random-skip"], 4, log=lambda s: None,
+                   memory={"features": ("age",)})  # fmt: skip
+    assert asked == [("learned", [None, None]), ("learned+age", [None, None]), ("random-skip+age", [0.5, 0.9])]
+    with pytest.raises(ValueError, match="needs an agent with memory"):
+        frontier.sweep(config, [0.04], tmp_path / "none", log=lambda s: None, paper_agent=False)
+    assert not (tmp_path / "none").exists()
+
+
+def test_the_memory_only_flag_reaches_the_sweep(tmp_path, monkeypatch):
+    told = {}
+    monkeypatch.setattr(sweep, "sweep", lambda *args, **kwargs: told.update(kwargs))
+    out = str(tmp_path / "x")
+    assert sweep.main(["--features", "age", "--memory-only", "--seeds", "1", "--out", out]) == 0
+    assert told["paper_agent"] is False and told["memory"]["features"] == ("age",)
+    assert sweep.main(["--features", "age", "--seeds", "1", "--out", out]) == 0
+    assert told["paper_agent"] is True
 
 
 def test_pareto_front_keeps_only_undominated_points():

@@ -1,0 +1,241 @@
+"""Table 1's cells, obsjax against sb3-contrib's TRPO on the same scenario, side by side.
+
+    python benchmarks/table1_reference.py [--cells Pendulum-v0:A CartPole-v1:A] [--seeds 8]
+        [--sb3-seeds 6] [--steps N] [--episodes 1000] [--seed 0] [--out benchmarks/results/reproduce_reference]
+
+The reference is the paper's agent as closely as a maintained library has it: sb3-contrib's TRPO
+(the successor of hill-a stable-baselines' TRPO, which the paper trained) with Table 3's settings
+(``benchmarks.versus_sb3.PAPER_TRPO``; it has no entropy term), trained on obsjax's own scenario env
+through ``obsjax.gymnasium.make(env, scenario, flatten=True)``, which gives it the one action space
+the paper's agent had: a Box of the control and each sensor's beta, clipped to its bounds by
+stable-baselines before the env sees it. It trains on the shaped reward, as the paper's did.
+
+obsjax trains the same cell with Table 3 twice, with its entropy term (the paper's setting, what
+Table 1's reproduction runs) and without (sb3-contrib's), every seed in one vmapped call. Both
+sides are evaluated on ``--episodes`` episodes a seed, by their sampled policy (Table 1's mode,
+stable-baselines' ``deterministic=False``) and by its mean: the task return, the mean beta per
+sensor (A) and the observation fraction (B). The question it answers: where obsjax's cell
+falls short of the paper, does the reference fall short too (the paper's number then needs
+something neither library's agent does), or is it obsjax's agent?
+
+sb3-contrib trains each seed in its own process, two at a time, one torch thread each; about
+1,000 env-steps/s here, so a Pendulum seed at Table 1's 1M env-steps takes about 17 minutes.
+Writes ``table1_reference.json`` and ``.md`` into ``--out`` after each side, so an interrupted run
+keeps what finished. Without the bench extra (torch, stable-baselines3, sb3-contrib) the sb3 side
+is skipped with a message.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import pathlib
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
+
+from benchmarks.machine import summary  # noqa: E402
+from benchmarks.part import write  # noqa: E402
+from benchmarks.versus_sb3 import PAPER_TRPO, comparison_packages  # noqa: E402
+from obsjax.paper import BUDGET, TABLE1  # noqa: E402
+
+MODES = ("stochastic", "deterministic")
+CELLS = ("Pendulum-v0:A", "CartPole-v1:A")
+
+
+def obsjax_side(env: str, scenario: str, seeds: int, steps: int, episodes: int, entcoeff, seed: int) -> dict:
+    """Every seed of the cell trained in one call (Table 3; ``entcoeff`` None keeps its entropy
+    term), then evaluated in each of ``MODES``: per mode, one ``summarize`` row per seed."""
+    import jax
+
+    from obsjax.agents import TrainConfig
+    from obsjax.evaluation import make_evaluate, summarize
+    from obsjax.experiment import build_trainer
+    from obsjax.runs import evaluation_key, seed_keys
+
+    config = TrainConfig.create(env=env, scenario=scenario, seeds=seeds, total_timesteps=steps, seed=seed)
+    if entcoeff is not None:
+        config = config.replace(entcoeff=entcoeff)
+    config = config.validate()
+    trainer = build_trainer(config)
+    t0 = time.perf_counter()
+    state, _ = jax.block_until_ready(jax.jit(jax.vmap(trainer.train))(seed_keys(config)))
+    train_s = time.perf_counter() - t0
+    names = list(trainer.env.sensors.names)
+    keys = jax.numpy.stack([evaluation_key(seed, i) for i in range(seeds)])
+    rows = {}
+    for mode in MODES:
+        evaluate = jax.jit(jax.vmap(make_evaluate(trainer.env, trainer.policy, episodes, mode), in_axes=(0, 0, None)))
+        stats = evaluate(state.params["actor"], keys, trainer.hyper.env_params)
+        rows[mode] = [summarize(jax.tree.map(lambda x, i=i: x[i], stats), names, mode, i) for i in range(seeds)]
+    return {"train_s": train_s, "entcoeff": config.entcoeff, "sensors": names, "rows": rows}
+
+
+def _sb3_one(args) -> dict:
+    """One sb3-contrib seed: trained on the flattened scenario env, then evaluated in each mode."""
+    env_id, scenario, seed, steps, episodes = args
+    import torch
+    from sb3_contrib import TRPO
+
+    import obsjax.gymnasium as og
+
+    torch.set_num_threads(1)
+    p = PAPER_TRPO
+    env = og.make(env_id, scenario, flatten=True)
+    env.reset(seed=seed)
+    model = TRPO(
+        "MlpPolicy",
+        env,
+        learning_rate=p["vf_stepsize"], n_steps=1024, batch_size=p["vf_minibatch"], gamma=p["gamma"],
+        cg_max_steps=p["cg_iters"], cg_damping=p["cg_damping"], line_search_shrinking_factor=0.5,
+        line_search_max_iter=p["linesearch_tries"], n_critic_updates=p["vf_iters"], gae_lambda=p["lam"],
+        normalize_advantage=True, target_kl=p["max_kl"], sub_sampling_factor=p["fvp_subsample"],
+        policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=torch.nn.Tanh),
+        seed=seed, device="cpu", verbose=0,
+    )  # fmt: skip
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=steps)
+    train_s = time.perf_counter() - t0
+    rows = {mode: sb3_evaluate(model, env_id, scenario, episodes, mode, 10_000 + seed) for mode in MODES}
+    return {"seed": seed, "train_s": train_s, "rows": rows}
+
+
+def sb3_evaluate(model, env_id: str, scenario: str, episodes: int, mode: str, seed: int, num_envs: int = 100) -> dict:
+    """``episodes`` episodes of ``model`` (anything with stable-baselines' ``predict``) on obsjax's
+    vector env, each of ``num_envs`` envs playing a fixed share, so short episodes are not
+    over-counted: the task return (``info``'s, not the shaped reward the model trained on), the
+    shaped return, the mean beta per sensor and the observation fraction over those episodes' steps."""
+    import obsjax.gymnasium as og
+
+    num_envs = min(num_envs, episodes)
+    quota = np.full(num_envs, episodes // num_envs) + (np.arange(num_envs) < episodes % num_envs)
+    vec = og.make_vec(env_id, scenario, num_envs=num_envs, flatten=True)
+    obs, _ = vec.reset(seed=seed)
+    task, shaped = np.zeros(num_envs), np.zeros(num_envs)
+    done_count = np.zeros(num_envs, int)
+    task_returns, shaped_returns = [], []
+    beta_sum, sampled_sum, counted = 0.0, 0.0, 0
+    while (done_count < quota).any():
+        action, _ = model.predict(obs, deterministic=mode == "deterministic")
+        obs, reward, terminated, truncated, info = vec.step(action)
+        live = done_count < quota
+        task += info["task_reward"]
+        shaped += reward
+        beta_sum = beta_sum + info["beta"][live].sum(0)
+        sampled_sum = sampled_sum + info["sampled"][live].sum(0)
+        counted += int(live.sum())
+        for i in np.flatnonzero(terminated | truncated):
+            if live[i]:
+                task_returns.append(float(task[i]))
+                shaped_returns.append(float(shaped[i]))
+                done_count[i] += 1
+            task[i] = shaped[i] = 0.0
+    return {
+        "episodes": len(task_returns),
+        "policy_mode": mode,
+        "task_return_mean": float(np.mean(task_returns)),
+        "task_return_std": float(np.std(task_returns)),
+        "shaped_return_mean": float(np.mean(shaped_returns)),
+        "mean_beta": np.atleast_1d(beta_sum / counted).tolist(),
+        "observation_fraction": float(np.mean(sampled_sum / counted)),
+    }
+
+
+def sb3_side(env: str, scenario: str, seeds: int, steps: int, episodes: int, first: int, workers: int = 2) -> dict:
+    t0 = time.perf_counter()
+    # spawned, not forked: this process has started JAX's threads, and a fork of them can deadlock
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        jobs = [(env, scenario, s, steps, episodes) for s in range(first, first + seeds)]
+        per_seed = list(pool.map(_sb3_one, jobs))
+    rows = {mode: [{**r["rows"][mode], "seed": r["seed"]} for r in per_seed] for mode in MODES}
+    return {"train_s": time.perf_counter() - t0, "seed_train_s": [r["train_s"] for r in per_seed], "rows": rows}
+
+
+def _cell_of(row: dict, scenario: str) -> str:
+    if scenario == "B":
+        return f"{row['observation_fraction']:.1%} of the samples"
+    beta = row["mean_beta"]
+    values = beta.values() if isinstance(beta, dict) else beta
+    return "mean beta " + " / ".join(f"{b:.2f}" for b in values)
+
+
+def markdown(results: dict) -> str:
+    lines = [
+        f"Table 1's cells, obsjax against sb3-contrib's TRPO on obsjax's scenario env (the paper's Box action), "
+        f"Table 3's settings. Machine: {results['machine']}.",
+        "",
+        "| cell (paper) | agent | seeds | env-steps | mode | median task return | mean +- std over seeds | "
+        "per seed | what it observed (mean over seeds) | train s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for cell in results["cells"]:
+        env, scenario = cell["env"], cell["scenario"]
+        for name, side in cell["agents"].items():
+            if side is None:
+                continue
+            for mode in MODES:
+                rows = side["rows"][mode]
+                ret = np.array([r["task_return_mean"] for r in rows])
+                mean_row = {
+                    "observation_fraction": float(np.mean([r["observation_fraction"] for r in rows])),
+                    "mean_beta": np.mean(
+                        [list(r["mean_beta"].values() if isinstance(r["mean_beta"], dict) else r["mean_beta"])
+                         for r in rows], axis=0).tolist(),
+                }  # fmt: skip
+                lines.append(
+                    f"| {env} {scenario} ({TABLE1.get((env, scenario), '-')}) | {name} | {len(rows)} | "
+                    f"{cell['steps']:,} | {mode} | {np.median(ret):.1f} | {ret.mean():.1f} +- {ret.std():.1f} | "
+                    f"{', '.join(f'{v:.1f}' for v in ret)} | {_cell_of(mean_row, scenario)} | {side['train_s']:.0f} |"
+                )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cells", nargs="+", default=list(CELLS), help="ENV:SCENARIO cells of Table 1")
+    parser.add_argument("--seeds", type=int, default=8, help="obsjax seeds (one vmapped call)")
+    parser.add_argument("--sb3-seeds", type=int, default=6, help="sb3-contrib seeds (0: skip)")
+    parser.add_argument("--steps", type=int, help="env-steps per seed (default: Table 1's budget, obsjax.paper.BUDGET)")
+    parser.add_argument("--episodes", type=int, default=1000, help="evaluation episodes per seed and mode")
+    parser.add_argument(
+        "--seed", type=int, default=0, help="obsjax's base seed; sb3-contrib's seeds from SEED x sb3-seeds"
+    )
+    parser.add_argument("--out", default="benchmarks/results/reproduce_reference", help="folder for JSON and markdown")
+    args = parser.parse_args(argv)
+    cells = []
+    for spec in args.cells:
+        env, _, scenario = spec.partition(":")
+        if (env, scenario) not in TABLE1 or scenario == "none":
+            valid = ", ".join(f"{e}:{s}" for e, s in TABLE1 if s != "none")
+            parser.error(f"{spec!r} is not a scenario cell of Table 1; valid: {valid}")
+        cells.append((env, scenario))
+    if args.seeds < 1 or args.sb3_seeds < 0 or args.episodes < 1:
+        parser.error("--seeds and --episodes must be >= 1, --sb3-seeds >= 0")
+    packages = comparison_packages()
+    have_sb3 = args.sb3_seeds and all(packages[n] for n in ("torch", "stable_baselines3", "sb3_contrib"))
+    if args.sb3_seeds and not have_sb3:
+        print("sb3-contrib is not installed (pip install -e '.[bench]'): its side is skipped", flush=True)
+    out = pathlib.Path(args.out)
+    results: dict = {"machine": summary(), "seed": args.seed, "cells": []}
+    for env, scenario in cells:
+        steps = args.steps or BUDGET[env]
+        cell: dict = {"env": env, "scenario": scenario, "steps": steps, "agents": {}}
+        results["cells"].append(cell)
+        for label, entcoeff in (("obsjax, Table 3", None), ("obsjax, no entropy term (sb3-contrib's)", 0.0)):
+            cell["agents"][label] = obsjax_side(env, scenario, args.seeds, steps, args.episodes, entcoeff, args.seed)
+            write(out, "table1_reference", results, markdown)
+            print(markdown(results), flush=True)
+        if have_sb3:
+            first = args.seed * args.sb3_seeds
+            cell["agents"]["sb3-contrib TRPO"] = sb3_side(env, scenario, args.sb3_seeds, steps, args.episodes, first)
+            write(out, "table1_reference", results, markdown)
+            print(markdown(results), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
