@@ -18,21 +18,23 @@ sensor (A) and the observation fraction (B). The question it answers: where obsj
 falls short of the paper, does the reference fall short too (the paper's number then needs
 something neither library's agent does), or is it obsjax's agent?
 
-sb3-contrib trains each seed in its own process, two at a time, one torch thread each; about
-1,000 env-steps/s here, so a Pendulum seed at Table 1's 1M env-steps takes about 17 minutes.
-Writes ``table1_reference.json`` and ``.md`` into ``--out`` after each side, so an interrupted run
-keeps what finished. Without the bench extra (torch, stable-baselines3, sb3-contrib) the sb3 side
-is skipped with a message.
+sb3-contrib trains each seed in its own process, two at a time, one torch thread each: about 1,000
+env-steps/s alone here and under half that two at a time, so a Pendulum seed at Table 1's 1M
+env-steps takes over half an hour. Writes ``table1_reference.json`` and ``.md`` into ``--out``
+after each side and each sb3-contrib seed; the same command run again continues there (what
+finished is kept, not trained again). Without the bench extra (torch, stable-baselines3,
+sb3-contrib) the sb3 side is skipped with a message.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing
 import pathlib
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
@@ -41,7 +43,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 from benchmarks.machine import summary  # noqa: E402
 from benchmarks.part import write  # noqa: E402
 from benchmarks.versus_sb3 import PAPER_TRPO, comparison_packages  # noqa: E402
-from obsjax.paper import BUDGET, TABLE1  # noqa: E402
+from obsjax.paper import BUDGET, SUCCESS, TABLE1  # noqa: E402
 
 MODES = ("stochastic", "deterministic")
 CELLS = ("Pendulum-v0:A", "CartPole-v1:A")
@@ -145,14 +147,27 @@ def sb3_evaluate(model, env_id: str, scenario: str, episodes: int, mode: str, se
     }
 
 
-def sb3_side(env: str, scenario: str, seeds: int, steps: int, episodes: int, first: int, workers: int = 2) -> dict:
-    t0 = time.perf_counter()
-    # spawned, not forked: this process has started JAX's threads, and a fork of them can deadlock
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        jobs = [(env, scenario, s, steps, episodes) for s in range(first, first + seeds)]
-        per_seed = list(pool.map(_sb3_one, jobs))
-    rows = {mode: [{**r["rows"][mode], "seed": r["seed"]} for r in per_seed] for mode in MODES}
-    return {"train_s": time.perf_counter() - t0, "seed_train_s": [r["train_s"] for r in per_seed], "rows": rows}
+def sb3_side(env, scenario, seeds: int, steps: int, episodes: int, first: int, side: dict, save, workers: int = 2):
+    """sb3-contrib's seeds ``first`` .. ``first + seeds - 1`` into ``side`` (its ``per_seed``, and
+    its ``rows`` once every seed is in), ``save()`` after each, so that an interrupted run keeps
+    the seeds that finished; seeds already in ``per_seed`` are not trained again."""
+    done = {r["seed"] for r in side.setdefault("per_seed", [])}
+    todo = [s for s in range(first, first + seeds) if s not in done]
+    if todo:
+        # spawned, not forked: this process has started JAX's threads, and a fork of them can deadlock
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            jobs = [pool.submit(_sb3_one, (env, scenario, s, steps, episodes)) for s in todo]
+            for job in as_completed(jobs):  # progress: each seed as it finishes
+                r = job.result()
+                side["per_seed"] = sorted([*side["per_seed"], r], key=lambda r: r["seed"])
+                save()
+                print(f"sb3-contrib {env} {scenario} seed {r['seed']}: trained in {r['train_s']:.0f} s, task return "
+                      f"{r['rows']['stochastic']['task_return_mean']:.1f} (stochastic), "
+                      f"{r['rows']['deterministic']['task_return_mean']:.1f} (deterministic)", flush=True)  # fmt: skip
+    per_seed = side["per_seed"]
+    side["rows"] = {mode: [{**r["rows"][mode], "seed": r["seed"]} for r in per_seed] for mode in MODES}
+    side["train_s"] = float(sum(r["train_s"] for r in per_seed))  # seed-seconds, two seeds at a time
+    save()
 
 
 def _cell_of(row: dict, scenario: str) -> str:
@@ -169,16 +184,18 @@ def markdown(results: dict) -> str:
         f"Table 3's settings. Machine: {results['machine']}.",
         "",
         "| cell (paper) | agent | seeds | env-steps | mode | median task return | mean +- std over seeds | "
-        "per seed | what it observed (mean over seeds) | train s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "seeds at or above the paper | per seed | what it observed (mean over seeds) | train s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for cell in results["cells"]:
         env, scenario = cell["env"], cell["scenario"]
         for name, side in cell["agents"].items():
-            if side is None:
+            per_seed = side.get("per_seed", [])  # sb3-contrib's, as its seeds finish
+            if "rows" not in side and not per_seed:
                 continue
+            seconds = side.get("train_s", sum(r["train_s"] for r in per_seed))
             for mode in MODES:
-                rows = side["rows"][mode]
+                rows = side["rows"][mode] if "rows" in side else [r["rows"][mode] for r in per_seed]
                 ret = np.array([r["task_return_mean"] for r in rows])
                 mean_row = {
                     "observation_fraction": float(np.mean([r["observation_fraction"] for r in rows])),
@@ -186,10 +203,14 @@ def markdown(results: dict) -> str:
                         [list(r["mean_beta"].values() if isinstance(r["mean_beta"], dict) else r["mean_beta"])
                          for r in rows], axis=0).tolist(),
                 }  # fmt: skip
+                paper = TABLE1[(env, scenario)]
+                reached = f"{int((np.round(ret) >= paper).sum())} of {len(ret)}"
+                if env in SUCCESS:  # and the success rate, where the cell has a threshold
+                    reached += f"; {int((ret >= SUCCESS[env]).sum())} succeed (>= {SUCCESS[env]:g})"
                 lines.append(
-                    f"| {env} {scenario} ({TABLE1.get((env, scenario), '-')}) | {name} | {len(rows)} | "
-                    f"{cell['steps']:,} | {mode} | {np.median(ret):.1f} | {ret.mean():.1f} +- {ret.std():.1f} | "
-                    f"{', '.join(f'{v:.1f}' for v in ret)} | {_cell_of(mean_row, scenario)} | {side['train_s']:.0f} |"
+                    f"| {env} {scenario} ({paper:g}) | {name} | {len(rows)} | {cell['steps']:,} | {mode} | "
+                    f"{np.median(ret):.1f} | {ret.mean():.1f} +- {ret.std():.1f} | {reached} | "
+                    f"{', '.join(f'{v:.1f}' for v in ret)} | {_cell_of(mean_row, scenario)} | {seconds:.0f} |"
                 )
     return "\n".join(lines) + "\n"
 
@@ -197,7 +218,7 @@ def markdown(results: dict) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cells", nargs="+", default=list(CELLS), help="ENV:SCENARIO cells of Table 1")
-    parser.add_argument("--seeds", type=int, default=8, help="obsjax seeds (one vmapped call)")
+    parser.add_argument("--seeds", type=int, default=8, help="obsjax seeds (one vmapped call; 0: skip)")
     parser.add_argument("--sb3-seeds", type=int, default=6, help="sb3-contrib seeds (0: skip)")
     parser.add_argument("--steps", type=int, help="env-steps per seed (default: Table 1's budget, obsjax.paper.BUDGET)")
     parser.add_argument("--episodes", type=int, default=1000, help="evaluation episodes per seed and mode")
@@ -213,26 +234,39 @@ def main(argv=None) -> int:
             valid = ", ".join(f"{e}:{s}" for e, s in TABLE1 if s != "none")
             parser.error(f"{spec!r} is not a scenario cell of Table 1; valid: {valid}")
         cells.append((env, scenario))
-    if args.seeds < 1 or args.sb3_seeds < 0 or args.episodes < 1:
-        parser.error("--seeds and --episodes must be >= 1, --sb3-seeds >= 0")
+    if args.seeds < 0 or args.sb3_seeds < 0 or args.episodes < 1:
+        parser.error("--episodes must be >= 1, --seeds and --sb3-seeds >= 0")
     packages = comparison_packages()
     have_sb3 = args.sb3_seeds and all(packages[n] for n in ("torch", "stable_baselines3", "sb3_contrib"))
     if args.sb3_seeds and not have_sb3:
         print("sb3-contrib is not installed (pip install -e '.[bench]'): its side is skipped", flush=True)
     out = pathlib.Path(args.out)
-    results: dict = {"machine": summary(), "seed": args.seed, "cells": []}
+    saved = out / "table1_reference.json"
+    # a rerun into the same folder continues: sides already there (same cell, budget, episodes and
+    # seed set) are kept, and sb3-contrib's seeds that finished are not trained again
+    results: dict = json.loads(saved.read_text()) if saved.exists() else {"cells": []}
+    results.update(machine=summary(), seed=args.seed)
+
+    def save():
+        write(out, "table1_reference", results, markdown)
+
     for env, scenario in cells:
         steps = args.steps or BUDGET[env]
-        cell: dict = {"env": env, "scenario": scenario, "steps": steps, "agents": {}}
-        results["cells"].append(cell)
+        what = {"env": env, "scenario": scenario, "steps": steps, "episodes": args.episodes, "seed": args.seed}
+        cell = next((c for c in results["cells"] if {k: c.get(k) for k in what} == what), None)
+        if cell is None:
+            cell = {**what, "agents": {}}
+            results["cells"].append(cell)
         for label, entcoeff in (("obsjax, Table 3", None), ("obsjax, no entropy term (sb3-contrib's)", 0.0)):
-            cell["agents"][label] = obsjax_side(env, scenario, args.seeds, steps, args.episodes, entcoeff, args.seed)
-            write(out, "table1_reference", results, markdown)
-            print(markdown(results), flush=True)
+            if args.seeds and len(cell["agents"].get(label, {}).get("rows", {}).get("stochastic", [])) != args.seeds:
+                cell["agents"][label] = obsjax_side(
+                    env, scenario, args.seeds, steps, args.episodes, entcoeff, args.seed
+                )
+                save()
+                print(markdown(results), flush=True)
         if have_sb3:
-            first = args.seed * args.sb3_seeds
-            cell["agents"]["sb3-contrib TRPO"] = sb3_side(env, scenario, args.sb3_seeds, steps, args.episodes, first)
-            write(out, "table1_reference", results, markdown)
+            side = cell["agents"].setdefault("sb3-contrib TRPO", {})
+            sb3_side(env, scenario, args.sb3_seeds, steps, args.episodes, args.seed * args.sb3_seeds, side, save)
             print(markdown(results), flush=True)
     return 0
 
