@@ -215,6 +215,43 @@ def markdown(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _per_seed(side: dict, mode: str) -> list[float]:
+    rows = side["rows"][mode] if "rows" in side else [r["rows"][mode] for r in side.get("per_seed", [])]
+    return [r["task_return_mean"] for r in rows]
+
+
+def plot(results: dict, target: pathlib.Path) -> None:
+    """One panel per cell: every seed's task return, each agent in each mode, the paper's as a line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cells = results["cells"]
+    fig, axes = plt.subplots(1, len(cells), figsize=(5.5 * len(cells), 4.2), squeeze=False, constrained_layout=True)
+    for ax, cell in zip(axes[0], cells):
+        labels = []
+        for i, (name, side) in enumerate(cell["agents"].items()):
+            for j, mode in enumerate(MODES):
+                values = _per_seed(side, mode)
+                x = len(labels)
+                ax.scatter(np.full(len(values), x) + np.linspace(-0.12, 0.12, len(values)), values, s=14,
+                           color=f"C{i}", marker="o" if j == 0 else "s", alpha=0.8)  # fmt: skip
+                if values:
+                    ax.hlines(np.median(values), x - 0.25, x + 0.25, color=f"C{i}", lw=2)
+                short = name.replace("obsjax, ", "obsjax\n").replace(" (", "\n(").replace(" TRPO", "\nTRPO")
+                labels.append(short + "\n" + mode)
+        paper = TABLE1[(cell["env"], cell["scenario"])]
+        ax.axhline(paper, color="gray", ls="--", lw=1, label=f"the paper's Table 1 ({paper:g})")
+        ax.set_xticks(range(len(labels)), labels, fontsize=6.5)
+        ax.set_ylabel("task return per seed (bar: median)")
+        ax.set_title(f"{cell['env']} {cell['scenario']}, {cell['steps']:,} env-steps", fontsize=10)
+        ax.legend(fontsize=7, loc="best")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(target, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cells", nargs="+", default=list(CELLS), help="ENV:SCENARIO cells of Table 1")
@@ -248,7 +285,7 @@ def main(argv=None) -> int:
     results.update(machine=summary(), seed=args.seed)
 
     def save():
-        write(out, "table1_reference", results, markdown)
+        write(out, "table1_reference", results, markdown, plot, "table1_reference.png")
 
     for env, scenario in cells:
         steps = args.steps or BUDGET[env]
