@@ -35,7 +35,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 from benchmarks.machine import summary  # noqa: E402
 from benchmarks.part import write  # noqa: E402
-from benchmarks.versus_sb3 import PAPER_TRPO, comparison_packages  # noqa: E402
+from benchmarks.versus_sb3 import comparison_packages, sb3_paper_trpo  # noqa: E402
 from obsjax.agents import PRESETS, TrainConfig, apply_preset  # noqa: E402
 from obsjax.paper import SUCCESS  # noqa: E402
 
@@ -91,22 +91,11 @@ def obsjax_returns(
 def _sb3_one(args) -> float:
     seed, steps, episodes = args
     import torch
-    from sb3_contrib import TRPO
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.evaluation import evaluate_policy
 
     torch.set_num_threads(1)
-    p = PAPER_TRPO
-    model = TRPO(
-        "MlpPolicy",
-        make_vec_env(ENV, n_envs=1, seed=seed),
-        learning_rate=p["vf_stepsize"], n_steps=1024, batch_size=p["vf_minibatch"], gamma=p["gamma"],
-        cg_max_steps=p["cg_iters"], cg_damping=p["cg_damping"], line_search_shrinking_factor=0.5,
-        line_search_max_iter=p["linesearch_tries"], n_critic_updates=p["vf_iters"], gae_lambda=p["lam"],
-        normalize_advantage=True, target_kl=p["max_kl"], sub_sampling_factor=p["fvp_subsample"],
-        policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=torch.nn.Tanh),
-        seed=seed, device="cpu", verbose=0,
-    )  # fmt: skip
+    model = sb3_paper_trpo(make_vec_env(ENV, n_envs=1, seed=seed), seed)
     model.learn(total_timesteps=steps)
     returns, _ = evaluate_policy(model, make_vec_env(ENV, n_envs=1, seed=10_000 + seed), n_eval_episodes=episodes,
                                  deterministic=False, return_episode_rewards=True)  # fmt: skip

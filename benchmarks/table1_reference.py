@@ -42,7 +42,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
 from benchmarks.machine import summary  # noqa: E402
 from benchmarks.part import write  # noqa: E402
-from benchmarks.versus_sb3 import PAPER_TRPO, comparison_packages  # noqa: E402
+from benchmarks.versus_sb3 import comparison_packages, sb3_paper_trpo  # noqa: E402
 from obsjax.paper import BUDGET, SUCCESS, TABLE1  # noqa: E402
 
 MODES = ("stochastic", "deterministic")
@@ -81,24 +81,13 @@ def _sb3_one(args) -> dict:
     """One sb3-contrib seed: trained on the flattened scenario env, then evaluated in each mode."""
     env_id, scenario, seed, steps, episodes = args
     import torch
-    from sb3_contrib import TRPO
 
     import obsjax.gymnasium as og
 
     torch.set_num_threads(1)
-    p = PAPER_TRPO
     env = og.make(env_id, scenario, flatten=True)
     env.reset(seed=seed)
-    model = TRPO(
-        "MlpPolicy",
-        env,
-        learning_rate=p["vf_stepsize"], n_steps=1024, batch_size=p["vf_minibatch"], gamma=p["gamma"],
-        cg_max_steps=p["cg_iters"], cg_damping=p["cg_damping"], line_search_shrinking_factor=0.5,
-        line_search_max_iter=p["linesearch_tries"], n_critic_updates=p["vf_iters"], gae_lambda=p["lam"],
-        normalize_advantage=True, target_kl=p["max_kl"], sub_sampling_factor=p["fvp_subsample"],
-        policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=torch.nn.Tanh),
-        seed=seed, device="cpu", verbose=0,
-    )  # fmt: skip
+    model = sb3_paper_trpo(env, seed)
     t0 = time.perf_counter()
     model.learn(total_timesteps=steps)
     train_s = time.perf_counter() - t0
@@ -230,7 +219,7 @@ def plot(results: dict, target: pathlib.Path) -> None:
     cells = results["cells"]
     fig, axes = plt.subplots(1, len(cells), figsize=(5.5 * len(cells), 4.2), squeeze=False, constrained_layout=True)
     for ax, cell in zip(axes[0], cells):
-        labels = []
+        labels: list[str] = []
         for i, (name, side) in enumerate(cell["agents"].items()):
             for j, mode in enumerate(MODES):
                 values = _per_seed(side, mode)

@@ -68,6 +68,26 @@ PPO: dict[str, Any] = dict(
 )
 
 
+def sb3_paper_trpo(env, seed: int):
+    """sb3-contrib's ``TRPO`` with Table 3's settings (``PAPER_TRPO``) where it has them: 1024-step
+    batches, the critic's Adam and minibatches, CG, damping, the halving line search, Fisher products
+    on every 5th sample, separate 64x64 tanh actor and critic; no entropy term (it has none)."""
+    import torch
+    from sb3_contrib import TRPO
+
+    p = PAPER_TRPO
+    return TRPO(
+        "MlpPolicy",
+        env,
+        learning_rate=p["vf_stepsize"], n_steps=1024, batch_size=p["vf_minibatch"], gamma=p["gamma"],
+        cg_max_steps=p["cg_iters"], cg_damping=p["cg_damping"], line_search_shrinking_factor=0.5,
+        line_search_max_iter=p["linesearch_tries"], n_critic_updates=p["vf_iters"], gae_lambda=p["lam"],
+        normalize_advantage=True, target_kl=p["max_kl"], sub_sampling_factor=p["fvp_subsample"],
+        policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=torch.nn.Tanh),
+        seed=seed, device="cpu", verbose=0,
+    )  # fmt: skip
+
+
 def comparison_packages() -> dict:
     """Which comparison packages import; each missing one is named, and its side is skipped."""
     found = {}
@@ -169,27 +189,7 @@ def sb3_train(env: str, algo: str, budget: int) -> dict:
         verbose=0,
     )
     if algo == "trpo":
-        from sb3_contrib import TRPO
-
-        p = PAPER_TRPO
-        model: Any = TRPO(
-            "MlpPolicy",
-            vec,
-            learning_rate=p["vf_stepsize"],
-            n_steps=1024,
-            batch_size=p["vf_minibatch"],
-            gamma=p["gamma"],
-            cg_max_steps=p["cg_iters"],
-            cg_damping=p["cg_damping"],
-            line_search_shrinking_factor=0.5,
-            line_search_max_iter=p["linesearch_tries"],
-            n_critic_updates=p["vf_iters"],
-            gae_lambda=p["lam"],
-            normalize_advantage=True,
-            target_kl=p["max_kl"],
-            sub_sampling_factor=p["fvp_subsample"],
-            **kwargs,
-        )
+        model: Any = sb3_paper_trpo(vec, seed=0)
     else:
         from stable_baselines3 import PPO as SB3PPO
 
