@@ -524,13 +524,8 @@ def sweep(
     see the same inputs. ``paper_agent=False`` (with ``memory``) leaves the paper's agent out: the
     agent with memory alone, and the baselines matched to its rates only. ``out`` is locked for the
     call (one writer at a time)."""
-    unknown = sorted(set(memory or {}) - set(MEMORY_SETTINGS))
-    if unknown:
-        raise ValueError(f"unknown memory settings {unknown}; valid: {', '.join(MEMORY_SETTINGS)}")
+    memory = agent_memory(memory)
     defaults = TrainConfig()
-    memory = {k: v for k, v in (memory or {}).items() if v != getattr(defaults, k)}
-    if not {"features", "policy", "fill"} & set(memory):  # age_max and gru_size alone change no agent
-        memory = {}
     if any(getattr(config, k) != getattr(defaults, k) for k in MEMORY_SETTINGS):
         raise ValueError("sweep's config is the paper's memoryless agent; pass an agent's memory as memory=")
     if not paper_agent and not memory:
@@ -543,6 +538,18 @@ def sweep(
 
 
 MEMORY_SETTINGS = ("features", "age_max", "policy", "gru_size", "fill")
+
+
+def agent_memory(memory: dict[str, Any] | None) -> dict[str, Any]:
+    """The settings of ``memory`` (among ``MEMORY_SETTINGS``) that make an agent with memory: those
+    off their defaults, or none at all where only ``age_max`` or ``gru_size`` is, since they
+    change no agent alone. ``ValueError`` for a name that is not a memory setting."""
+    unknown = sorted(set(memory or {}) - set(MEMORY_SETTINGS))
+    if unknown:
+        raise ValueError(f"unknown memory settings {unknown}; valid: {', '.join(MEMORY_SETTINGS)}")
+    defaults = TrainConfig()
+    memory = {k: v for k, v in (memory or {}).items() if v != getattr(defaults, k)}
+    return memory if {"features", "policy", "fill"} & set(memory) else {}
 
 
 def _sweep_locked(

@@ -21,7 +21,14 @@ from obsjax.agents.registry import ALGORITHMS
 from obsjax.envs import ENV_IDS
 from obsjax.envs.random_bits import unroll_jax_threefry_on_cpu
 from obsjax.experiment import check_buildable
-from obsjax.frontier import KAPPA_MULTIPLES, MEMORY_SETTINGS, QUICK_KAPPA_MULTIPLES, default_kappas, sweep
+from obsjax.frontier import (
+    KAPPA_MULTIPLES,
+    MEMORY_SETTINGS,
+    QUICK_KAPPA_MULTIPLES,
+    agent_memory,
+    default_kappas,
+    sweep,
+)
 from obsjax.observation.memory import FEATURES
 from obsjax.observation.scenarios import SWEEPABLE, get_scenario
 from obsjax.observation.wrapper import FILLS
@@ -276,7 +283,7 @@ def main(argv=None) -> int:
         # the agent with memory: every setting the sweep's memory takes, each from its flag
         memory = {name: getattr(args, name) for name in MEMORY_SETTINGS} | {"features": tuple(args.features)}
         check_buildable(config.replace(**memory).validate())  # the agent with memory's settings, checked now
-        if args.memory_only and not (args.features or args.policy != "mlp" or args.fill != "hold"):
+        if args.memory_only and not agent_memory(memory):
             raise ValueError(
                 "--memory-only trains only the agent with memory: give it --features (any of "
                 f"{' '.join(FEATURES)}), --policy {' or '.join(n for n in NETWORKS if n != 'mlp')} or --fill "
