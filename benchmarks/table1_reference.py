@@ -99,7 +99,7 @@ def sb3_evaluate(model, env_id: str, scenario: str, episodes: int, mode: str, se
     """``episodes`` episodes of ``model`` (anything with stable-baselines' ``predict``) on obsjax's
     vector env, each of ``num_envs`` envs playing a fixed share, so short episodes are not
     over-counted: the task return (``info``'s, not the shaped reward the model trained on), the
-    shaped return, the mean beta per sensor and the observation fraction over those episodes' steps."""
+    shaped return, the mean beta of each sensor (by name) and the observation fraction over those episodes' steps."""
     import obsjax.gymnasium as og
 
     num_envs = min(num_envs, episodes)
@@ -131,7 +131,7 @@ def sb3_evaluate(model, env_id: str, scenario: str, episodes: int, mode: str, se
         "task_return_mean": float(np.mean(task_returns)),
         "task_return_std": float(np.std(task_returns)),
         "shaped_return_mean": float(np.mean(shaped_returns)),
-        "mean_beta": np.atleast_1d(beta_sum / counted).tolist(),
+        "mean_beta": dict(zip(vec.single.jax_env.sensors.names, np.atleast_1d(beta_sum / counted).tolist())),
         "observation_fraction": float(np.mean(sampled_sum / counted)),
     }
 
@@ -159,12 +159,17 @@ def sb3_side(env, scenario, seeds: int, steps: int, episodes: int, first: int, s
     save()
 
 
-def _cell_of(row: dict, scenario: str) -> str:
+def _rows(side: dict, mode: str) -> list[dict]:
+    """A side's evaluation rows in ``mode``, one a seed; sb3-contrib's from its finished seeds until all are in."""
+    return side["rows"][mode] if "rows" in side else [r["rows"][mode] for r in side.get("per_seed", [])]
+
+
+def _observed(rows: list[dict], scenario: str) -> str:
+    """What the seeds observed, on average: B's observation fraction, or A's mean beta of each sensor."""
     if scenario == "B":
-        return f"{row['observation_fraction']:.1%} of the samples"
-    beta = row["mean_beta"]
-    values = beta.values() if isinstance(beta, dict) else beta
-    return "mean beta " + " / ".join(f"{b:.2f}" for b in values)
+        return f"{np.mean([r['observation_fraction'] for r in rows]):.1%} of the samples"
+    betas = np.mean([list(r["mean_beta"].values()) for r in rows], axis=0)
+    return "mean beta " + " / ".join(f"{b:.2f}" for b in betas)
 
 
 def markdown(results: dict) -> str:
@@ -179,19 +184,12 @@ def markdown(results: dict) -> str:
     for cell in results["cells"]:
         env, scenario = cell["env"], cell["scenario"]
         for name, side in cell["agents"].items():
-            per_seed = side.get("per_seed", [])  # sb3-contrib's, as its seeds finish
-            if "rows" not in side and not per_seed:
-                continue
-            seconds = side.get("train_s", sum(r["train_s"] for r in per_seed))
+            seconds = side.get("train_s", sum(r["train_s"] for r in side.get("per_seed", [])))
             for mode in MODES:
-                rows = side["rows"][mode] if "rows" in side else [r["rows"][mode] for r in per_seed]
+                rows = _rows(side, mode)
+                if not rows:  # sb3-contrib's side before its first seed finished
+                    continue
                 ret = np.array([r["task_return_mean"] for r in rows])
-                mean_row = {
-                    "observation_fraction": float(np.mean([r["observation_fraction"] for r in rows])),
-                    "mean_beta": np.mean(
-                        [list(r["mean_beta"].values() if isinstance(r["mean_beta"], dict) else r["mean_beta"])
-                         for r in rows], axis=0).tolist(),
-                }  # fmt: skip
                 paper = TABLE1[(env, scenario)]
                 reached = f"{int((np.round(ret) >= paper).sum())} of {len(ret)}"
                 if env in SUCCESS:  # and the success rate, where the cell has a threshold
@@ -199,14 +197,9 @@ def markdown(results: dict) -> str:
                 lines.append(
                     f"| {env} {scenario} ({paper:g}) | {name} | {len(rows)} | {cell['steps']:,} | {mode} | "
                     f"{np.median(ret):.1f} | {ret.mean():.1f} +- {ret.std():.1f} | {reached} | "
-                    f"{', '.join(f'{v:.1f}' for v in ret)} | {_cell_of(mean_row, scenario)} | {seconds:.0f} |"
+                    f"{', '.join(f'{v:.1f}' for v in ret)} | {_observed(rows, scenario)} | {seconds:.0f} |"
                 )
     return "\n".join(lines) + "\n"
-
-
-def _per_seed(side: dict, mode: str) -> list[float]:
-    rows = side["rows"][mode] if "rows" in side else [r["rows"][mode] for r in side.get("per_seed", [])]
-    return [r["task_return_mean"] for r in rows]
 
 
 def plot(results: dict, target: pathlib.Path) -> None:
@@ -222,7 +215,7 @@ def plot(results: dict, target: pathlib.Path) -> None:
         labels: list[str] = []
         for i, (name, side) in enumerate(cell["agents"].items()):
             for j, mode in enumerate(MODES):
-                values = _per_seed(side, mode)
+                values = [r["task_return_mean"] for r in _rows(side, mode)]
                 x = len(labels)
                 ax.scatter(np.full(len(values), x) + np.linspace(-0.12, 0.12, len(values)), values, s=14,
                            color=f"C{i}", marker="o" if j == 0 else "s", alpha=0.8)  # fmt: skip

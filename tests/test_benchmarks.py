@@ -388,6 +388,6 @@ def test_table1_reference_evaluates_a_fixed_share_of_episodes_by_their_task_retu
 
     row = sb3_evaluate(Fixed(), "Pendulum-v0", "A", 7, "stochastic", seed=0, num_envs=3)
     assert row["episodes"] == 7  # shares 3, 2, 2: not a whole number of rounds
-    assert row["mean_beta"] == pytest.approx([0.25, 0.75])
+    assert row["mean_beta"] == pytest.approx({"theta": 0.25, "theta_dot": 0.75})  # by sensor, as obsjax names them
     assert row["shaped_return_mean"] - row["task_return_mean"] == pytest.approx(200 * 1.0 * 0.5, rel=1e-4)
     assert -1700 < row["task_return_mean"] < -100  # a pendulum pushed one way, not balanced
