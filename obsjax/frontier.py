@@ -127,11 +127,27 @@ class Family:
             # family was trained with that setting's default (as runs.check_trained_with reads a checkpoint)
             defaults = TrainConfig.create(algo=saved["config"].get("algo", self.config.algo)).to_dict()
             saved["config"] = {**json.loads(json.dumps(defaults)), **saved["config"]}
-        if saved != json.loads(json.dumps(self.describe())):  # (through JSON: tuples become lists)
-            raise ValueError(f"{folder} holds a sweep with other settings; use another --out or delete it")
+        now = json.loads(json.dumps(self.describe()))  # (through JSON: tuples become lists)
+        if saved != now:
+            said = "; ".join(_differences(saved or {}, now)) or "no grid.json"
+            raise ValueError(f"{folder} holds a sweep with other settings ({said}); use another --out or delete it")
 
     def initial_state(self):
         return jax.jit(jax.vmap(self.trainer.init))(self.keys, self.hyper)
+
+
+def _differences(saved: dict, now: dict) -> list[str]:
+    """Each entry of a family's record that differs from the folder's: ``name now (folder: saved)``."""
+    config, saved_config = now.get("config", {}), saved.get("config") or {}
+    differ = [
+        f"{k} {config.get(k)!r} (folder: {saved_config.get(k)!r})"
+        for k in sorted(set(config) | set(saved_config))
+        if config.get(k) != saved_config.get(k)
+    ]
+    differ += [
+        f"{k} {now.get(k)!r} (folder: {saved.get(k)!r})" for k in ("family", "settings") if now.get(k) != saved.get(k)
+    ]
+    return differ
 
 
 def family_rows(family: Family, rows: list[dict]) -> list[dict]:
