@@ -129,7 +129,7 @@ class Family:
             saved["config"] = {**json.loads(json.dumps(defaults)), **saved["config"]}
         now = json.loads(json.dumps(self.describe()))  # (through JSON: tuples become lists)
         if saved != now:
-            said = "; ".join(_differences(saved or {}, now)) or "no grid.json"
+            said = "no grid.json" if saved is None else "; ".join(_differences(saved, now))
             raise ValueError(f"{folder} holds a sweep with other settings ({said}); use another --out or delete it")
 
     def initial_state(self):

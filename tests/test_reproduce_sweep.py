@@ -314,7 +314,10 @@ def test_a_family_folder_written_before_a_setting_existed_reads_it_as_its_defaul
     with pytest.raises(ValueError, match="other settings") as refused:  # a non-default value is still another setting
         later.check_folder(folder)
     assert "kappa_warmup 512 (folder: 0)" in str(refused.value)  # it names what differs, and only that
-    assert "mask_unread" not in str(refused.value) and "settings" not in str(refused.value).split("(", 1)[1]
+    assert "mask_unread" not in str(refused.value) and "settings [" not in str(refused.value)
+    (folder / "grid.json").unlink()  # a checkpoint whose record is gone is not taken for this family's
+    with pytest.raises(ValueError, match=r"other settings \(no grid.json\)"):
+        family.check_folder(folder)
 
 
 def test_sweep_rejects_bad_input_before_writing(tmp_path):
@@ -446,9 +449,7 @@ def test_sweep_family_resumes_exactly_after_an_interruption(tmp_path, monkeypatc
     for a, b in zip(jax.tree.leaves(whole), jax.tree.leaves(resumed)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     # a family with other settings is refused in that folder
-    with pytest.raises(ValueError, match="other settings"):
-        frontier.train_family(frontier.Family("learned", config, settings[:1]), tmp_path / "cut", log=lambda s: None)
-    with pytest.raises(ValueError, match=r"settings \[\{'kappa'"):  # it names the settings that differ
+    with pytest.raises(ValueError, match=r"other settings \(settings \[\{'kappa'"):  # naming the points that differ
         frontier.train_family(frontier.Family("learned", config, settings[:1]), tmp_path / "cut", log=lambda s: None)
 
 
