@@ -58,6 +58,7 @@ from obsjax.runs import (
     atomic_write,
     checkpoint_update,
     chunk_run,
+    differences,
     evaluation_key,
     load_checkpoint,
     metrics_rows,
@@ -129,25 +130,17 @@ class Family:
             saved["config"] = {**json.loads(json.dumps(defaults)), **saved["config"]}
         now = json.loads(json.dumps(self.describe()))  # (through JSON: tuples become lists)
         if saved != now:
-            said = "no grid.json" if saved is None else "; ".join(_differences(saved, now))
+            said = "no grid.json" if saved is None else "; ".join(differences(_record(now), _record(saved), "folder"))
             raise ValueError(f"{folder} holds a sweep with other settings ({said}); use another --out or delete it")
 
     def initial_state(self):
         return jax.jit(jax.vmap(self.trainer.init))(self.keys, self.hyper)
 
 
-def _differences(saved: dict, now: dict) -> list[str]:
-    """Each entry of a family's record that differs from the folder's: ``name now (folder: saved)``."""
-    config, saved_config = now.get("config", {}), saved.get("config") or {}
-    differ = [
-        f"{k} {config.get(k)!r} (folder: {saved_config.get(k)!r})"
-        for k in sorted(set(config) | set(saved_config))
-        if config.get(k) != saved_config.get(k)
-    ]
-    differ += [
-        f"{k} {now.get(k)!r} (folder: {saved.get(k)!r})" for k in ("family", "settings") if now.get(k) != saved.get(k)
-    ]
-    return differ
+def _record(described: dict) -> dict:
+    """A family's record (``Family.describe``, or a folder's grid.json) as one flat dict: its config's
+    settings beside its name and its points."""
+    return {**(described.get("config") or {}), "family": described.get("family"), "settings": described.get("settings")}
 
 
 def family_rows(family: Family, rows: list[dict]) -> list[dict]:

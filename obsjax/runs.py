@@ -360,6 +360,16 @@ def checkpoint_meta(config: TrainConfig, update: int) -> dict:
     }
 
 
+def differences(now: dict, saved: dict, where: str) -> list[str]:
+    """Each key whose value differs between ``now`` and ``saved``, sorted: ``key now (where: saved)``;
+    a key one side lacks reads as None there."""
+    return [
+        f"{k} {now.get(k)!r} ({where}: {saved.get(k)!r})"
+        for k in sorted(set(now) | set(saved))
+        if now.get(k) != saved.get(k)
+    ]
+
+
 def check_trained_with(path: pathlib.Path, meta: dict | None, config: TrainConfig) -> None:
     """Refuse ``config`` if the checkpoint at ``path`` was trained with other settings, naming each."""
     if meta is None:
@@ -368,11 +378,7 @@ def check_trained_with(path: pathlib.Path, meta: dict | None, config: TrainConfi
     # a setting added to obsjax after the checkpoint was written is absent from its record: it was
     # trained with that setting's default (a new setting's default keeps the old behaviour)
     saved = {**trained_settings(TrainConfig(algo=config.algo)), **meta.get("settings", {})}
-    differ = [
-        f"{k} {settings.get(k)!r} (checkpoint: {saved.get(k)!r})"
-        for k in sorted(set(settings) | set(saved))
-        if settings.get(k) != saved.get(k)
-    ]
+    differ = differences(settings, saved, "checkpoint")
     if differ:
         raise RunFolderError(f"{path} was trained with other settings than config.json says: {'; '.join(differ)}")
 
