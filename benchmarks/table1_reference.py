@@ -278,10 +278,18 @@ def main(argv=None) -> int:
             results["cells"].append(cell)
         for label, entcoeff in (("obsjax, Table 3", None), ("obsjax, no entropy term (sb3-contrib's)", 0.0)):
             if args.seeds and len(cell["agents"].get(label, {}).get("rows", {}).get("stochastic", [])) != args.seeds:
-                cell["agents"][label] = obsjax_side(
+                # one compiled call trains every seed, so it prints nothing until it returns: say so first
+                modes = ", ".join(MODES)
+                print(f"{label}: {env} {scenario}, {args.seeds} seeds x {steps:,} env-steps in one vmapped "
+                      f"call, then {args.episodes} episodes a seed in each of {modes} ...", flush=True)  # fmt: skip
+                side = cell["agents"][label] = obsjax_side(
                     env, scenario, args.seeds, steps, args.episodes, entcoeff, args.seed
                 )
                 save()
+                medians = ", ".join(
+                    f"{np.median([r['task_return_mean'] for r in side['rows'][m]]):.1f} ({m})" for m in MODES
+                )
+                print(f"{label}: trained in {side['train_s']:.0f} s, median task return {medians}", flush=True)
                 print(markdown(results), flush=True)
         if have_sb3:
             side = cell["agents"].setdefault("sb3-contrib TRPO", {})

@@ -68,11 +68,23 @@ PPO: dict[str, Any] = dict(
 )
 
 
+def sb3_common(seed: int) -> dict[str, Any]:
+    """What every stable-baselines side here shares: separate 64x64 tanh actor and critic (the
+    paper's network, and obsjax's), the seed, the CPU, no printing."""
+    import torch
+
+    return dict(
+        policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=torch.nn.Tanh),
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
+
+
 def sb3_paper_trpo(env, seed: int):
     """sb3-contrib's ``TRPO`` with Table 3's settings (``PAPER_TRPO``) where it has them: 1024-step
     batches, the critic's Adam and minibatches, CG, damping, the halving line search, Fisher products
     on every 5th sample, separate 64x64 tanh actor and critic; no entropy term (it has none)."""
-    import torch
     from sb3_contrib import TRPO
 
     p = PAPER_TRPO
@@ -83,8 +95,7 @@ def sb3_paper_trpo(env, seed: int):
         cg_max_steps=p["cg_iters"], cg_damping=p["cg_damping"], line_search_shrinking_factor=0.5,
         line_search_max_iter=p["linesearch_tries"], n_critic_updates=p["vf_iters"], gae_lambda=p["lam"],
         normalize_advantage=True, target_kl=p["max_kl"], sub_sampling_factor=p["fvp_subsample"],
-        policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=torch.nn.Tanh),
-        seed=seed, device="cpu", verbose=0,
+        **sb3_common(seed),
     )  # fmt: skip
 
 
@@ -182,12 +193,6 @@ def sb3_train(env: str, algo: str, budget: int) -> dict:
             )
 
     vec = make_vec_env(env, n_envs=1, seed=0)
-    kwargs: dict[str, Any] = dict(
-        policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=torch.nn.Tanh),
-        seed=0,
-        device="cpu",
-        verbose=0,
-    )
     if algo == "trpo":
         model: Any = sb3_paper_trpo(vec, seed=0)
     else:
@@ -207,7 +212,7 @@ def sb3_train(env: str, algo: str, budget: int) -> dict:
             ent_coef=p["ent_coef"],
             vf_coef=p["vf_coef"],
             max_grad_norm=p["max_grad_norm"],
-            **kwargs,
+            **sb3_common(0),
         )
     curve = Curve()
     t0 = time.perf_counter()
