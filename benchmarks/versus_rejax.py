@@ -1,8 +1,9 @@
 """obsjax's PPO against rejax's, a JAX peer, at identical settings, side by side in one run.
 
     python benchmarks/versus_rejax.py [--venv benchmarks/.venv-rejax] [--envs CartPole-v1 Pendulum-v1]
-                                      [--steps 131072] [--seeds 16] [--out benchmarks/results/rejax]
-                                      [--cpu-devices 1] [--obsjax-choices rejax|sb3]
+                                      [--steps 131072] [--seeds 16] [--rounds 3] [--repeats 1]
+                                      [--out benchmarks/results/rejax] [--cpu-devices 1]
+                                      [--obsjax-choices rejax|sb3]
 
 rejax 0.1.3 unpacks gymnax's old five-value ``step`` and breaks on the gymnax 1.0 obsjax is built
 on, so it runs in a virtual environment of its own (``--venv``: made on first use with
@@ -11,10 +12,14 @@ the comparison is skipped with a message). Both sides train each env's original 
 same settings: 16 envs x 128 steps per update, 10 epochs of 8 minibatches, Adam at 3e-4, gamma
 0.99, GAE lambda 0.95, clip 0.2, no entropy term, value coefficient 0.5, gradients clipped
 at 0.5, 64x64 tanh actor and critic, no observation or reward normalisation, and the same
-env-step budget. For each: compile time, env-steps/s (compile excluded; the best of ``--repeats``
-timed runs after a warm-up, on both sides) for 1 seed and for ``--seeds`` seeds vmapped in one
-call, and the final return: each library's own evaluation of its trained policy, 128 episodes
-with sampled actions (rejax's ``evaluate``; obsjax's ``make_evaluate``).
+env-step budget. For each: compile time, env-steps/s (compile excluded, after a warm-up) for 1 seed
+and for ``--seeds`` seeds vmapped in one call, and the final return: each library's own evaluation
+of its trained policy, 128 episodes with sampled actions (rejax's ``evaluate``; obsjax's
+``make_evaluate``). The sides are timed in ``--rounds`` rounds per env, rejax's ``--repeats`` runs
+and then obsjax's in each (obsjax's programs compiled once, rejax's process started anew each
+round), since this shared host's speed drifts by a third over minutes: env-steps/s is each side's
+fastest run of any round, and each round's ratio, of two runs minutes apart at most, is reported
+beside it.
 
 rejax's PPO makes three choices stable-baselines3's, obsjax's default, does not: its
 ``max_grad_norm`` clips each gradient component (``optax.clip``), not one norm over both networks;
@@ -138,28 +143,51 @@ def obsjax_config(env_id: str, steps: int, choices: str = "rejax"):
     return config.replace(**CHOICES[choices]).validate()
 
 
-def obsjax_side(env_id: str, steps: int, seeds: int, repeats: int, choices: str = "rejax") -> dict:
-    import numpy as np
-
+def obsjax_prepare(env_id: str, steps: int, seeds: int, choices: str = "rejax") -> dict:
+    """obsjax's training for 1 and ``seeds`` seeds, each compiled and run once (the warm-up), kept
+    for ``obsjax_time``'s timed runs: ``{n: (compiled, keys, compile_s, final state)}`` and the
+    trainer."""
     from obsjax import processes
-    from obsjax.evaluation import make_evaluate
     from obsjax.experiment import build_trainer
 
     trainer = build_trainer(obsjax_config(env_id, steps, choices))
-    evaluate = make_evaluate(trainer.env, trainer.policy, EVAL_EPISODES)
-    out = {}
+    programs = {}
     for n in (1, seeds):
         keys = processes.shard(jax.random.split(jax.random.PRNGKey(0), n), n)  # over the devices (--cpu-devices)
         fn = jax.jit(jax.vmap(lambda k: trainer.train(k)[0]))
         t0 = time.perf_counter()
         compiled = fn.lower(keys).compile()
         compile_s = time.perf_counter() - t0
-        jax.block_until_ready(compiled(keys))  # warm
+        state = jax.block_until_ready(compiled(keys))  # warm
+        programs[n] = (compiled, keys, compile_s, state)
+    return {"trainer": trainer, "programs": programs}
+
+
+def obsjax_time(prepared: dict, repeats: int) -> dict:
+    """``repeats`` timed runs of each of ``prepared``'s programs: ``{n: [seconds, ...]}``."""
+    out = {}
+    for n, (compiled, keys, _, _) in prepared["programs"].items():
         runs_s = []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            state = jax.block_until_ready(compiled(keys))
+            jax.block_until_ready(compiled(keys))
             runs_s.append(time.perf_counter() - t0)
+        out[n] = runs_s
+    return out
+
+
+def obsjax_result(prepared: dict, steps: int, runs: list[dict]) -> dict:
+    """rejax's result layout for obsjax's side: per seed count its compile time, env-steps/s from
+    the fastest of every round's runs, those runs, and the trained policies' final return."""
+    import numpy as np
+
+    from obsjax.evaluation import make_evaluate
+
+    trainer = prepared["trainer"]
+    evaluate = make_evaluate(trainer.env, trainer.policy, EVAL_EPISODES)
+    out = {}
+    for n, (_, _, compile_s, state) in prepared["programs"].items():
+        runs_s = [t for r in runs for t in r[n]]
         eval_keys = jax.random.split(jax.random.PRNGKey(1), n)
         stats = jax.jit(jax.vmap(evaluate, in_axes=(0, 0, None)))(
             state.params["actor"], eval_keys, trainer.hyper.env_params
@@ -167,6 +195,25 @@ def obsjax_side(env_id: str, steps: int, seeds: int, repeats: int, choices: str 
         out[str(n)] = {"compile_s": compile_s, "env_steps_per_s": n * steps / min(runs_s), "runs_s": runs_s,
                        "final_return": float(np.mean(np.asarray(stats.task_return)))}  # fmt: skip
     return out
+
+
+def merge_rounds(rounds: list[dict], steps: int) -> dict:
+    """One side's rounds (``rejax_side`` results) as one: the first round's compile time and final
+    return (every round trains the same keys), env-steps/s from the fastest run of any round."""
+    out = {k: v for k, v in rounds[0].items() if not k.isdigit()}
+    for n in (k for k in rounds[0] if k.isdigit()):
+        runs_s = [t for r in rounds for t in r[n]["runs_s"]]
+        out[n] = {**rounds[0][n], "env_steps_per_s": int(n) * steps / min(runs_s), "runs_s": runs_s}
+    return out
+
+
+def round_ratios(obsjax_runs: list[dict], rejax_rounds: list[dict]) -> dict:
+    """obsjax's env-steps/s over rejax's within each round (each side's fastest run of that round,
+    the two timed one after the other): ``{n: [ratio per round]}``."""
+    return {
+        str(n): [min(x[str(n)]["runs_s"]) / min(o[n]) for o, x in zip(obsjax_runs, rejax_rounds)]
+        for n in obsjax_runs[0]
+    }
 
 
 def markdown(results: dict) -> str:
@@ -189,7 +236,13 @@ def markdown(results: dict) -> str:
             o, x = row["obsjax"], row["rejax"]
             one = o["1"]["env_steps_per_s"] / x["1"]["env_steps_per_s"]
             many = o[str(n)]["env_steps_per_s"] / x[str(n)]["env_steps_per_s"]
-            lines.append(f"| {row['env']} | obsjax / rejax | | {one:.2f}x | {many:.2f}x | | |")
+            per = row.get("round_ratios")
+            if per:  # and each round's ratio: the two sides timed one after the other
+                one_r, many_r = (", ".join(f"{v:.2f}" for v in per[k]) for k in ("1", str(n)))
+                lines.append(f"| {row['env']} | obsjax / rejax | | {one:.2f}x (rounds {one_r}) | "
+                             f"{many:.2f}x (rounds {many_r}) | | |")  # fmt: skip
+            else:
+                lines.append(f"| {row['env']} | obsjax / rejax | | {one:.2f}x | {many:.2f}x | | |")
     return "\n".join(lines) + "\n"
 
 
@@ -200,8 +253,13 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=131_072, help="env-steps per seed")
     parser.add_argument("--seeds", type=int, default=16, help="seeds vmapped in one call")
     parser.add_argument(
-        "--repeats", type=int, default=3, help="timed runs of each compiled call after a warm-up; the best counts"
+        "--repeats", type=int, default=1, help="timed runs of each compiled call per round after a warm-up"
     )
+    parser.add_argument(
+        "--rounds", type=int, default=3,
+        help="rounds per env, each rejax's timed runs then obsjax's, so both sides meet the host's same "
+        "moments; env-steps/s from the fastest run of any round, and each round's ratio reported",
+    )  # fmt: skip
     parser.add_argument("--out", default="benchmarks/results/rejax")
     parser.add_argument(
         "--cpu-devices", type=int, default=1, metavar="N",
@@ -214,8 +272,10 @@ def main(argv=None) -> int:
     )  # fmt: skip
     args = parser.parse_args(argv)
     batch = SETTINGS["num_envs"] * SETTINGS["num_steps"]
-    if args.steps < batch or args.steps % batch or args.seeds < 2 or args.repeats < 1:
-        parser.error(f"--steps must be a positive multiple of the batch ({batch}), --seeds >= 2 and --repeats >= 1")
+    if args.steps < batch or args.steps % batch or args.seeds < 2 or args.repeats < 1 or args.rounds < 1:
+        parser.error(
+            f"--steps must be a positive multiple of the batch ({batch}), --seeds >= 2, --repeats and --rounds >= 1"
+        )
     if args.cpu_devices < 1:
         parser.error(f"--cpu-devices must be >= 1, got {args.cpu_devices}")
     from obsjax import processes
@@ -224,16 +284,30 @@ def main(argv=None) -> int:
     python = ensure_venv(pathlib.Path(args.venv))
     rows = []
     rejax_jax = None
-    for env_id in args.envs:  # alternating: each env's rejax run, then obsjax's
+    for env_id in args.envs:
+        # obsjax's programs compiled once and kept; then in each round rejax's process (its compile,
+        # a warm-up, its timed runs) and right after it obsjax's timed runs, so that a host whose
+        # speed drifts over minutes (a shared machine's) moves both sides of a round alike
         row: dict = {"env": env_id}
-        if python is not None:
-            x = rejax_side(python, env_id, args.steps, args.seeds, args.repeats, args.cpu_devices)
-            rejax_jax = x.pop("jax")
-            row["rejax"] = x
-        row["obsjax"] = obsjax_side(env_id, args.steps, args.seeds, args.repeats, args.obsjax_choices)
+        prepared = obsjax_prepare(env_id, args.steps, args.seeds, args.obsjax_choices)
+        rejax_rounds, obsjax_runs = [], []
+        for r in range(args.rounds):
+            if python is not None:
+                x = rejax_side(python, env_id, args.steps, args.seeds, args.repeats, args.cpu_devices)
+                rejax_jax = x.pop("jax")
+                rejax_rounds.append(x)
+            obsjax_runs.append(obsjax_time(prepared, args.repeats))
+            print(f"{env_id} round {r + 1} of {args.rounds}: obsjax / rejax "
+                  + (", ".join(f"{k} seed(s) {v[-1]:.2f}x" for k, v in round_ratios(obsjax_runs, rejax_rounds).items())
+                     if rejax_rounds else "(no rejax)"), flush=True)  # fmt: skip
+        if rejax_rounds:
+            row["rejax"] = merge_rounds(rejax_rounds, args.steps)
+            row["round_ratios"] = round_ratios(obsjax_runs, rejax_rounds)
+        row["obsjax"] = obsjax_result(prepared, args.steps, obsjax_runs)
         rows.append(row)
         print(json.dumps(row), flush=True)
     results = {"machine": summary(), "steps": args.steps, "seeds": args.seeds, "repeats": args.repeats,
+               "rounds": args.rounds,
                "cpu_devices": args.cpu_devices, "obsjax_choices": args.obsjax_choices,
                "settings": SETTINGS, "rejax_jax": rejax_jax, "rows": rows}  # fmt: skip
     write(pathlib.Path(args.out), "rejax", results, markdown)
