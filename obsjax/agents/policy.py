@@ -330,7 +330,7 @@ def clock_prior_policy(policy: Policy, age_index: int, age_max: int, period: int
         raise ValueError(
             f"a clock prior adds to one skip bit's logit (scenario B's decision as a bernoulli or a 2-way "
             f"categorical); this decision is {part.name} with {part.num_inputs} output(s) (the paper's head makes "
-            f"a continuous control's skip bit a Box dimension: use policy_head factored)"
+            f"a continuous control's skip bit a Box dimension: use policy_head factored, --policy-head factored)"
         )
     if policy.recurrent or policy.explore is not None:
         raise ValueError("a clock prior takes a memoryless policy with white noise")
