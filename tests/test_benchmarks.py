@@ -391,3 +391,28 @@ def test_table1_reference_evaluates_a_fixed_share_of_episodes_by_their_task_retu
     assert row["mean_beta"] == pytest.approx({"theta": 0.25, "theta_dot": 0.75})  # by sensor, as obsjax names them
     assert row["shaped_return_mean"] - row["task_return_mean"] == pytest.approx(200 * 1.0 * 0.5, rel=1e-4)
     assert -1700 < row["task_return_mean"] < -100  # a pendulum pushed one way, not balanced
+
+
+def test_versus_rejax_rounds_give_each_sides_fastest_run_and_each_rounds_own_ratio():
+    """``benchmarks/versus_rejax.py`` times the sides in rounds: each side's env-steps/s comes from
+    its fastest run of any round, and a round's ratio (obsjax over rejax) from the two runs of that
+    round alone, so a round where the host was slow for one side shows in that round only."""
+    from benchmarks.versus_rejax import markdown, merge_rounds, round_ratios
+
+    steps = 1000
+    rejax = [
+        {"devices": 1, "1": {"compile_s": 5.0, "runs_s": [2.0], "final_return": 10.0},
+         "16": {"compile_s": 6.0, "runs_s": [20.0], "final_return": 11.0}},
+        {"devices": 1, "1": {"compile_s": 5.5, "runs_s": [1.0], "final_return": 10.0},
+         "16": {"compile_s": 6.5, "runs_s": [40.0], "final_return": 11.0}},
+    ]  # fmt: skip
+    obsjax = [{1: [1.0], 16: [10.0]}, {1: [1.0], 16: [10.0]}]
+    merged = merge_rounds(rejax, steps)
+    assert merged["1"]["env_steps_per_s"] == 1000 / 1.0 and merged["16"]["env_steps_per_s"] == 16 * 1000 / 20.0
+    assert merged["1"]["runs_s"] == [2.0, 1.0] and merged["1"]["compile_s"] == 5.0 and merged["devices"] == 1
+    assert round_ratios(obsjax, rejax) == {"1": [2.0, 1.0], "16": [2.0, 4.0]}
+    side = {n: {"compile_s": 1.0, "env_steps_per_s": int(n) * steps / 1.0 if n == "1" else 16 * steps / 10.0,
+                "final_return": 0.0} for n in ("1", "16")}  # fmt: skip
+    row = {"env": "CartPole-v1", "rejax": merged, "obsjax": side, "round_ratios": round_ratios(obsjax, rejax)}
+    table = markdown({"seeds": 16, "settings": {}, "steps": steps, "machine": "m", "rows": [row]})
+    assert "| CartPole-v1 | obsjax / rejax | | 1.00x (rounds 2.00, 1.00) | 2.00x (rounds 2.00, 4.00) | | |" in table
