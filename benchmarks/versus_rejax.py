@@ -164,7 +164,8 @@ def obsjax_prepare(env_id: str, steps: int, seeds: int, choices: str = "rejax") 
 
 
 def obsjax_time(prepared: dict, repeats: int) -> dict:
-    """``repeats`` timed runs of each of ``prepared``'s programs: ``{n: [seconds, ...]}``."""
+    """``repeats`` timed runs of each of ``prepared``'s programs: ``{str(n): [seconds, ...]}`` (keyed
+    as ``rejax_side``'s result is)."""
     out = {}
     for n, (compiled, keys, _, _) in prepared["programs"].items():
         runs_s = []
@@ -172,7 +173,7 @@ def obsjax_time(prepared: dict, repeats: int) -> dict:
             t0 = time.perf_counter()
             jax.block_until_ready(compiled(keys))
             runs_s.append(time.perf_counter() - t0)
-        out[n] = runs_s
+        out[str(n)] = runs_s
     return out
 
 
@@ -187,7 +188,7 @@ def obsjax_result(prepared: dict, steps: int, runs: list[dict]) -> dict:
     evaluate = make_evaluate(trainer.env, trainer.policy, EVAL_EPISODES)
     out = {}
     for n, (_, _, compile_s, state) in prepared["programs"].items():
-        runs_s = [t for r in runs for t in r[n]]
+        runs_s = [t for r in runs for t in r[str(n)]]
         eval_keys = jax.random.split(jax.random.PRNGKey(1), n)
         stats = jax.jit(jax.vmap(evaluate, in_axes=(0, 0, None)))(
             state.params["actor"], eval_keys, trainer.hyper.env_params
@@ -210,10 +211,7 @@ def merge_rounds(rounds: list[dict], steps: int) -> dict:
 def round_ratios(obsjax_runs: list[dict], rejax_rounds: list[dict]) -> dict:
     """obsjax's env-steps/s over rejax's within each round (each side's fastest run of that round,
     the two timed one after the other): ``{n: [ratio per round]}``."""
-    return {
-        str(n): [min(x[str(n)]["runs_s"]) / min(o[n]) for o, x in zip(obsjax_runs, rejax_rounds)]
-        for n in obsjax_runs[0]
-    }
+    return {n: [min(x[n]["runs_s"]) / min(o[n]) for o, x in zip(obsjax_runs, rejax_rounds)] for n in obsjax_runs[0]}
 
 
 def markdown(results: dict) -> str:

@@ -406,7 +406,7 @@ def test_versus_rejax_rounds_give_each_sides_fastest_run_and_each_rounds_own_rat
         {"devices": 1, "1": {"compile_s": 5.5, "runs_s": [1.0], "final_return": 10.0},
          "16": {"compile_s": 6.5, "runs_s": [40.0], "final_return": 11.0}},
     ]  # fmt: skip
-    obsjax = [{1: [1.0], 16: [10.0]}, {1: [1.0], 16: [10.0]}]
+    obsjax = [{"1": [1.0], "16": [10.0]}, {"1": [1.0], "16": [10.0]}]
     merged = merge_rounds(rejax, steps)
     assert merged["1"]["env_steps_per_s"] == 1000 / 1.0 and merged["16"]["env_steps_per_s"] == 16 * 1000 / 20.0
     assert merged["1"]["runs_s"] == [2.0, 1.0] and merged["1"]["compile_s"] == 5.0 and merged["devices"] == 1
