@@ -315,3 +315,62 @@ def test_the_minibatch_permutation_is_uniform():
     assert abs((position[:, :-1] < position[:, 1:]).mean() - 0.5) < 0.003  # 2M pairs, standard error 0.00035
     assert np.abs(position.mean(axis=0) - 1023.5).max() < 6 * 591.2 / np.sqrt(1000)  # 6 standard errors
     assert algorithm.permutation_rounds(2048) == 2 and algorithm.permutation_rounds(4) == 1
+
+
+@pytest.mark.slow
+def test_the_decision_kl_weight_scales_the_decisions_share_of_the_trust_region():
+    """With ``decision_kl_weight`` w the trust region reads KL_control + w KL_decision: the step it
+    takes has that weighted KL (within the line search's 1.5 max_kl), and at w = 0.1 the decision's
+    own KL is larger than at 1 (it may move up to max_kl / w); at 1 the step is the default's to
+    the bit (a static choice: the program is stable-baselines' own)."""
+    from obsjax.agents import TrainConfig
+    from obsjax.agents.acting import collect
+    from obsjax.agents.trpo import policy_step
+    from obsjax.experiment import build_trainer
+
+    config = TrainConfig.create(env="CartPole-v1", scenario="B", hidden=(16,), timesteps_per_batch=200,
+                                total_timesteps=200)  # fmt: skip
+    trainer = build_trainer(config)
+    state = trainer.init(jax.random.PRNGKey(0))
+    policy, actor = trainer.policy, state.params["actor"]
+    _, traj = collect(policy, trainer.env, actor, state.runner, jax.random.PRNGKey(1), trainer.hyper.env_params, 200)
+    batch = trainer.make_batch(state.params, traj, trainer.hyper)
+    hp, dist = trainer.hyper.algo, policy.dist
+    old = policy.actor(actor, (), batch.obs)[1]
+
+    def step(weight):  # None: the setting left at its default
+        kw = {} if weight is None else {"decision_kl_weight": weight}
+        new, ls, _ = policy_step(policy, actor, batch, hp, cg_iters=10, fvp_subsample=5, tries=10, **kw)
+        p = policy.actor(new, (), batch.obs)[1]
+        return new, ls, (jnp.mean(dist.control.kl(old[0], p[0])), jnp.mean(dist.decision.kl(old[1], p[1])))
+
+    default = jax.jit(lambda: step(None))()
+    kls = {}
+    for w in (1.0, 0.1):
+        new, ls, (kl_c, kl_d) = jax.jit(lambda w=w: step(w))()
+        if w == 1.0:  # the same program as the default's, so the same step to the bit
+            for a, b in zip(jax.tree.leaves(default[0]), jax.tree.leaves(new), strict=True):
+                np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        assert bool(ls.accepted)
+        np.testing.assert_allclose(float(ls.kl), float(kl_c + w * kl_d), rtol=1e-4)
+        assert float(ls.kl) <= 1.5 * float(hp.max_kl)
+        kls[w] = float(kl_d)
+    assert kls[0.1] > 2 * kls[1.0]
+
+
+@pytest.mark.parametrize("weight, calls", [(1.0, []), (0.5, [0.5])])
+def test_the_decision_kl_weight_reaches_the_update_and_is_refused_at_zero(weight, calls, monkeypatch):
+    from obsjax.agents import TrainConfig, trpo
+    from obsjax.experiment import build_trainer
+
+    seen = []
+    real = trpo._scaled_kl
+    monkeypatch.setattr(trpo, "_scaled_kl", lambda part, w: seen.append(w) or real(part, w))
+    config = TrainConfig.create(scenario="B", hidden=(8,), timesteps_per_batch=64, vf_minibatch=64,
+                                total_timesteps=64, decision_kl_weight=weight)  # fmt: skip
+    trainer = build_trainer(config.validate())
+    state = trainer.init(jax.random.PRNGKey(0))
+    jax.eval_shape(lambda s: trainer.run(s, None, 1), state)  # traces one update
+    assert seen == calls
+    with pytest.raises(ValueError, match="decision_kl_weight must be > 0, got 0"):
+        TrainConfig.create(decision_kl_weight=0.0).validate()

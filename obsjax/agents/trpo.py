@@ -20,7 +20,10 @@ until every seed has accepted), or with ``linesearch_early_exit=False`` evaluate
 chooses the first acceptable one afterwards: the same choice. ``fisher="gauss-newton"`` takes
 each F v as J' H J v through one linearisation of the distribution (``gauss_newton_fvp``): the
 same products at the old policy, to rounding, and twice as fast for a GRU; the default is the
-Hessian form above. The value function is then fitted by Adam over shuffled minibatches of
+Hessian form above. ``decision_kl_weight`` w (beyond the paper; 1, stable-baselines' single KL,
+by default) puts KL_control + w KL_decision in the trust region, its products and its line search
+in place of the action's KL: below 1 the decision may move further per update than the control.
+The value function is then fitted by Adam over shuffled minibatches of
 ``vf_minibatch`` (partial minibatch dropped) for ``vf_iters`` epochs, to targets computed from
 the values before the update.
 
@@ -64,6 +67,14 @@ class Config:
         "TRPO: how Fisher-vector products are taken: hessian (stable-baselines': the KL's Hessian by "
         "differentiating its gradient) or gauss-newton (J' H J v, the policy's distribution linearised "
         "once per update; the same products at the old policy, to rounding; beyond the paper)",
+    )
+    decision_kl_weight: float = setting(
+        1.0,
+        "TRPO: weight of the decision's KL in the trust region (1: stable-baselines', one KL over the "
+        "whole action; below 1 the decision may move up to max_kl / weight while the control keeps "
+        "max_kl; beyond the paper)",
+        low=0,
+        low_open=True,
     )
 
 
@@ -219,6 +230,12 @@ def standardize(x: jax.Array) -> jax.Array:
     return (x - x.mean()) / (x.std() + 1e-8)
 
 
+def _scaled_kl(part, weight: float):
+    """``part`` (a distribution part) with its KL scaled by ``weight``: what the trust region reads
+    (the line search's KL, the Fisher-vector products, and the step's reported KL)."""
+    return part._replace(kl=lambda p, q: weight * part.kl(p, q))
+
+
 def policy_step(
     policy,
     actor_params,
@@ -230,10 +247,13 @@ def policy_step(
     tries: int,
     early_exit: bool = True,
     fisher: str = "hessian",
+    decision_kl_weight: float = 1.0,
 ):
     """The TRPO policy update (``hp``: the traced ``Config``). Returns ``(new actor params, LineSearchResult, "
     "entropy)``."""
     dist = policy.dist
+    if decision_kl_weight != 1.0:  # a static choice: at 1 the program is stable-baselines' own
+        dist = dist._replace(decision=_scaled_kl(dist.decision, decision_kl_weight))
     theta0, unravel = ravel_pytree(actor_params)
     adv = standardize(batch.advantages)
 
@@ -345,6 +365,7 @@ def actor_update(policy, actor_params, batch, config: Config):
         tries=config.linesearch_tries,
         early_exit=config.linesearch_early_exit,
         fisher=config.fisher,
+        decision_kl_weight=config.decision_kl_weight,
     )
 
 
