@@ -26,11 +26,15 @@ name               decision                        cost c
                    a fresh reading was just seen
 ``periodic``       none: samples every k-th step    kappa if a sample is taken
 ``fixed-beta``     none: beta fixed for all sensors as A
+``send-on-delta``  none: samples when the reading   kappa if a sample is taken
+                   has moved more than delta Q
+                   from the held one
 =================  ==============================  =============================================
 
-The last three are fixed schedules, not decisions: the baselines that show what learning to
-observe buys. Their setting (p, k or beta) is the traced param ``schedule``, so a grid of them
-vmaps like kappa does.
+The last four are fixed schedules, not decisions: the baselines that show what learning to
+observe buys. Their setting (p, k, beta or delta) is the traced param ``schedule``, so a grid of
+them vmaps like kappa does. ``send-on-delta`` is a rule of the sensor, not of the agent: it reads
+the true observation to decide, which no agent can (event-triggered sampling's send-on-delta).
 
 The skip convention follows the paper's decision variable beta in {0, 1}, where 1 means no
 sample. Scenario B is the two-level case ``levels(betas=(beta_F, inf), weights=(1, 0))``.
@@ -193,7 +197,7 @@ FRONTIER_AXES = ("observation_fraction", "mean_beta")
 
 LEARNED = ("none", "A", "B", "levels", "component-skip", "timer")
 # Fixed observation schedules: the agent makes no decision; the baselines of ``python -m obsjax.sweep``
-SCHEDULES = ("random-skip", "periodic", "fixed-beta")
+SCHEDULES = ("random-skip", "periodic", "fixed-beta", "send-on-delta")
 SCENARIOS = LEARNED + SCHEDULES
 
 
@@ -550,6 +554,34 @@ def fixed_beta(
     )  # fmt: skip
 
 
+DELTAS = (0.25, 0.5, 1.0, 2.0)  # send-on-delta's thresholds in a sweep, in units of each sensor's Q
+
+
+def _deltas(learned: list[tuple[float, float]]) -> list[float]:
+    """send-on-delta's thresholds: ``DELTAS`` whatever the learned agents' rates (no threshold
+    follows from a rate; its rate is what the states it visits make of it)."""
+    return [float(d) for d in DELTAS]
+
+
+def send_on_delta(delta: float = 1.0) -> Scenario:
+    """Baseline beyond the paper: no decision; the sensor sends an exact sample when its reading
+    has moved by more than ``delta`` (traced param ``schedule``) times its Q from the reading the
+    agent holds, in any observation component (each in units of its sensor's Q:
+    ``|obs_j - held_j| > delta Q_i(j)``), and holds otherwise; cost as Scenario B. The trigger
+    reads the true observation, which no agent sees: event-triggered sampling at the sensor
+    (send-on-delta), the timing of an observer that knows when its reading has gone stale."""
+    default = _schedule_value("delta", delta, 0.0, 1e9)
+
+    def acquire(key, decision, obs, held, params, sensors, t):
+        q = params.Q[jnp.asarray(sensors.obs_index)]
+        moved = jnp.any(jnp.abs(obs - held) > params.schedule * q)
+        return _take_or_hold(moved, obs, held, 0.0, params, sensors)
+
+    return _fixed_schedule(
+        "send-on-delta", acquire, default, _deltas, cost_weight="kappa_B", uses_key=False, schedule_label="d={:g}"
+    )
+
+
 _BY_NAME: dict[str, Callable[..., Scenario]] = {
     "none": none,
     "A": continuous,
@@ -560,9 +592,10 @@ _BY_NAME: dict[str, Callable[..., Scenario]] = {
     "random-skip": random_skip,
     "periodic": periodic,
     "fixed-beta": fixed_beta,
+    "send-on-delta": send_on_delta,
 }
 # the keyword of each factory that a fixed schedule's setting (``schedule``) goes to
-_SCHEDULE_ARG = {"random-skip": "p_skip", "periodic": "every", "fixed-beta": "beta"}
+_SCHEDULE_ARG = {"random-skip": "p_skip", "periodic": "every", "fixed-beta": "beta", "send-on-delta": "delta"}
 # the factories that take a noise model
 _TAKES_NOISE = ("A", "B", "levels", "component-skip", "fixed-beta")
 
