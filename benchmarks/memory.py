@@ -257,20 +257,27 @@ def _earlier_points(path: pathlib.Path) -> list[dict]:
     return earlier
 
 
+# the fixed schedules whose train runs the goals take beside the learned ones: the clock, and the
+# sensor's own trigger (its schedule column is its delta)
+RUN_SCHEDULES = ("periodic", "send-on-delta")
+
+
 def _points_of_run(folder: pathlib.Path) -> list[dict]:
     """One point per seed of a finished train run's evaluation."""
     from obsjax import runs
     from obsjax.frontier import family_name
 
     config = runs.read_run_config(folder)
-    if config.scenario not in ("B", "timer", "periodic"):
-        raise SystemExit(f"{folder}: a {config.scenario} run; the goals of runs take B, timer and periodic ones")
+    if config.scenario not in ("B", "timer", *RUN_SCHEDULES):
+        raise SystemExit(
+            f"{folder}: a {config.scenario} run; the goals of runs take B, timer, {' and '.join(RUN_SCHEDULES)} ones"
+        )
     result = runs.read_json(folder / "eval.json")
-    base = "periodic" if config.scenario == "periodic" else "learned"
+    base = config.scenario if config.scenario in RUN_SCHEDULES else "learned"
     settings = _settings_of(config)  # the run's, the same for each of its seeds
     return [{
         "family": family_name(base, config), "kappa": config.kappa if base == "learned" else 0.0,
-        "schedule": config.schedule if base == "periodic" else None, "env": config.env,
+        "schedule": config.schedule if base != "learned" else None, "env": config.env,
         "scenario": config.scenario, "task_return_mean": seed["task_return_mean"],
         "observation_fraction": seed["observation_fraction"], "run": folder.name,
         "episodes": seed.get("episodes", result.get("episodes")),

@@ -191,6 +191,22 @@ def _finished_run(root, name, returns_at, **settings):
     return folder
 
 
+def test_the_memory_goals_take_the_sensors_trigger_as_a_schedule_and_refuse_other_scenarios(tmp_path):
+    """A send-on-delta run is a fixed schedule's family (its delta in the k column, not checked as
+    the clock); an A run is refused, naming the scenarios the goals take."""
+    from benchmarks.memory import check_runs
+
+    run = functools.partial(_finished_run, tmp_path)
+    learned = run("learned", [(500.0, 0.045), (498.0, 0.047)], scenario="B", kappa=16.0)
+    trigger = run("trigger", [(440.0, 0.060), (446.0, 0.070)], scenario="send-on-delta", kappa=0.0, schedule=2.0)
+    check_runs([learned, trigger], tmp_path / "goals.md")
+    written = (tmp_path / "goals.md").read_text()
+    assert "| trigger | send-on-delta+age | - | 2 | 443.0 +- 3.0 | 6.50% |" in written
+    assert "beats periodic" not in written  # no clock among the runs
+    with pytest.raises(SystemExit, match="the goals of runs take B, timer, periodic and send-on-delta ones"):
+        check_runs([run("a", [(480.0, 1.0)], scenario="A", kappa=0.2)])
+
+
 def test_the_memory_goals_of_train_runs_name_each_run_by_its_family(tmp_path, capsys):
     """``goals RUN RUN ...``: each finished train run's seeds are points of the family the sweep
     would name (B: learned, periodic: its clock, each with the run's memory), checked as a sweep is."""
