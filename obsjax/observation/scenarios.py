@@ -197,6 +197,7 @@ FRONTIER_AXES = ("observation_fraction", "mean_beta")
 
 LEARNED = ("none", "A", "B", "levels", "component-skip", "timer")
 # Fixed observation schedules: the agent makes no decision; the baselines of ``python -m obsjax.sweep``
+# (send-on-delta, the sensor's own trigger, trains with ``train`` only)
 SCHEDULES = ("random-skip", "periodic", "fixed-beta", "send-on-delta")
 SCENARIOS = LEARNED + SCHEDULES
 
@@ -554,19 +555,22 @@ def fixed_beta(
     )  # fmt: skip
 
 
-DELTAS = (0.25, 0.5, 1.0, 2.0)  # send-on-delta's thresholds in a sweep, in units of each sensor's Q
+# send-on-delta's thresholds where a schedule must name its matches, in units of each sensor's Q
+# (no learned scenario lists it among its sweep baselines, so no sweep trains them today)
+DELTAS = (0.25, 0.5, 1.0, 2.0)
 
 
 def _deltas(learned: list[tuple[float, float]]) -> list[float]:
-    """send-on-delta's thresholds: ``DELTAS`` whatever the learned agents' rates (no threshold
-    follows from a rate; its rate is what the states it visits make of it)."""
+    """send-on-delta's matches: ``DELTAS`` whatever the learned agents' rates (no threshold follows
+    from a rate; its rate is what the states it visits make of it)."""
     return [float(d) for d in DELTAS]
 
 
 def send_on_delta(delta: float = 1.0) -> Scenario:
     """Baseline beyond the paper: no decision; the sensor sends an exact sample when its reading
-    has moved by more than ``delta`` (traced param ``schedule``) times its Q from the reading the
-    agent holds, in any observation component (each in units of its sensor's Q:
+    has moved by more than ``delta`` (traced param ``schedule``) times its Q from what the agent
+    would be shown on a skip (the held reading; with the ``predict`` or ``kalman`` fill, its
+    belief), in any observation component (each in units of its sensor's Q:
     ``|obs_j - held_j| > delta Q_i(j)``), and holds otherwise; cost as Scenario B. The trigger
     reads the true observation, which no agent sees: event-triggered sampling at the sensor
     (send-on-delta), the timing of an observer that knows when its reading has gone stale."""
