@@ -87,7 +87,9 @@ class TrainConfig:
     )
     Q: tuple[float, ...] | None = setting(None, "noise scale per sensor (default: the paper's, A.2)")
     schedule: float | None = setting(
-        None, "fixed schedules only: skip probability (random-skip), period k (periodic), beta (fixed-beta)"
+        None,
+        "fixed schedules only: skip probability (random-skip), period k (periodic), beta (fixed-beta), "
+        "threshold delta in units of each sensor's Q (send-on-delta)",
     )
     timer_max: int = setting(10, "timer scenario only: the longest delay K the agent may choose, in steps", low=1)
     mask_unread: bool = setting(
