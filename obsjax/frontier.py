@@ -16,6 +16,9 @@ declares how it matches a learned point (``Scenario.matched_schedules``):
 - ``periodic`` (B): an exact sample every k-th step, k = round(1 / f), and k = 1-4 besides;
 - ``fixed-beta`` (A): every sensor at the learned mean beta at each kappa.
 
+``send-on-delta``, the fourth schedule, is no scenario's baseline (no threshold follows from a
+learned rate); it trains with ``python -m obsjax.train``.
+
 Baselines are trained with kappa = 0: their cost does not depend on anything they choose, so it
 would only add noise to their returns. Every family (learned and each baseline) is one compiled
 call over its grid x seeds. Output in ``--out``:

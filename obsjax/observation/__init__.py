@@ -18,6 +18,7 @@ from obsjax.observation.scenarios import (
     none,
     periodic,
     random_skip,
+    send_on_delta,
     skip,
 )
 from obsjax.observation.sensors import Sensors, identity, pendulum_angle
@@ -58,6 +59,7 @@ __all__ = [
     "pendulum_angle",
     "periodic",
     "random_skip",
+    "send_on_delta",
     "scenarios",
     "sensors",
     "skip",

@@ -618,7 +618,7 @@ def get_scenario(
 ) -> Scenario:
     """A scenario by name (one of ``SCENARIOS``, with its defaults), or the scenario itself.
 
-    ``schedule`` sets a fixed schedule's p_skip, period or beta (only for ``SCHEDULES``); ``noise``
+    ``schedule`` sets a fixed schedule's p_skip, period, beta or delta (only for ``SCHEDULES``); ``noise``
     names the noise model of the scenarios that read with noise (A, B, levels, component-skip,
     fixed-beta; ignored by the others, which read exactly); ``timer_max`` is the timer's longest
     delay K (ignored by the other scenarios)."""

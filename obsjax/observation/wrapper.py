@@ -54,7 +54,7 @@ class ObsParams:
     ``Q``: noise scale per sensor (n,). ``kappa``: the cost weight of Scenarios A (kappa_A), B
     (kappa_B), levels and component-skip. ``lambda_``: the weight of additive costs (eq. 8).
     ``level_beta``, ``level_weight``: the levels scenario's presets (empty otherwise).
-    ``schedule``: a fixed schedule's p_skip, period or beta (``scenarios.SCHEDULES``; empty otherwise).
+    ``schedule``: a fixed schedule's p_skip, period, beta or delta (``scenarios.SCHEDULES``; empty otherwise).
     """
 
     env_params: Any
