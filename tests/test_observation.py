@@ -249,12 +249,15 @@ def test_fixed_beta_is_scenario_a_at_that_beta():
     assert np.abs(obs - info["true_obs"]).max() > 0  # noise was applied
 
 
-@pytest.mark.parametrize("env_id, delta", [("CartPole-v1", 0.5), ("Pendulum-v0", 0.2)])
-def test_send_on_delta_samples_when_a_component_has_moved_more_than_delta_q_from_the_held_one(env_id, delta):
+@pytest.mark.parametrize(
+    "env_id, delta, max_gap", [("CartPole-v1", 0.5, None), ("Pendulum-v0", 0.2, None), ("CartPole-v1", 1.0, 6)]
+)
+def test_send_on_delta_samples_when_a_component_has_moved_more_than_delta_q_from_the_held_one(env_id, delta, max_gap):
     """A plain-Python replay of the rule on a random rollout: exact sample iff some component j of
     the true observation is more than delta Q_i(j) from the held one (Pendulum: cos and sin in
-    units of the angle's Q), hold otherwise, kappa per sample; the held one resets with the episode."""
-    env, params = obsjax.make(env_id, "send-on-delta")
+    units of the angle's Q), or (with ``max_gap`` K) on the K-th step since the last sample; hold
+    otherwise, kappa per sample; the held one and the count reset with the episode."""
+    env, params = obsjax.make(env_id, ob.send_on_delta(delta, max_gap))
     params = params.replace(schedule=jnp.asarray(delta))
     T = 1500
     rng = np.random.default_rng(6)
@@ -265,11 +268,12 @@ def test_send_on_delta_samples_when_a_component_has_moved_more_than_delta_q_from
     )
     obs0, (obs, r, done, info) = _rollout(env, params, _no_decisions(T), controls)
     q = np.asarray(params.Q)[list(env.sensors.obs_index)]
-    held, takes = np.asarray(obs0), 0
+    held, takes, since = np.asarray(obs0), 0, 0
     for t in range(T):
         true = np.asarray(info["true_obs"][t])
-        take = bool(np.any(np.abs(true - held) > delta * q))
+        take = bool(np.any(np.abs(true - held) > delta * q)) or (max_gap is not None and since + 1 >= max_gap)
         takes += take
+        since = 0 if take or done[t] else since + 1
         assert bool(info["sampled"][t].all()) == take and bool(info["sampled"][t].any()) == take
         assert float(info["obs_cost"][t]) == pytest.approx(float(params.kappa) * take)
         if done[t]:
@@ -278,6 +282,8 @@ def test_send_on_delta_samples_when_a_component_has_moved_more_than_delta_q_from
             held = true
         np.testing.assert_array_equal(np.asarray(obs[t]), held)
     assert 0.02 * T < takes < 0.9 * T  # the rule both took and held
+    with pytest.raises(ValueError, match="max_gap must be a whole number >= 1 or None, got 0"):
+        ob.send_on_delta(1.0, 0)
 
 
 def test_schedules_take_no_decision_and_check_their_setting():

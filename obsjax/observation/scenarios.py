@@ -566,24 +566,39 @@ def _deltas(learned: list[tuple[float, float]]) -> list[float]:
     return [float(d) for d in DELTAS]
 
 
-def send_on_delta(delta: float = 1.0) -> Scenario:
+def send_on_delta(delta: float = 1.0, max_gap: int | None = None) -> Scenario:
     """Baseline beyond the paper: no decision; the sensor sends an exact sample when its reading
     has moved by more than ``delta`` (traced param ``schedule``) times its Q from what the agent
     would be shown on a skip (the held reading; with the ``predict`` or ``kalman`` fill, its
     belief), in any observation component (each in units of its sensor's Q:
     ``|obs_j - held_j| > delta Q_i(j)``), and holds otherwise; cost as Scenario B. The trigger
     reads the true observation, which no agent sees: event-triggered sampling at the sensor
-    (send-on-delta), the timing of an observer that knows when its reading has gone stale."""
+    (send-on-delta), the timing of an observer that knows when its reading has gone stale.
+
+    ``max_gap`` K (a whole number >= 1; None: none) adds a clock's bound: a sample at the latest
+    on the K-th step after the last one, so the rule is a clock every K-th step that also samples
+    early when the reading has moved (the steps since the last sample are the wrapper state's
+    ``carry``)."""
     default = _schedule_value("delta", delta, 0.0, 1e9)
+    if max_gap is not None and (int(max_gap) != max_gap or max_gap < 1):
+        raise ValueError(f"send-on-delta's max_gap must be a whole number >= 1 or None, got {max_gap}")
+
+    def moved(obs, held, params, sensors):
+        q = params.Q[jnp.asarray(sensors.obs_index)]
+        return jnp.any(jnp.abs(obs - held) > params.schedule * q)
 
     def acquire(key, decision, obs, held, params, sensors, t):
-        q = params.Q[jnp.asarray(sensors.obs_index)]
-        moved = jnp.any(jnp.abs(obs - held) > params.schedule * q)
-        return _take_or_hold(moved, obs, held, 0.0, params, sensors)
+        return _take_or_hold(moved(obs, held, params, sensors), obs, held, 0.0, params, sensors)
 
+    def acquire_bounded(key, decision, obs, held, params, sensors, t, carry):
+        take = moved(obs, held, params, sensors) | (carry + 1 >= max_gap)  # carry: steps since the last sample
+        return _take_or_hold(take, obs, held, 0.0, params, sensors), jnp.where(take, 0, carry + 1).astype(jnp.int32)
+
+    bounded = {} if max_gap is None else {"initial_carry": lambda: jnp.int32(0)}
     return _fixed_schedule(
-        "send-on-delta", acquire, default, _deltas, cost_weight="kappa_B", uses_key=False, schedule_label="d={:g}"
-    )
+        "send-on-delta", acquire if max_gap is None else acquire_bounded, default, _deltas, cost_weight="kappa_B",
+        uses_key=False, schedule_label="d={:g}", **bounded,
+    )  # fmt: skip
 
 
 _BY_NAME: dict[str, Callable[..., Scenario]] = {
