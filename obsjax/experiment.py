@@ -20,7 +20,9 @@ def build_env(config: TrainConfig):
     """The wrapped environment of ``config``: its env id and scenario (with the config's noise model
     and schedule), the paper's presets unless ``kappa`` or ``Q`` are set, with the config's memory
     features if any (``observation.memory``). Returns ``(env, params)``."""
-    scenario = get_scenario(config.scenario, config.schedule, noise=config.noise, timer_max=config.timer_max)
+    scenario = get_scenario(
+        config.scenario, config.schedule, noise=config.noise, timer_max=config.timer_max, max_gap=config.max_gap
+    )
     overrides: dict[str, Any] = {"fill": config.fill}
     if config.kappa is not None:
         overrides["kappa"] = config.kappa

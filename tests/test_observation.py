@@ -257,8 +257,11 @@ def test_send_on_delta_samples_when_a_component_has_moved_more_than_delta_q_from
     the true observation is more than delta Q_i(j) from the held one (Pendulum: cos and sin in
     units of the angle's Q), or (with ``max_gap`` K) on the K-th step since the last sample; hold
     otherwise, kappa per sample; the held one and the count reset with the episode."""
-    env, params = obsjax.make(env_id, ob.send_on_delta(delta, max_gap))
-    params = params.replace(schedule=jnp.asarray(delta))
+    from obsjax.agents import TrainConfig
+    from obsjax.experiment import build_env
+
+    # as the commands build it: by name, its threshold the schedule and its bound the config's max_gap
+    env, params = build_env(TrainConfig(env=env_id, scenario="send-on-delta", schedule=delta, max_gap=max_gap))
     T = 1500
     rng = np.random.default_rng(6)
     controls = (
@@ -284,6 +287,8 @@ def test_send_on_delta_samples_when_a_component_has_moved_more_than_delta_q_from
     assert 0.02 * T < takes < 0.9 * T  # the rule both took and held
     with pytest.raises(ValueError, match="max_gap must be a whole number >= 1 or None, got 0"):
         ob.send_on_delta(1.0, 0)
+    with pytest.raises(ValueError, match="schedule, noise, timer_max and max_gap apply to a scenario given by name"):
+        ob.scenarios.get_scenario(ob.send_on_delta(1.0), max_gap=3)
 
 
 def test_schedules_take_no_decision_and_check_their_setting():

@@ -92,6 +92,9 @@ class TrainConfig:
         "threshold delta in units of each sensor's Q (send-on-delta)",
     )
     timer_max: int = setting(10, "timer scenario only: the longest delay K the agent may choose, in steps", low=1)
+    max_gap: int | None = setting(
+        None, "send-on-delta only: a sample on the K-th step after the last at the latest (default: no bound)", low=1
+    )
     mask_unread: bool = setting(
         False,
         "timer scenario only: leave the decisions the env did not read (while the countdown runs) out of the "

@@ -630,17 +630,18 @@ def get_scenario(
     schedule: float | None = None,
     noise: str | None = None,
     timer_max: int | None = None,
+    max_gap: int | None = None,
 ) -> Scenario:
     """A scenario by name (one of ``SCENARIOS``, with its defaults), or the scenario itself.
 
     ``schedule`` sets a fixed schedule's p_skip, period, beta or delta (only for ``SCHEDULES``); ``noise``
     names the noise model of the scenarios that read with noise (A, B, levels, component-skip,
     fixed-beta; ignored by the others, which read exactly); ``timer_max`` is the timer's longest
-    delay K (ignored by the other scenarios)."""
+    delay K and ``max_gap`` send-on-delta's clock bound K (each ignored by the other scenarios)."""
     if isinstance(scenario, Scenario):
-        if schedule is not None or noise is not None or timer_max is not None:
+        if schedule is not None or noise is not None or timer_max is not None or max_gap is not None:
             raise ValueError(
-                "schedule, noise and timer_max apply to a scenario given by name, not to a Scenario object"
+                "schedule, noise, timer_max and max_gap apply to a scenario given by name, not to a Scenario object"
             )
         return scenario
     if not isinstance(scenario, str):
@@ -657,6 +658,8 @@ def get_scenario(
         kwargs["noise"] = noise
     if timer_max is not None and scenario == "timer":
         kwargs["max_delay"] = timer_max
+    if max_gap is not None and scenario == "send-on-delta":
+        kwargs["max_gap"] = max_gap
     return _BY_NAME[scenario](**kwargs)
 
 
